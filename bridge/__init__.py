@@ -1,0 +1,1 @@
+"""Ground-station service: corridor geometry, reinsertion guidance and the MAVLink edge."""

@@ -1,0 +1,173 @@
+"""The ``loiter-sitl`` command line.
+
+Subcommands: ``design`` prints the derived corridor; ``sim`` starts the simulator (it
+lives in the ``sim`` package, imported only when asked for).
+Exit codes: 0 success, 1 a run that failed its checks, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, design_corridor
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+def _add_design_args(p: argparse.ArgumentParser) -> None:
+    d = CorridorParams()
+    p.add_argument("--slots", type=int, default=d.slots, help="N, loiter slots (default 6)")
+    p.add_argument(
+        "--safety-distance",
+        type=float,
+        default=d.safety_distance_m,
+        metavar="M",
+        help="d_s in metres (default 50)",
+    )
+    p.add_argument(
+        "--speed-min",
+        type=float,
+        default=d.speed_min_m_s,
+        metavar="M_S",
+        help="V_min in m/s (default 15)",
+    )
+    p.add_argument(
+        "--speed-max",
+        type=float,
+        default=d.speed_max_m_s,
+        metavar="M_S",
+        help="V_max in m/s (default 35)",
+    )
+    p.add_argument(
+        "--main-lane-speed",
+        type=float,
+        default=d.main_lane_speed_m_s,
+        metavar="M_S",
+        help="V_m in m/s (default 25)",
+    )
+    p.add_argument(
+        "--slot-speed",
+        type=float,
+        default=d.slot_speed_m_s,
+        metavar="M_S",
+        help="V_s in m/s (default 25)",
+    )
+    p.add_argument(
+        "--transit-link-radius",
+        type=float,
+        default=d.transit_link_radius_m,
+        metavar="M",
+        help="R_T in metres (default 80)",
+    )
+    p.add_argument(
+        "--patch-length",
+        type=float,
+        default=None,
+        metavar="M",
+        help=f"dP in metres (default {d.patch_length_m:g} unless --loiter-separation "
+        "is given); d_L follows from Proposition 2",
+    )
+    p.add_argument(
+        "--loiter-radius",
+        type=float,
+        default=None,
+        metavar="M",
+        help="explicit R_L instead of Proposition 1's",
+    )
+    p.add_argument(
+        "--loiter-separation",
+        type=float,
+        default=None,
+        metavar="M",
+        help="explicit d_L instead of Proposition 2's (the patch then follows)",
+    )
+    p.add_argument("--json", action="store_true", help="print the corridor as JSON")
+
+
+def _params(ns: argparse.Namespace) -> CorridorParams:
+    return CorridorParams(
+        slots=ns.slots,
+        safety_distance_m=ns.safety_distance,
+        speed_min_m_s=ns.speed_min,
+        speed_max_m_s=ns.speed_max,
+        main_lane_speed_m_s=ns.main_lane_speed,
+        slot_speed_m_s=ns.slot_speed,
+        transit_link_radius_m=ns.transit_link_radius,
+        patch_length_m=(
+            ns.patch_length
+            if ns.patch_length is not None or ns.loiter_separation is not None
+            else CorridorParams().patch_length_m
+        ),
+        loiter_radius_m=ns.loiter_radius,
+        loiter_separation_m=ns.loiter_separation,
+    )
+
+
+def format_design(design: CorridorDesign) -> str:
+    p = design.params
+    r1 = design.prop1_loiter_radius_m
+    lines = [
+        "Corridor design",
+        f"  slots N                  {p.slots}",
+        f"  safety distance d_s      {p.safety_distance_m:g} m",
+        f"  speed limits             [{p.speed_min_m_s:g}, {p.speed_max_m_s:g}] m/s",
+        f"  main-lane speed V_m      {p.main_lane_speed_m_s:g} m/s",
+        f"  slot speed V_s           {p.slot_speed_m_s:g} m/s",
+        f"  transit-link radius R_T  {p.transit_link_radius_m:g} m",
+        "Derived",
+        f"  loiter radius R_L        {design.loiter_radius_m:.3f} m   (Proposition 1: {r1:.3f} m)",
+        f"  loiter separation d_L    {design.loiter_separation_m:.3f} m"
+        + (
+            f"   (Proposition 2: {design.prop2_loiter_separation_m:.3f} m)"
+            if design.prop2_loiter_separation_m is not None
+            else ""
+        ),
+        f"  outgoing path L (D->Q)   {design.outgoing_path_m:.3f} m",
+        f"  insertion patch          [{design.patch_min_m:.3f}, {design.patch_max_m:.3f}] m"
+        f" upstream of Q (dP = {design.patch_length_m:.3f} m)",
+        f"  slot spacing             {360.0 / p.slots:g} deg, chord {design.slot_chord_m:.3f} m",
+        f"  loiter lap               {design.lap_time_s:.2f} s at V_s",
+    ]
+    lines += [f"Note: {n}" for n in design.notes]
+    return "\n".join(lines)
+
+
+def cmd_design(ns: argparse.Namespace) -> int:
+    try:
+        design = design_corridor(_params(ns))
+    except DesignError as exc:
+        print(f"loiter-sitl design: impossible corridor: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if ns.json:
+        print(json.dumps(design.corridor_json(), indent=2))
+    else:
+        print(format_design(design))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="loiter-sitl",
+        description="Loiter-lane reinsertion guidance for fixed-wing UAV corridors over MAVLink.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_design = sub.add_parser("design", help="print the derived corridor for given parameters")
+    _add_design_args(p_design)
+    p_design.set_defaults(func=cmd_design)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    code: int = ns.func(ns)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,164 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bridge.corridor import Corridor, GeoAnchor, Lane, course_to_heading_deg, heading_to_course_rad
+from bridge.corridor.geometry import Arc, Line, wrap_pi
+
+
+def _close(a: tuple[float, float], b: tuple[float, float], tol: float = 1e-9) -> bool:
+    return math.hypot(a[0] - b[0], a[1] - b[1]) < tol
+
+
+def test_named_points(corridor: Corridor) -> None:
+    y_m = 100.0 + 215.33629385640822 + 80.0
+    assert corridor.main_lane_y_m == pytest.approx(y_m)
+    assert _close(corridor.D, (100.0, 0.0))
+    assert _close(corridor.Q, (180.0, y_m))
+    assert _close(corridor.E, (-180.0, y_m))
+    assert corridor.outgoing_path_m == pytest.approx(441.0)
+
+
+def test_every_junction_is_continuous_in_position_and_course(corridor: Corridor) -> None:
+    for j in corridor.junctions:
+        src, dst = corridor.segments[j.src], corridor.segments[j.dst]
+        assert _close(src.point(j.src_m), dst.point(j.dst_m), 1e-9), j
+        dc = wrap_pi(src.course_rad(j.src_m) - dst.course_rad(j.dst_m))
+        assert abs(dc) < 1e-12, j
+
+
+def test_routes_are_continuous(corridor: Corridor) -> None:
+    for route in (corridor.outgoing_route(), corridor.incoming_route()):
+        for off, seg in zip(route.offsets_m[1:], route.segments[1:], strict=True):
+            before = route.point(off - 1e-7)
+            assert _close(before, seg.point(0.0), 1e-6)
+            s = np.array([off - 1e-7, off + 1e-7])
+            pts = route.points(s)
+            assert np.hypot(*(pts[0] - pts[1])) < 1e-6
+
+
+def test_transit_arcs_radii_and_turn_directions(corridor: Corridor) -> None:
+    out_link = corridor.segments[Lane.OUT_LINK]
+    in_link = corridor.segments[Lane.IN_LINK]
+    loiter = corridor.segments[Lane.LOITER]
+    assert isinstance(out_link, Arc) and isinstance(in_link, Arc) and isinstance(loiter, Arc)
+    for arc in (out_link, in_link):
+        assert arc.radius == pytest.approx(80.0)
+        assert arc.curvature_1_m(1.0) == pytest.approx(-1.0 / 80.0)  # clockwise
+        assert arc.length_m == pytest.approx(math.pi * 80.0 / 2.0)
+        for s in np.linspace(0, arc.length_m, 7):
+            x, y = arc.point(float(s))
+            assert math.hypot(x - arc.center[0], y - arc.center[1]) == pytest.approx(80.0)
+    assert _close(out_link.center, corridor.A)
+    assert loiter.curvature_1_m(0.0) == pytest.approx(1.0 / 100.0)  # counter-clockwise
+    assert loiter.length_m == pytest.approx(2 * math.pi * 100.0)
+
+
+def test_course_along_the_outgoing_branch(corridor: Corridor) -> None:
+    route = corridor.outgoing_route()
+    assert route.course_rad(0.0) == pytest.approx(math.pi / 2)  # leaves D heading +y
+    assert route.course_rad(441.0 - 1e-9) == pytest.approx(0.0, abs=1e-6)  # merges heading +x
+    assert route.course_rad(1000.0) == pytest.approx(0.0)  # on along the main lane
+    assert route.curvature_1_m(400.0) == pytest.approx(-1 / 80.0)
+
+
+def test_line_projection_signs() -> None:
+    line = Line("l", (0.0, 0.0), math.pi / 2, 10.0)
+    p = line.project(-2.0, 3.0)
+    assert p.along_m == pytest.approx(3.0)
+    assert p.cross_m == pytest.approx(2.0)  # left of travel is positive
+    assert line.project(1.0, -4.0).along_m == pytest.approx(-4.0)
+
+
+def test_arc_projection_signs_and_wrap() -> None:
+    ccw = Arc("c", (0.0, 0.0), 100.0, 0.0, 2 * math.pi)
+    p = ccw.project(0.0, 90.0)  # inside the circle, at a quarter lap
+    assert p.along_m == pytest.approx(50 * math.pi)
+    assert p.cross_m == pytest.approx(10.0)  # inside = left for counter-clockwise
+    p = ccw.project(100.0, -1e-9)
+    assert p.along_m == pytest.approx(2 * math.pi * 100.0)
+    cw = Arc("w", (0.0, 0.0), 80.0, math.pi / 2, -math.pi / 2)
+    p = cw.project(0.0, 90.0)
+    assert p.along_m == pytest.approx(0.0, abs=1e-9)
+    assert p.cross_m == pytest.approx(10.0)  # outside = left for clockwise
+    before = cw.project(-10.0, 80.0)
+    assert before.along_m < 0  # before the start, not wrapped to the far end
+
+
+def test_projection_recovers_points_on_every_segment(corridor: Corridor) -> None:
+    for lane, seg in corridor.segments.items():
+        length = seg.length_m if math.isfinite(seg.length_m) else 500.0
+        for s in np.linspace(0.01, length - 0.01, 9):
+            x, y = seg.point(float(s))
+            proj = seg.project(x, y)
+            assert proj.along_m == pytest.approx(s, abs=1e-6), lane
+            assert proj.cross_m == pytest.approx(0.0, abs=1e-6), lane
+
+
+def test_nearest_lane(corridor: Corridor) -> None:
+    assert corridor.nearest_lane(0.0, corridor.main_lane_y_m + 3)[0] is Lane.MAIN
+    assert corridor.nearest_lane(101.0, 150.0)[0] is Lane.OUT_LANE
+    assert corridor.nearest_lane(0.0, -99.0)[0] is Lane.LOITER
+
+
+@pytest.mark.parametrize("bearing", [0.0, 37.5, 90.0, 181.0, 270.0, 359.0])
+def test_geodetic_round_trip_within_a_centimetre(bearing: float) -> None:
+    anchor = GeoAnchor(lat_deg=21.25, lon_deg=81.63, alt_m=100.0, bearing_deg=bearing)
+    rng = np.random.default_rng(1)
+    for x, y in rng.uniform(-5000, 5000, size=(50, 2)):
+        lat, lon, alt = anchor.corridor_to_geodetic(float(x), float(y), 30.0)
+        x2, y2, up = anchor.geodetic_to_corridor(lat, lon, alt)
+        assert math.hypot(x2 - x, y2 - y) < 0.01
+        assert up == pytest.approx(30.0, abs=0.01)
+
+
+def test_geodetic_round_trip_far_north_and_south() -> None:
+    for lat0 in (-60.0, 0.0, 65.0):
+        anchor = GeoAnchor(lat_deg=lat0, lon_deg=-179.9, alt_m=0.0, bearing_deg=45.0)
+        lat, lon, alt = anchor.corridor_to_geodetic(3000.0, -2000.0)
+        x, y, _ = anchor.geodetic_to_corridor(lat, lon, alt)
+        assert math.hypot(x - 3000.0, y + 2000.0) < 0.01
+
+
+def test_geodetic_directions() -> None:
+    east = GeoAnchor(lat_deg=21.25, lon_deg=81.63, alt_m=100.0, bearing_deg=90.0)
+    lat, lon, _ = east.corridor_to_geodetic(1000.0, 0.0)  # main lane flows east
+    assert lon > 81.63 and lat == pytest.approx(21.25, abs=1e-4)
+    lat, lon, _ = east.corridor_to_geodetic(0.0, 1000.0)  # +y is to the left: north
+    assert lat > 21.25 and lon == pytest.approx(81.63, abs=1e-6)
+    # 1000 m of latitude is about 0.00904 deg here.
+    assert lat - 21.25 == pytest.approx(1000.0 / 110_700.0, rel=0.01)
+    north = GeoAnchor(lat_deg=21.25, lon_deg=81.63, alt_m=100.0, bearing_deg=0.0)
+    e, n = north.corridor_to_en(10.0, 5.0)  # +x north, +y west
+    assert (e, n) == pytest.approx((-5.0, 10.0))
+
+
+@pytest.mark.parametrize(
+    ("bearing", "course_deg", "heading"),
+    [
+        (90.0, 0.0, 90.0),  # along the flow of an eastbound lane
+        (90.0, 90.0, 0.0),  # corridor +y is north
+        (90.0, -90.0, 180.0),
+        (90.0, 180.0, 270.0),
+        (0.0, 0.0, 0.0),
+        (0.0, 90.0, 270.0),  # left of a northbound flow is west
+        (30.0, -45.0, 75.0),
+        (350.0, -20.0, 10.0),  # wraps through north
+    ],
+)
+def test_compass_heading_conventions_both_ways(
+    bearing: float, course_deg: float, heading: float
+) -> None:
+    h = course_to_heading_deg(math.radians(course_deg), bearing)
+    assert h == pytest.approx(heading)
+    assert 0.0 <= h < 360.0
+    back = heading_to_course_rad(heading, bearing)
+    assert wrap_pi(back - math.radians(course_deg)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_anchor_rejects_polar_origin() -> None:
+    with pytest.raises(ValueError, match="latitude"):
+        GeoAnchor(lat_deg=89.0, lon_deg=0.0, alt_m=0.0, bearing_deg=0.0)
