@@ -150,6 +150,15 @@ def cmd_design(ns: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sim(ns: argparse.Namespace) -> int:
+    # The simulator is its own package; the command line is the top layer, which may
+    # start it. ``sim`` never imports ``bridge``.
+    from sim.cli import main as sim_main
+
+    code: int = sim_main(ns.rest)
+    return code
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="loiter-sitl",
@@ -159,12 +168,17 @@ def build_parser() -> argparse.ArgumentParser:
     p_design = sub.add_parser("design", help="print the derived corridor for given parameters")
     _add_design_args(p_design)
     p_design.set_defaults(func=cmd_design)
+    p_sim = sub.add_parser("sim", help="start simulated fixed-wing vehicles (MAVLink over UDP)")
+    p_sim.set_defaults(func=cmd_sim)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    ns = parser.parse_args(argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] == ["sim"]:
+        return cmd_sim(argparse.Namespace(rest=args[1:]))
+    ns = parser.parse_args(args)
     code: int = ns.func(ns)
     return code
 

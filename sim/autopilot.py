@@ -1,0 +1,373 @@
+"""ArduPlane-like GUIDED behaviour for a fleet, as arrays (no I/O, no pymavlink).
+
+Each method that a MAVLink command maps to returns a ``Result`` with ArduPlane's
+result codes; ``setpoints`` turns every vehicle's mode state into the speed and course
+setpoints that ``dynamics.step`` flies. Angles inside are mathematical (east = 0,
+counter-clockwise, radians); compass degrees appear only in the method arguments that
+come from MAVLink.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from sim.dynamics import (
+    G_M_S2,
+    FleetState,
+    FloatArray,
+    Limits,
+    Setpoints,
+    circle_course,
+    step,
+    wrap_pi,
+)
+
+
+class Result(IntEnum):
+    """MAV_RESULT values."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class Mode(IntEnum):
+    """ArduPlane custom modes the simulator flies."""
+
+    MANUAL = 0
+    CIRCLE = 1
+    FBWA = 5
+    CRUISE = 7
+    RTL = 11
+    LOITER = 12
+    GUIDED = 15
+
+
+HOLD_MODES = (Mode.MANUAL, Mode.FBWA, Mode.CRUISE)
+"""No pilot in a simulation: these hold the current course and speed."""
+
+
+class Failsafe(IntEnum):
+    NONE = 0
+    HOLDING = 1
+    """No setpoint for SIM_SP_TIMEOUT s: holding the last course and speed."""
+    CIRCLING = 2
+    """No setpoint for a further SIM_SP_HOLD s: circling where it is (mode LOITER)."""
+
+
+def compass_to_math_rad(heading_deg: float) -> float:
+    return math.radians(90.0 - heading_deg)
+
+
+def math_to_compass_deg(course_rad: float) -> float:
+    return (90.0 - math.degrees(course_rad)) % 360.0
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    default: float
+    lo: float
+    hi: float
+    doc: str
+
+
+PARAMS: dict[str, ParamSpec] = {
+    "SYSID_THISMAV": ParamSpec(1, 1, 255, "MAVLink system id (read at start)"),
+    "AIRSPEED_MIN": ParamSpec(15.0, 5, 100, "minimum airspeed, m/s"),
+    "AIRSPEED_MAX": ParamSpec(35.0, 5, 100, "maximum airspeed, m/s"),
+    "AIRSPEED_CRUISE": ParamSpec(25.0, 5, 100, "cruise airspeed, m/s"),
+    "ROLL_LIMIT_DEG": ParamSpec(45.0, 5, 80, "bank limit, deg (lateral acceleration g tan)"),
+    "WP_LOITER_RAD": ParamSpec(80.0, 10, 1000, "loiter radius, m"),
+    "SIM_ACCEL_MAX": ParamSpec(3.0, 0.1, 20, "simulator: speed change limit, m/s^2"),
+    "SIM_HDG_TAU": ParamSpec(1.0, 0.1, 10, "simulator: course loop time constant, s"),
+    "SIM_SP_TIMEOUT": ParamSpec(5.0, 0, 600, "simulator: GUIDED setpoint timeout, s (0 off)"),
+    "SIM_SP_HOLD": ParamSpec(10.0, 0, 600, "simulator: hold before circling, s"),
+}
+
+
+@dataclass(frozen=True)
+class VehicleInit:
+    sysid: int
+    east_m: float
+    north_m: float
+    up_m: float
+    speed_m_s: float
+    heading_deg: float
+
+
+class Fleet:
+    """N simulated aircraft: the dynamics state plus each autopilot's mode state."""
+
+    def __init__(
+        self,
+        vehicles: list[VehicleInit],
+        params: dict[str, float] | None = None,
+        on_event: Callable[[int, str], None] | None = None,
+    ) -> None:
+        if not vehicles:
+            raise ValueError("a fleet needs at least one vehicle")
+        ids = [v.sysid for v in vehicles]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"vehicle system ids must be unique, got {ids}")
+        for sid in ids:
+            if not 1 <= sid <= 254:
+                raise ValueError(f"system id {sid} outside 1..254 (255 is the GCS)")
+        n = len(vehicles)
+        self.sysids = ids
+        self.index = {sid: i for i, sid in enumerate(ids)}
+        base = {k: s.default for k, s in PARAMS.items()}
+        for k, v in (params or {}).items():
+            self._check_param(k, v)
+            base[k] = v
+        self.params: list[dict[str, float]] = []
+        for sid in ids:
+            p = dict(base)
+            p["SYSID_THISMAV"] = float(sid)
+            self.params.append(p)
+        self.state = FleetState.create(
+            np.array([v.east_m for v in vehicles]),
+            np.array([v.north_m for v in vehicles]),
+            np.array([v.up_m for v in vehicles]),
+            np.array([v.speed_m_s for v in vehicles]),
+            np.array([compass_to_math_rad(v.heading_deg) for v in vehicles]),
+        )
+        self.limits = Limits.uniform(n, 1.0, 2.0, 1.0, 1.0)
+        for i in range(n):
+            self._apply_limits(i)
+        self.home = np.stack([self.state.east_m, self.state.north_m, self.state.up_m], axis=1)
+        self.mode = np.full(n, int(Mode.GUIDED), dtype=np.int16)
+        self.armed = np.ones(n, dtype=bool)
+        self.target_speed = np.clip(
+            self.state.speed_m_s, self.limits.speed_min_m_s, self.limits.speed_max_m_s
+        )
+        self.speed_accel = np.zeros(n)
+        self.min_groundspeed = np.zeros(n)
+        self.speed_locked = np.zeros(n, dtype=bool)
+        # Start as if a GCS had already set the initial course with 43002.
+        self.hold_active = np.ones(n, dtype=bool)
+        self.hold_course = self.state.course_rad.copy()
+        self.hold_lat_accel = np.zeros(n)
+        self.nav_east = self.state.east_m.copy()
+        self.nav_north = self.state.north_m.copy()
+        self.last_setpoint_s = np.zeros(n)
+        self.failsafe = np.zeros(n, dtype=np.int8)
+        self.on_event = on_event or (lambda i, text: None)
+
+    @property
+    def count(self) -> int:
+        return len(self.sysids)
+
+    # -- parameters -----------------------------------------------------------
+    @staticmethod
+    def _check_param(name: str, value: float) -> None:
+        spec = PARAMS.get(name)
+        if spec is None:
+            raise KeyError(f"unknown parameter {name!r}; known: {', '.join(PARAMS)}")
+        if not spec.lo <= value <= spec.hi or not math.isfinite(value):
+            raise ValueError(f"parameter {name} = {value} outside [{spec.lo}, {spec.hi}]")
+
+    def _apply_limits(self, i: int) -> None:
+        p = self.params[i]
+        self.limits.speed_min_m_s[i] = p["AIRSPEED_MIN"]
+        self.limits.speed_max_m_s[i] = max(p["AIRSPEED_MAX"], p["AIRSPEED_MIN"] + 0.1)
+        self.limits.accel_max_m_s2[i] = p["SIM_ACCEL_MAX"]
+        self.limits.lat_accel_max_m_s2[i] = G_M_S2 * math.tan(math.radians(p["ROLL_LIMIT_DEG"]))
+
+    def set_param(self, i: int, name: str, value: float) -> bool:
+        """Set a parameter; False if unknown or out of range (nothing changes)."""
+        try:
+            self._check_param(name, value)
+        except (KeyError, ValueError):
+            return False
+        if name == "SYSID_THISMAV":
+            return True  # stored in ArduPilot until reboot; the simulator keeps its id
+        self.params[i][name] = float(value)
+        self._apply_limits(i)
+        return True
+
+    # -- commands (ArduPlane semantics) ----------------------------------------
+    def _setpoint_received(self, i: int, t_s: float) -> None:
+        self.last_setpoint_s[i] = t_s
+        if self.failsafe[i] == Failsafe.HOLDING:
+            self.on_event(i, "setpoints resumed: GUIDED hold ended")
+        self.failsafe[i] = Failsafe.NONE
+
+    def guided_change_speed(
+        self, i: int, t_s: float, speed_type: float, speed_m_s: float, accel_m_s2: float
+    ) -> Result:
+        """MAV_CMD_GUIDED_CHANGE_SPEED (43000)."""
+        if self.mode[i] != Mode.GUIDED:
+            return Result.FAILED
+        if int(speed_type) != 0:
+            return Result.DENIED
+        if not self.limits.speed_min_m_s[i] <= speed_m_s <= self.limits.speed_max_m_s[i]:
+            return Result.FAILED
+        self.target_speed[i] = speed_m_s
+        self.speed_accel[i] = max(accel_m_s2, 0.0)
+        self.speed_locked[i] = True
+        self._setpoint_received(i, t_s)
+        return Result.ACCEPTED
+
+    def guided_change_heading(
+        self, i: int, t_s: float, heading_type: float, heading_deg: float, lat_accel: float
+    ) -> Result:
+        """MAV_CMD_GUIDED_CHANGE_HEADING (43002): 0 course, 1 heading, 2 release."""
+        if self.mode[i] != Mode.GUIDED:
+            return Result.FAILED
+        kind = int(heading_type)
+        if kind == 2:
+            self.hold_active[i] = False
+            self.nav_east[i], self.nav_north[i] = self.state.east_m[i], self.state.north_m[i]
+            self._setpoint_received(i, t_s)
+            return Result.ACCEPTED
+        if kind not in (0, 1) or not 0.0 <= heading_deg < 360.0:
+            return Result.DENIED
+        # No wind in the simulator: heading and course over ground coincide.
+        self.hold_active[i] = True
+        self.hold_course[i] = compass_to_math_rad(heading_deg)
+        self.hold_lat_accel[i] = max(lat_accel, 0.0)
+        self._setpoint_received(i, t_s)
+        return Result.ACCEPTED
+
+    def do_change_speed(self, i: int, t_s: float, speed_type: float, speed_m_s: float) -> Result:
+        """MAV_CMD_DO_CHANGE_SPEED (178): 0 airspeed, 1 minimum groundspeed."""
+        if self.mode[i] != Mode.GUIDED:
+            return Result.FAILED
+        kind = int(speed_type)
+        if speed_m_s < 0:  # -1: no change
+            return Result.ACCEPTED
+        if kind == 1:
+            self.min_groundspeed[i] = min(speed_m_s, self.limits.speed_max_m_s[i])
+            self._setpoint_received(i, t_s)
+            return Result.ACCEPTED
+        if kind not in (0, 2):
+            return Result.DENIED
+        if not self.limits.speed_min_m_s[i] <= speed_m_s <= self.limits.speed_max_m_s[i]:
+            return Result.FAILED
+        if not self.speed_locked[i]:  # after 43000, ignored until GUIDED is re-entered
+            self.target_speed[i] = speed_m_s
+            self.speed_accel[i] = 0.0
+        self._setpoint_received(i, t_s)
+        return Result.ACCEPTED
+
+    def set_mode(self, i: int, t_s: float, custom_mode: int) -> Result:
+        try:
+            mode = Mode(custom_mode)
+        except ValueError:
+            return Result.FAILED
+        was = self.mode[i]
+        self.mode[i] = int(mode)
+        if mode is Mode.GUIDED and was != Mode.GUIDED:
+            # Entering GUIDED: circle the current position; speed commands apply again.
+            self.speed_locked[i] = False
+            self.hold_active[i] = False
+            self.min_groundspeed[i] = 0.0
+            self.nav_east[i], self.nav_north[i] = self.state.east_m[i], self.state.north_m[i]
+            self.last_setpoint_s[i] = t_s
+            self.failsafe[i] = Failsafe.NONE
+        elif mode in (Mode.LOITER, Mode.CIRCLE) and was != mode:
+            self.nav_east[i], self.nav_north[i] = self.state.east_m[i], self.state.north_m[i]
+        elif mode is Mode.RTL:
+            self.nav_east[i], self.nav_north[i] = self.home[i, 0], self.home[i, 1]
+        if mode is not Mode.GUIDED:
+            self.hold_active[i] = False
+        if was != mode:
+            self.on_event(i, f"mode {Mode(int(was)).name} -> {mode.name}")
+        return Result.ACCEPTED
+
+    def reposition(self, i: int, t_s: float, east_m: float, north_m: float, up_m: float) -> Result:
+        """MAV_CMD_DO_REPOSITION (192): GUIDED to a point, then circle it."""
+        if not self.armed[i]:
+            return Result.FAILED
+        if self.mode[i] != Mode.GUIDED:
+            self.set_mode(i, t_s, Mode.GUIDED)
+        self.hold_active[i] = False
+        self.nav_east[i], self.nav_north[i] = east_m, north_m
+        if math.isfinite(up_m):
+            self.state.up_m[i] = up_m
+        self._setpoint_received(i, t_s)
+        return Result.ACCEPTED
+
+    def velocity_setpoint(self, i: int, t_s: float, speed_m_s: float, course_rad: float) -> Result:
+        """Simulator-only combined speed + course setpoint (SET_POSITION_TARGET_LOCAL_NED)."""
+        if self.mode[i] != Mode.GUIDED:
+            return Result.FAILED
+        self.target_speed[i] = float(
+            np.clip(speed_m_s, self.limits.speed_min_m_s[i], self.limits.speed_max_m_s[i])
+        )
+        self.speed_accel[i] = 0.0
+        self.hold_active[i] = True
+        self.hold_course[i] = course_rad
+        self.hold_lat_accel[i] = 0.0
+        self._setpoint_received(i, t_s)
+        return Result.ACCEPTED
+
+    def arm(self, i: int, arm: bool, force: bool) -> Result:
+        if arm:
+            self.armed[i] = True
+            return Result.ACCEPTED
+        if not force:
+            return Result.FAILED  # ArduPlane refuses to disarm in flight unless forced
+        self.armed[i] = False
+        return Result.ACCEPTED
+
+    # -- every tick ------------------------------------------------------------
+    def check_failsafe(self, t_s: float) -> None:
+        n = self.count
+        for i in range(n):
+            p = self.params[i]
+            timeout = p["SIM_SP_TIMEOUT"]
+            if timeout <= 0 or self.mode[i] != Mode.GUIDED:
+                continue
+            silent = t_s - self.last_setpoint_s[i]
+            if self.failsafe[i] == Failsafe.NONE and silent >= timeout:
+                self.failsafe[i] = Failsafe.HOLDING
+                self.on_event(
+                    i, f"GUIDED: no setpoint for {silent:.1f} s, holding course and speed"
+                )
+            elif self.failsafe[i] == Failsafe.HOLDING and silent >= timeout + p["SIM_SP_HOLD"]:
+                self.set_mode(i, t_s, Mode.LOITER)
+                self.failsafe[i] = Failsafe.CIRCLING
+                self.on_event(i, f"GUIDED: no setpoint for {silent:.1f} s, circling (LOITER)")
+
+    def setpoints(self) -> tuple[Setpoints, FloatArray]:
+        """Setpoints for every vehicle, and each one's course-loop time constant."""
+        st = self.state
+        n = self.count
+        radius = np.array([p["WP_LOITER_RAD"] for p in self.params])
+        tau = np.array([p["SIM_HDG_TAU"] for p in self.params])
+        holding_mode = np.isin(self.mode, [int(m) for m in HOLD_MODES])
+        guided_hold = (self.mode == Mode.GUIDED) & self.hold_active
+        circling = ~(holding_mode | guided_hold)
+        course = np.where(holding_mode, st.course_rad, self.hold_course)
+        ff = np.zeros(n)
+        lat = np.where(guided_hold, self.hold_lat_accel, 0.0)
+        if np.any(circling):
+            # ArduPlane loiters clockwise for a positive WP_LOITER_RAD.
+            cw = np.ones(n, dtype=bool)
+            circle = circle_course(st, self.nav_east, self.nav_north, radius, cw)
+            course = np.where(circling, circle, course)
+            r = np.hypot(st.east_m - self.nav_east, st.north_m - self.nav_north)
+            near = circling & (r < 2.0 * radius)
+            ff = np.where(near, -st.speed_m_s / radius, 0.0)
+        speed = np.maximum(self.target_speed, self.min_groundspeed)
+        sp = Setpoints(
+            speed_m_s=speed,
+            speed_accel_m_s2=self.speed_accel.copy(),
+            course_rad=wrap_pi(course),
+            lat_accel_limit_m_s2=lat,
+            turn_rate_rad_s=ff,
+        )
+        return sp, tau
+
+    def step(self, t_s: float, dt_s: float) -> None:
+        self.check_failsafe(t_s)
+        sp, tau = self.setpoints()
+        step(self.state, sp, self.limits, dt_s, course_tau_s=tau)

@@ -1,0 +1,273 @@
+"""``loiter-sitl sim`` (also ``python -m sim``): start N simulated fixed-wing vehicles.
+
+Vehicles come from a fleet file (YAML: an ``origin`` and a ``vehicles`` list in local
+east/north metres) or from flags (``--count`` vehicles in a row). Exit codes: 0 after a
+clean stop (duration reached or Ctrl-C), 1 on a lockstep timeout, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import yaml
+
+from sim.autopilot import PARAMS, VehicleInit
+from sim.clock import ClockMode
+from sim.geo import Origin
+from sim.network import parse_address
+from sim.server import LockstepTimeout, SimConfig, Simulator
+
+
+class FleetFileError(ValueError):
+    pass
+
+
+VEHICLE_KEYS = {"sysid", "east_m", "north_m", "up_m", "speed_m_s", "heading_deg"}
+
+
+def _number(where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise FleetFileError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
+def load_fleet(path: Path) -> tuple[Origin, list[VehicleInit]]:
+    """Read a fleet file; every error names the file and the key."""
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise FleetFileError(f"{path}: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise FleetFileError(f"{path}: expected a mapping with 'origin' and 'vehicles'")
+    unknown = set(doc) - {"origin", "vehicles"}
+    if unknown:
+        raise FleetFileError(f"{path}: unknown key(s) {sorted(unknown)}")
+    o = doc.get("origin")
+    if not isinstance(o, dict) or set(o) != {"lat_deg", "lon_deg", "alt_m"}:
+        raise FleetFileError(f"{path}: origin: expected {{lat_deg, lon_deg, alt_m}}, got {o!r}")
+    try:
+        origin = Origin(
+            _number(f"{path}: origin.lat_deg", o["lat_deg"]),
+            _number(f"{path}: origin.lon_deg", o["lon_deg"]),
+            _number(f"{path}: origin.alt_m", o["alt_m"]),
+        )
+    except ValueError as exc:
+        raise FleetFileError(f"{path}: origin: {exc}") from exc
+    vs = doc.get("vehicles")
+    if not isinstance(vs, list) or not vs:
+        raise FleetFileError(f"{path}: vehicles: expected a non-empty list")
+    out: list[VehicleInit] = []
+    for k, v in enumerate(vs):
+        where = f"{path}: vehicles[{k}]"
+        if not isinstance(v, dict):
+            raise FleetFileError(f"{where}: expected a mapping, got {v!r}")
+        bad = set(v) - VEHICLE_KEYS
+        if bad:
+            raise FleetFileError(
+                f"{where}: unknown key(s) {sorted(bad)}; known: {sorted(VEHICLE_KEYS)}"
+            )
+        if "sysid" not in v or not isinstance(v["sysid"], int) or not 1 <= v["sysid"] <= 254:
+            raise FleetFileError(f"{where}.sysid: expected an integer in 1..254")
+        out.append(
+            VehicleInit(
+                sysid=v["sysid"],
+                east_m=_number(f"{where}.east_m", v.get("east_m", 0.0)),
+                north_m=_number(f"{where}.north_m", v.get("north_m", 0.0)),
+                up_m=_number(f"{where}.up_m", v.get("up_m", 0.0)),
+                speed_m_s=_number(f"{where}.speed_m_s", v.get("speed_m_s", 25.0)),
+                heading_deg=_number(f"{where}.heading_deg", v.get("heading_deg", 0.0)) % 360.0,
+            )
+        )
+    return origin, out
+
+
+def _row(
+    count: int, sysid0: int, spacing: float, speed: float, heading: float
+) -> list[VehicleInit]:
+    """``count`` vehicles in a row behind each other along ``heading``."""
+    h = math.radians(heading)
+    return [
+        VehicleInit(
+            sysid=sysid0 + k,
+            east_m=-k * spacing * math.sin(h),
+            north_m=-k * spacing * math.cos(h),
+            up_m=0.0,
+            speed_m_s=speed,
+            heading_deg=heading,
+        )
+        for k in range(count)
+    ]
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or name not in PARAMS:
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with NAME one of {', '.join(PARAMS)}, got {text!r}"
+        )
+    try:
+        return name, float(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{name}: expected a number, got {value!r}") from exc
+
+
+def _origin(text: str) -> Origin:
+    try:
+        lat, lon, alt = (float(x) for x in text.split(","))
+        return Origin(lat, lon, alt)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(
+            f"expected LAT,LON,ALT in degrees and metres: {exc}"
+        ) from exc
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_argument_group("vehicles")
+    src.add_argument("--fleet", type=Path, help="fleet file (YAML: origin, vehicles)")
+    src.add_argument("--count", type=int, default=1, help="vehicles in a row (default 1)")
+    src.add_argument("--sysid", type=int, default=1, help="first system id (default 1)")
+    src.add_argument(
+        "--spacing",
+        type=float,
+        default=100.0,
+        metavar="M",
+        help="distance between vehicles in the row (default 100 m)",
+    )
+    src.add_argument("--speed", type=float, default=25.0, metavar="M_S")
+    src.add_argument("--heading", type=float, default=90.0, metavar="DEG")
+    src.add_argument(
+        "--origin",
+        type=_origin,
+        default=Origin(21.25, 81.63, 100.0),
+        metavar="LAT,LON,ALT",
+        help="local frame origin (default 21.25,81.63,100)",
+    )
+    src.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"parameter for every vehicle; one of {', '.join(PARAMS)}",
+    )
+    clk = p.add_argument_group("clock")
+    mode = clk.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance a frame only when the ground station has answered",
+    )
+    mode.add_argument(
+        "--speedup", type=float, default=None, metavar="X", help="run X times faster than real time"
+    )
+    clk.add_argument("--tick", type=float, default=0.02, metavar="S", help="physics step")
+    clk.add_argument("--frame", type=float, default=0.1, metavar="S", help="lockstep frame")
+    clk.add_argument("--peer-sysid", type=int, default=255, help="lockstep peer's sysid")
+    clk.add_argument("--lockstep-timeout", type=float, default=30.0, metavar="S")
+    clk.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after this much simulated time",
+    )
+    net = p.add_argument_group("network")
+    net.add_argument("--bind", default="127.0.0.1", metavar="HOST")
+    net.add_argument(
+        "--base-port",
+        type=int,
+        default=5760,
+        help="vehicle k listens on base + 10 k (default 5760; 0: any free port)",
+    )
+    net.add_argument("--single-port", action="store_true", help="all vehicles on the base port")
+    net.add_argument(
+        "--out",
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        help="also send every vehicle's traffic there (e.g. 127.0.0.1:14550)",
+    )
+    net.add_argument("--telemetry-hz", type=float, default=10.0)
+    logs = p.add_argument_group("logs")
+    logs.add_argument("--truth", type=Path, help="ground-truth log file")
+    logs.add_argument("--tlog", type=Path, help="MAVLink telemetry log (mavlogdump.py reads it)")
+
+
+def config_from(ns: argparse.Namespace) -> SimConfig:
+    if ns.fleet is not None:
+        origin, vehicles = load_fleet(ns.fleet)
+    else:
+        if ns.count < 1:
+            raise FleetFileError(f"--count must be >= 1, got {ns.count}")
+        origin = ns.origin
+        vehicles = _row(ns.count, ns.sysid, ns.spacing, ns.speed, ns.heading)
+    mode = ClockMode.REALTIME
+    if ns.lockstep:
+        mode = ClockMode.LOCKSTEP
+    elif ns.speedup is not None:
+        mode = ClockMode.SPEEDUP
+    try:
+        outs = [parse_address(o) for o in ns.out]
+    except ValueError as exc:
+        raise FleetFileError(f"--out: {exc}") from exc
+    return SimConfig(
+        vehicles=vehicles,
+        origin=origin,
+        tick_s=ns.tick,
+        mode=mode,
+        speedup=ns.speedup or 1.0,
+        frame_s=ns.frame,
+        host=ns.bind,
+        base_port=ns.base_port,
+        single_port=ns.single_port,
+        outs=outs,
+        telemetry_hz=ns.telemetry_hz,
+        params=dict(ns.param),
+        truth_path=ns.truth,
+        tlog_path=ns.tlog,
+        peer_sysid=ns.peer_sysid,
+        timeout_s=ns.lockstep_timeout,
+    )
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def run(ns: argparse.Namespace) -> int:
+    try:
+        cfg = config_from(ns)
+        sim = Simulator(cfg)
+    except (FleetFileError, ValueError, KeyError, OSError) as exc:
+        print(f"loiter-sitl sim: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, _terminate)
+    with sim:
+        for sid, conn in sim.connection_strings():
+            print(f"vehicle {sid}: {conn}", flush=True)
+        print(
+            f"clock: {cfg.mode.value}"
+            + (f" x{cfg.speedup:g}" if cfg.mode is ClockMode.SPEEDUP else ""),
+            flush=True,
+        )
+        try:
+            sim.run(ns.duration)
+        except KeyboardInterrupt:
+            print("loiter-sitl sim: stopped", file=sys.stderr)
+        except LockstepTimeout as exc:
+            print(f"loiter-sitl sim: {exc}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="loiter-sitl sim", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    return run(p.parse_args(argv))

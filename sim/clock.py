@@ -1,0 +1,88 @@
+"""The simulator's one clock module: nothing else in ``sim`` reads the wall clock.
+
+Simulated time is counted in whole ticks (no drift); message rates and lockstep frames
+are whole multiples of the tick. In real time and sped-up runs each tick has a wall
+deadline; in lockstep there is none and the simulator advances a frame only when the
+ground station has answered the previous one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+def wall_monotonic_s() -> float:
+    """Wall time for timeouts and pacing (never for simulated time)."""
+    return time.monotonic()
+
+
+def wall_unix_s() -> float:
+    return time.time()
+
+
+def cpu_process_s() -> float:
+    return time.process_time()
+
+
+class ClockMode(StrEnum):
+    REALTIME = "realtime"
+    SPEEDUP = "speedup"
+    LOCKSTEP = "lockstep"
+
+
+LOCKSTEP_EPOCH_UNIX_S = 1_767_225_600.0
+"""2026-01-01T00:00:00Z: the Unix time of t = 0 in lockstep runs, so logs are repeatable."""
+
+
+@dataclass
+class SimClock:
+    tick_s: float
+    mode: ClockMode = ClockMode.REALTIME
+    speedup: float = 1.0
+    ticks: int = 0
+    epoch_unix_s: float = 0.0
+    """Unix time of simulated t = 0 (for tlog stamps and SYSTEM_TIME)."""
+    _wall_start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.tick_s <= 0:
+            raise ValueError(f"tick must be > 0 s, got {self.tick_s}")
+        if self.mode is ClockMode.REALTIME:
+            self.speedup = 1.0
+        if self.speedup <= 0:
+            raise ValueError(f"speedup must be > 0, got {self.speedup}")
+
+    def start(self) -> None:
+        self._wall_start_s = wall_monotonic_s()
+        self.epoch_unix_s = (
+            LOCKSTEP_EPOCH_UNIX_S if self.mode is ClockMode.LOCKSTEP else wall_unix_s()
+        )
+
+    @property
+    def t_s(self) -> float:
+        return self.ticks * self.tick_s
+
+    def ticks_for(self, period_s: float) -> int:
+        """A period as a whole number of ticks (at least one)."""
+        return max(1, round(period_s / self.tick_s))
+
+    def advance(self) -> None:
+        self.ticks += 1
+
+    def wall_deadline_s(self, ticks: int) -> float | None:
+        """Wall time at which tick ``ticks`` is due; None in lockstep."""
+        if self.mode is ClockMode.LOCKSTEP:
+            return None
+        return self._wall_start_s + ticks * self.tick_s / self.speedup
+
+    def unix_time_us(self) -> int:
+        return round((self.epoch_unix_s + self.t_s) * 1e6)
+
+    def boot_ms(self) -> int:
+        return round(self.t_s * 1000.0)
+
+    def realtime_factor(self) -> float:
+        wall = wall_monotonic_s() - self._wall_start_s
+        return self.t_s / wall if wall > 0 else 0.0

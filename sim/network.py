@@ -1,0 +1,94 @@
+"""UDP endpoints for the simulated vehicles (the socket edge).
+
+Each endpoint is a non-blocking UDP socket bound to a local address, serving one or
+more vehicles. It sends to every peer it has heard from (as ArduPilot's UDP server
+ports do) and to fixed ``--out`` addresses, and decodes what arrives with its own
+MAVLink parser.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+Address = tuple[str, int]
+
+
+def parse_address(text: str) -> Address:
+    """'HOST:PORT' (optionally prefixed 'udp:' or 'udpout:') -> (host, port)."""
+    body = text
+    for prefix in ("udpout:", "udp:", "udpin:"):
+        if body.startswith(prefix):
+            body = body[len(prefix) :]
+    host, sep, port = body.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT (for example 127.0.0.1:14550), got {text!r}")
+    return host, int(port)
+
+
+@dataclass
+class Received:
+    msg: Any
+    raw: bytes
+    peer: Address
+
+
+@dataclass
+class UdpEndpoint:
+    bind: Address
+    vehicles: list[int]
+    outs: list[Address] = field(default_factory=list)
+    sock: socket.socket = field(init=False)
+    peers: list[Address] = field(init=False)
+    parser: Any = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
+        try:
+            self.sock.bind(self.bind)
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(
+                f"cannot bind UDP {self.bind[0]}:{self.bind[1]} for vehicle(s) "
+                f"{self.vehicles}: {exc.strerror}"
+            ) from exc
+        self.sock.setblocking(False)
+        self.peers = list(self.outs)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+
+    @property
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def send(self, packet: bytes) -> None:
+        for peer in self.peers:
+            # A full buffer or a closed peer port: the packet is lost, as on a radio link.
+            with contextlib.suppress(BlockingIOError, ConnectionRefusedError):
+                self.sock.sendto(packet, peer)
+
+    def receive(self) -> list[Received]:
+        out: list[Received] = []
+        while True:
+            try:
+                data, peer = self.sock.recvfrom(65536)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+            if peer not in self.peers:
+                self.peers.append(peer)
+            try:
+                msgs = self.parser.parse_buffer(data) or []
+            except mavlink.MAVError:
+                continue
+            for m in msgs:
+                if m.get_type() != "BAD_DATA":
+                    out.append(Received(m, bytes(m.get_msgbuf()), peer))
+
+    def close(self) -> None:
+        self.sock.close()
