@@ -54,13 +54,15 @@ class FleetState:
         course_rad: FloatArray,
     ) -> FleetState:
         n = len(east_m)
-        arrays = [
+        e, no, u, v, c = (
             np.asarray(a, dtype=np.float64).copy()
             for a in (east_m, north_m, up_m, speed_m_s, course_rad)
-        ]
-        if any(a.shape != (n,) for a in arrays):
+        )
+        if any(a.shape != (n,) for a in (e, no, u, v, c)):
             raise ValueError("every state array must have one entry per vehicle")
-        return cls(*arrays, lat_accel_m_s2=np.zeros(n))
+        return cls(
+            east_m=e, north_m=no, up_m=u, speed_m_s=v, course_rad=c, lat_accel_m_s2=np.zeros(n)
+        )
 
     @property
     def count(self) -> int:
