@@ -196,7 +196,7 @@ class Fleet:
     def _setpoint_received(self, i: int, t_s: float) -> None:
         self.last_setpoint_s[i] = t_s
         if self.failsafe[i] == Failsafe.HOLDING:
-            self.on_event(i, "setpoints resumed: GUIDED hold ended")
+            self.on_event(i, "GUIDED: setpoints resumed")
         self.failsafe[i] = Failsafe.NONE
 
     def guided_change_speed(
@@ -329,13 +329,11 @@ class Fleet:
             silent = t_s - self.last_setpoint_s[i]
             if self.failsafe[i] == Failsafe.NONE and silent >= timeout:
                 self.failsafe[i] = Failsafe.HOLDING
-                self.on_event(
-                    i, f"GUIDED: no setpoint for {silent:.1f} s, holding course and speed"
-                )
+                self.on_event(i, f"GUIDED: no setpoint {silent:.1f} s, holding course")
             elif self.failsafe[i] == Failsafe.HOLDING and silent >= timeout + p["SIM_SP_HOLD"]:
                 self.set_mode(i, t_s, Mode.LOITER)
                 self.failsafe[i] = Failsafe.CIRCLING
-                self.on_event(i, f"GUIDED: no setpoint for {silent:.1f} s, circling (LOITER)")
+                self.on_event(i, f"GUIDED: no setpoint {silent:.1f} s, circling (LOITER)")
 
     def setpoints(self) -> tuple[Setpoints, FloatArray]:
         """Setpoints for every vehicle, and each one's course-loop time constant."""

@@ -241,9 +241,24 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def _allow_sockets(count: int) -> None:
+    """One socket per vehicle: raise the open-file limit as far as the system allows."""
+    try:
+        import resource
+    except ImportError:  # not on this platform
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    want = count + 64
+    if soft != resource.RLIM_INFINITY and soft < want:
+        top = want if hard == resource.RLIM_INFINITY else min(want, hard)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (top, hard))
+
+
 def run(ns: argparse.Namespace) -> int:
     try:
         cfg = config_from(ns)
+        if not cfg.single_port:
+            _allow_sockets(len(cfg.vehicles))
         sim = Simulator(cfg)
     except (FleetFileError, ValueError, KeyError, OSError) as exc:
         print(f"loiter-sitl sim: {exc}", file=sys.stderr)

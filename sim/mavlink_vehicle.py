@@ -57,6 +57,9 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
 }
 
+FTP_NAK = 129
+FTP_ERR_FILE_NOT_FOUND = 10
+
 ON_REQUEST = (
     M.MAVLINK_MSG_ID_HOME_POSITION,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
@@ -229,8 +232,11 @@ class FleetMavlink:
                 | M.MAV_SYS_STATUS_SENSOR_GPS
                 | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
             )
+            # No fence is configured, so it is never breached: ArduPilot then reports
+            # the geofence bit as healthy (MAVProxy says "fence breach" otherwise).
+            health = sensors | M.MAV_SYS_STATUS_GEOFENCE | M.MAV_SYS_STATUS_AHRS
             return M.MAVLink_sys_status_message(
-                sensors, sensors, sensors, 250, 12600, 1500, 80, 0, 0, 0, 0, 0, 0
+                sensors, sensors, health, 250, 12600, 1500, 80, 0, 0, 0, 0, 0, 0
             )
         if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
             s = self.snapshot()
@@ -385,15 +391,20 @@ class FleetMavlink:
         self.fleet.velocity_setpoint(i, self.clock.t_s, speed, course)
 
     def _ftp_nak(self, i: int, msg: Any) -> None:
-        """Answer MAVFTP with a NAK (no file system), so clients fall back to PARAM_*."""
-        payload = bytearray(msg.payload)
-        seq = int.from_bytes(payload[0:2], "little")
+        """Answer MAVFTP with a NAK (no file system), so clients fall back to PARAM_*.
+
+        Header: seq (uint16), session, opcode, size, req_opcode, burst_complete,
+        padding, offset (uint32), then data; a NAK carries one error byte.
+        """
+        request = bytes(msg.payload)
+        seq = int.from_bytes(request[0:2], "little")
         reply = bytearray(251)
         reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-        reply[3] = 129  # NAK
-        reply[4] = 1  # size of the error data
-        reply[5] = payload[3] if len(payload) > 3 else 0  # request opcode
-        reply[12] = 9  # UnknownCommand
+        reply[2] = request[2]  # session
+        reply[3] = FTP_NAK
+        reply[4] = 1  # one byte of error data
+        reply[5] = request[3]  # the opcode being answered
+        reply[12] = FTP_ERR_FILE_NOT_FOUND
         self.send_msg(
             i,
             M.MAVLink_file_transfer_protocol_message(

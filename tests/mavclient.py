@@ -42,25 +42,42 @@ class Gcs:
             )
         )
 
+    def _take(self, data: bytes, out: list[Any]) -> None:
+        for m in self.parser.parse_buffer(data) or []:
+            if m.get_type() != "BAD_DATA":
+                out.append(m)
+                self.seen.append(m)
+                self.pending.append(m)
+        if len(self.pending) > 5000:
+            del self.pending[:-2000]
+
     def recv(self, timeout_s: float = 0.05) -> list[Any]:
+        """What arrives within ``timeout_s``: returns once something has arrived and
+        nothing more is waiting."""
         out: list[Any] = []
-        end = time.monotonic() + timeout_s
-        while True:
-            try:
+        self.sock.settimeout(max(timeout_s, 1e-4))
+        try:
+            data, _ = self.sock.recvfrom(65536)
+        except TimeoutError:
+            return out
+        self._take(data, out)
+        self.sock.setblocking(False)
+        try:
+            while True:
                 data, _ = self.sock.recvfrom(65536)
-            except TimeoutError:
-                if time.monotonic() >= end:
-                    return out
-                continue
-            for m in self.parser.parse_buffer(data) or []:
-                if m.get_type() != "BAD_DATA":
-                    out.append(m)
-                    self.seen.append(m)
-                    self.pending.append(m)
-            if len(self.pending) > 5000:
-                del self.pending[:-2000]
-            if time.monotonic() >= end:
-                return out
+                self._take(data, out)
+        except BlockingIOError:
+            return out
+        finally:
+            self.sock.settimeout(0.05)
+
+    def collect(self, duration_s: float) -> list[Any]:
+        """Everything that arrives during ``duration_s``."""
+        out: list[Any] = []
+        end = time.monotonic() + duration_s
+        while (left := end - time.monotonic()) > 0:
+            out += self.recv(left)
+        return out
 
     def wait(self, kind: str, timeout_s: float = 5.0, fresh: bool = False, **match: Any) -> Any:
         """The first message of ``kind`` matching the fields, received or to come
@@ -74,7 +91,6 @@ class Gcs:
                 if m.get_type() == kind and all(getattr(m, f) == v for f, v in match.items()):
                     del self.pending[k]
                     return m
-            self.pending.clear()  # none matched: nothing here is wanted
             if time.monotonic() >= end:
                 break
             self.recv(0.05)

@@ -40,7 +40,7 @@ def gcs(sim: SimProcess) -> Iterator[Gcs]:
 
 
 def test_every_listed_message_arrives(gcs: Gcs) -> None:
-    gcs.recv(2.0)
+    gcs.collect(2.0)
     kinds = {m.get_type() for m in gcs.seen}
     assert set(LISTED) <= kinds
     hb = next(m for m in gcs.seen if m.get_type() == "HEARTBEAT")
@@ -125,7 +125,7 @@ def test_command_for_another_sysid_is_neither_acted_on_nor_acked(sim: SimProcess
                 2, 1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 33.0, 0, 0, 0, 0, 0
             )
         )
-        msgs = g.recv(1.5)
+        msgs = g.collect(1.5)
         assert not [m for m in msgs if m.get_type() == "COMMAND_ACK"]
         hud = g.wait("VFR_HUD", fresh=True)
         assert hud.groundspeed != pytest.approx(33.0, abs=0.5)
@@ -150,7 +150,7 @@ def test_parameters_and_message_interval(gcs: Gcs) -> None:
     gcs.send(M.MAVLink_param_request_list_message(1, 1))
     names = set()
     for _ in range(60):
-        for m in gcs.recv(0.1):
+        for m in gcs.collect(0.1):
             if m.get_type() == "PARAM_VALUE":
                 names.add(m.param_id)
         if {"SYSID_THISMAV", "AIRSPEED_MIN", "AIRSPEED_MAX"} <= names:
@@ -159,9 +159,8 @@ def test_parameters_and_message_interval(gcs: Gcs) -> None:
     # 2 Hz ATTITUDE: at most a few in one simulated second (speedup 4: 0.25 s wall).
     ack = gcs.command_long(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 1e6)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    gcs.recv(0.3)
-    gcs.seen.clear()
-    msgs = gcs.recv(2.0)  # 8 simulated seconds
+    gcs.collect(0.3)
+    msgs = gcs.collect(2.0)  # 8 simulated seconds
     n_att = sum(m.get_type() == "ATTITUDE" for m in msgs)
     n_gpi = sum(m.get_type() == "GLOBAL_POSITION_INT" for m in msgs)
     assert 6 <= n_att <= 10

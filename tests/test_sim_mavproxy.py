@@ -1,0 +1,56 @@
+"""MAVProxy in daemon mode against the simulator over real UDP."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.mavclient import Gcs
+from tests.simproc import running_sim
+
+pytestmark = pytest.mark.slow
+
+
+def mavproxy() -> str:
+    exe = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
+    if not Path(exe).exists():
+        pytest.fail("mavproxy.py is not installed: .ci/run installs it (pip install --no-deps)")
+    return exe
+
+
+def test_mavproxy_connects_reports_mode_and_setspeed_changes_speed(tmp_path: Path) -> None:
+    args = ["--count", "1", "--base-port", "0", "--param", "SIM_SP_TIMEOUT=0"]
+    with running_sim(args, count=1) as sim:
+        port = sim.port(1)
+        proc = subprocess.Popen(
+            [
+                mavproxy(),
+                f"--master=udpout:127.0.0.1:{port}",
+                "--daemon",
+                f"--state-basedir={tmp_path}",
+                "--cmd=repeat add 2 setspeed 21",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        try:
+            with Gcs(port) as gcs:
+                gcs.connect()
+                hud = None
+                for _ in range(200):
+                    hud = gcs.wait("VFR_HUD", timeout_s=10)
+                    if abs(hud.airspeed - 21.0) < 0.01:
+                        break
+                assert hud is not None and hud.airspeed == pytest.approx(21.0, abs=0.01)
+        finally:
+            proc.terminate()
+            out, _ = proc.communicate(timeout=20)
+    assert "Detected vehicle 1:1" in out
+    assert "Mode GUIDED" in out
+    assert "DO_CHANGE_SPEED: ACCEPTED" in out
+    assert "fence breach" not in out
