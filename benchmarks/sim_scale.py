@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import socket
 import statistics
 import subprocess
@@ -55,10 +54,25 @@ def run_once(count: int, duration_s: float, speedup: float) -> tuple[float, floa
     """(real-time factor, simulator CPU seconds per simulated second, packets received)."""
     sink = Sink()
     args = [
-        sys.executable, "-m", "sim", "--count", str(count), "--spacing", "60",
-        "--base-port", "0", "--telemetry-hz", "10", "--out", f"127.0.0.1:{sink.port}",
-        "--duration", str(duration_s), "--speedup", str(speedup),
-        "--param", "SIM_SP_TIMEOUT=0",
+        sys.executable,
+        "-m",
+        "sim",
+        "--count",
+        str(count),
+        "--spacing",
+        "60",
+        "--base-port",
+        "0",
+        "--telemetry-hz",
+        "10",
+        "--out",
+        f"127.0.0.1:{sink.port}",
+        "--duration",
+        str(duration_s),
+        "--speedup",
+        str(speedup),
+        "--param",
+        "SIM_SP_TIMEOUT=0",
     ]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None
@@ -83,8 +97,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--sizes", default="10,100,1000")
     ns = ap.parse_args()
-    print(f"{'vehicles':>8} {'max RT factor':>14} {'CPU at 1x (core %)':>19} "
-          f"{'packets/s at 1x':>16}")
+    print(
+        f"{'vehicles':>8} {'max RT factor':>14} {'CPU at 1x (core %)':>19} {'packets/s at 1x':>16}"
+    )
     for count in (int(s) for s in ns.sizes.split(",")):
         fast = [run_once(count, 20.0, 1000.0)[0] for _ in range(ns.repeat)]
         real = [run_once(count, 10.0, 1.0) for _ in range(ns.repeat)]

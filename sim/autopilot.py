@@ -110,23 +110,27 @@ class Fleet:
         vehicles: list[VehicleInit],
         params: dict[str, float] | None = None,
         on_event: Callable[[int, str], None] | None = None,
+        unique_ids: bool = True,
     ) -> None:
+        """``unique_ids`` False allows a system id twice, for vehicles on separate links
+        (like ArduPilot SITL instances that all keep sysid 1)."""
         if not vehicles:
             raise ValueError("a fleet needs at least one vehicle")
         ids = [v.sysid for v in vehicles]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"vehicle system ids must be unique, got {ids}")
+        if unique_ids and len(set(ids)) != len(ids):
+            dup = sorted({s for s in ids if ids.count(s) > 1})
+            raise ValueError(f"vehicle system ids must be unique, {dup} repeat")
         for sid in ids:
             if not 1 <= sid <= 254:
                 raise ValueError(f"system id {sid} outside 1..254 (255 is the GCS)")
         n = len(vehicles)
         self.sysids = ids
-        self.index = {sid: i for i, sid in enumerate(ids)}
         base = {k: s.default for k, s in PARAMS.items()}
         for k, v in (params or {}).items():
             self._check_param(k, v)
             base[k] = v
         self.params: list[dict[str, float]] = []
+        self._param_arrays: dict[str, FloatArray] = {}
         for sid in ids:
             p = dict(base)
             p["SYSID_THISMAV"] = float(sid)
@@ -180,6 +184,14 @@ class Fleet:
         self.limits.accel_max_m_s2[i] = p["SIM_ACCEL_MAX"]
         self.limits.lat_accel_max_m_s2[i] = G_M_S2 * math.tan(math.radians(p["ROLL_LIMIT_DEG"]))
 
+    def param_array(self, name: str) -> FloatArray:
+        """One parameter for every vehicle (cached until a parameter is set)."""
+        cached = self._param_arrays.get(name)
+        if cached is None:
+            cached = np.array([p[name] for p in self.params])
+            self._param_arrays[name] = cached
+        return cached
+
     def set_param(self, i: int, name: str, value: float) -> bool:
         """Set a parameter; False if unknown or out of range (nothing changes)."""
         try:
@@ -189,6 +201,7 @@ class Fleet:
         if name == "SYSID_THISMAV":
             return True  # stored in ArduPilot until reboot; the simulator keeps its id
         self.params[i][name] = float(value)
+        self._param_arrays.pop(name, None)
         self._apply_limits(i)
         return True
 
@@ -320,17 +333,23 @@ class Fleet:
 
     # -- every tick ------------------------------------------------------------
     def check_failsafe(self, t_s: float) -> None:
-        n = self.count
-        for i in range(n):
-            p = self.params[i]
-            timeout = p["SIM_SP_TIMEOUT"]
-            if timeout <= 0 or self.mode[i] != Mode.GUIDED:
-                continue
-            silent = t_s - self.last_setpoint_s[i]
-            if self.failsafe[i] == Failsafe.NONE and silent >= timeout:
+        """Hold after SIM_SP_TIMEOUT s without a setpoint in GUIDED, circle (LOITER)
+        after SIM_SP_HOLD s more."""
+        timeout = self.param_array("SIM_SP_TIMEOUT")
+        hold = self.param_array("SIM_SP_HOLD")
+        silent_all = t_s - self.last_setpoint_s
+        stage = self.failsafe
+        watch = (timeout > 0) & (self.mode == Mode.GUIDED)
+        due = watch & (
+            ((stage == Failsafe.NONE) & (silent_all >= timeout))
+            | ((stage == Failsafe.HOLDING) & (silent_all >= timeout + hold))
+        )
+        for i in np.flatnonzero(due).tolist():
+            silent = float(silent_all[i])
+            if self.failsafe[i] == Failsafe.NONE:
                 self.failsafe[i] = Failsafe.HOLDING
                 self.on_event(i, f"GUIDED: no setpoint {silent:.1f} s, holding course")
-            elif self.failsafe[i] == Failsafe.HOLDING and silent >= timeout + p["SIM_SP_HOLD"]:
+            elif self.failsafe[i] == Failsafe.HOLDING:
                 self.set_mode(i, t_s, Mode.LOITER)
                 self.failsafe[i] = Failsafe.CIRCLING
                 self.on_event(i, f"GUIDED: no setpoint {silent:.1f} s, circling (LOITER)")
@@ -339,8 +358,8 @@ class Fleet:
         """Setpoints for every vehicle, and each one's course-loop time constant."""
         st = self.state
         n = self.count
-        radius = np.array([p["WP_LOITER_RAD"] for p in self.params])
-        tau = np.array([p["SIM_HDG_TAU"] for p in self.params])
+        radius = self.param_array("WP_LOITER_RAD")
+        tau = self.param_array("SIM_HDG_TAU")
         holding_mode = np.isin(self.mode, [int(m) for m in HOLD_MODES])
         guided_hold = (self.mode == Mode.GUIDED) & self.hold_active
         circling = ~(holding_mode | guided_hold)

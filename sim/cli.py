@@ -91,11 +91,12 @@ def load_fleet(path: Path) -> tuple[Origin, list[VehicleInit]]:
 def _row(
     count: int, sysid0: int, spacing: float, speed: float, heading: float
 ) -> list[VehicleInit]:
-    """``count`` vehicles in a row behind each other along ``heading``."""
+    """``count`` vehicles in a row behind each other along ``heading``; past 254 the
+    system ids start again at 1 (each vehicle has its own port)."""
     h = math.radians(heading)
     return [
         VehicleInit(
-            sysid=sysid0 + k,
+            sysid=(sysid0 - 1 + k) % 254 + 1,
             east_m=-k * spacing * math.sin(h),
             north_m=-k * spacing * math.cos(h),
             up_m=0.0,
@@ -259,6 +260,13 @@ def run(ns: argparse.Namespace) -> int:
         cfg = config_from(ns)
         if not cfg.single_port:
             _allow_sockets(len(cfg.vehicles))
+        ids = [v.sysid for v in cfg.vehicles]
+        if len(set(ids)) != len(ids) and cfg.outs:
+            print(
+                "loiter-sitl sim: warning: system ids repeat, so the --out ground station "
+                "cannot tell those vehicles apart",
+                file=sys.stderr,
+            )
         sim = Simulator(cfg)
     except (FleetFileError, ValueError, KeyError, OSError) as exc:
         print(f"loiter-sitl sim: {exc}", file=sys.stderr)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result, math_to_compass_deg
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
+from sim.fastpack import Framer
 from sim.geo import Origin
 
 M = mavlink
@@ -82,23 +83,36 @@ class Snapshot:
 
 @dataclass
 class VehicleMav:
-    """One vehicle's MAVLink codec and stream schedule."""
+    """One vehicle's MAVLink codec (its sequence numbers)."""
 
     index: int
     sysid: int
     codec: mavlink.MAVLink
-    intervals: dict[int, int] = field(default_factory=dict)
-    """Message id -> period in ticks (0 = off)."""
-    next_due: dict[int, int] = field(default_factory=dict)
 
     def pack(self, msg: Any) -> bytes:
         buf: bytes = msg.pack(self.codec)
         self.codec.seq = (self.codec.seq + 1) % 256
         return buf
 
+    def next_seq(self) -> int:
+        seq = int(self.codec.seq)
+        self.codec.seq = (seq + 1) % 256
+        return seq
 
-Send = Callable[[int, bytes], None]
-"""Send a packet from vehicle index i to all its peers."""
+
+STREAMS: tuple[int, ...] = tuple(DEFAULT_RATES_HZ)
+STREAM_COLUMN = {msg_id: k for k, msg_id in enumerate(STREAMS)}
+FAST = (
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_ATTITUDE,
+    M.MAVLINK_MSG_ID_VFR_HUD,
+)
+"""Streams framed for the whole fleet at once (``fastpack``)."""
+
+
+Send = Callable[[int, list[bytes]], None]
+"""Send packets from vehicle index i to all its peers (one datagram)."""
 
 
 class FleetMavlink:
@@ -116,26 +130,29 @@ class FleetMavlink:
         self.origin = origin
         self.clock = clock
         self.send = send
-        self.vehicles: list[VehicleMav] = []
-        for i, sid in enumerate(fleet.sysids):
-            codec = mavlink.MAVLink(None, srcSystem=sid, srcComponent=COMPID)
-            codec.robust_parsing = True
-            v = VehicleMav(index=i, sysid=sid, codec=codec)
-            for msg_id, hz in DEFAULT_RATES_HZ.items():
-                if hz >= 4.0:
-                    hz = telemetry_hz
-                period = clock.ticks_for(1.0 / hz)
-                v.intervals[msg_id] = period
-                # Spread vehicles over the period so a big fleet does not burst.
-                v.next_due[msg_id] = clock.ticks + (i % period)
-            self.vehicles.append(v)
+        self.vehicles = [
+            VehicleMav(index=i, sysid=sid, codec=mavlink.MAVLink(None, sid, COMPID))
+            for i, sid in enumerate(fleet.sysids)
+        ]
+        n = fleet.count
+        self.sysids = np.asarray(fleet.sysids, dtype=np.int64)
+        # Stream schedule: period in ticks (0 = off) and next due tick, per vehicle and
+        # stream. All of a vehicle's streams share its phase, so what is due at one tick
+        # goes out in one datagram; vehicles are spread over the period.
+        self.period = np.zeros((n, len(STREAMS)), dtype=np.int64)
+        for k, msg_id in enumerate(STREAMS):
+            hz = DEFAULT_RATES_HZ[msg_id]
+            self.period[:, k] = clock.ticks_for(1.0 / (telemetry_hz if hz >= 4.0 else hz))
+        self.phase = np.arange(n, dtype=np.int64)
+        self.next_due = clock.ticks + self.phase[:, None] % self.period
+        self.framers = {msg_id: Framer(mavlink.mavlink_map[msg_id]) for msg_id in FAST}
         self._snapshot: Snapshot | None = None
         self._snapshot_tick = -1
         home = fleet.home
         hl = origin.to_geodetic(home[:, 0], home[:, 1], home[:, 2])
         self.home_geo = Snapshot(hl[0], hl[1], hl[2])
         self.statustext_sent = 0
-        self._served: list[int] = []
+        self._served: dict[int, list[int]] = {}
 
     # -- telemetry ---------------------------------------------------------------
     def snapshot(self) -> Snapshot:
@@ -149,21 +166,41 @@ class FleetMavlink:
     def send_due(self) -> int:
         """Send every stream that is due at this tick; returns the packets sent."""
         now = self.clock.ticks
+        due = (self.period > 0) & (self.next_due <= now)
+        if not due.any():
+            return 0
+        self.next_due[due] = now + self.period[due]
+        outbox: dict[int, list[bytes]] = {}
         sent = 0
-        for v in self.vehicles:
-            for msg_id, due in v.next_due.items():
-                period = v.intervals.get(msg_id, 0)
-                if period <= 0 or due > now:
-                    continue
-                v.next_due[msg_id] = now + period
-                msg = self.build(v.index, msg_id)
-                if msg is not None:
-                    self.send(v.index, v.pack(msg))
-                    sent += 1
+        for k in np.flatnonzero(due.any(axis=0)):
+            idx = np.flatnonzero(due[:, k])
+            for i, packet in zip(idx.tolist(), self.packets(STREAMS[k], idx), strict=True):
+                outbox.setdefault(i, []).append(packet)
+                sent += 1
+        for i, packets in outbox.items():
+            self.send(i, packets)
         return sent
 
+    def packets(self, msg_id: int, idx: np.ndarray) -> list[bytes]:
+        """Packed ``msg_id`` for the vehicles ``idx`` (empty if not a known message)."""
+        if msg_id in self.framers:
+            framer = self.framers[msg_id]
+            payload = self._fast_payload(msg_id, framer.empty(idx.size), idx)
+            seqs = np.array([self.vehicles[i].next_seq() for i in idx.tolist()])
+            return framer.frame(payload, self.sysids[idx], seqs)
+        out = []
+        for i in idx.tolist():
+            msg = self.build(i, msg_id)
+            if msg is None:
+                return []
+            out.append(self.vehicles[i].pack(msg))
+        return out
+
+    def supports(self, msg_id: int) -> bool:
+        return msg_id in self.framers or self.build(0, msg_id) is not None
+
     def send_msg(self, i: int, msg: Any) -> None:
-        self.send(i, self.vehicles[i].pack(msg))
+        self.send(i, [self.vehicles[i].pack(msg)])
 
     def statustext(self, i: int, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
         self.send_msg(i, M.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
@@ -181,6 +218,45 @@ class FleetMavlink:
             M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(f.mode[i]), status, 3
         )
 
+    def _fast_payload(self, msg_id: int, p: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Fill the payloads of a fast stream for vehicles ``idx`` (MAVLink units)."""
+        f = self.fleet
+        st = f.state
+        speed = st.speed_m_s[idx]
+        course = st.course_rad[idx]
+        v_n, v_e = speed * np.sin(course), speed * np.cos(course)
+        hdg_deg = np.mod(90.0 - np.degrees(course), 360.0)
+        if "time_boot_ms" in (p.dtype.names or ()):
+            p["time_boot_ms"] = self.clock.boot_ms() & 0xFFFFFFFF
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            s = self.snapshot()
+            p["lat"] = np.round(s.lat_deg[idx] * 1e7)
+            p["lon"] = np.round(s.lon_deg[idx] * 1e7)
+            p["alt"] = np.round(s.alt_m[idx] * 1000)
+            p["relative_alt"] = np.round((s.alt_m[idx] - self.home_geo.alt_m[idx]) * 1000)
+            p["vx"] = np.round(v_n * 100)
+            p["vy"] = np.round(v_e * 100)
+            p["hdg"] = np.mod(np.round(hdg_deg * 100), 36000)
+        elif msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            p["x"] = st.north_m[idx] - f.home[idx, 1]
+            p["y"] = st.east_m[idx] - f.home[idx, 0]
+            p["z"] = -(st.up_m[idx] - f.home[idx, 2])
+            p["vx"] = v_n
+            p["vy"] = v_e
+        elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            lat_acc = st.lat_accel_m_s2[idx]
+            p["roll"] = bank_angle_rad(lat_acc)
+            p["yaw"] = np.radians(np.where(hdg_deg > 180.0, hdg_deg - 360.0, hdg_deg))
+            p["yawspeed"] = -lat_acc / np.maximum(speed, 1e-3)
+        elif msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            s = self.snapshot()
+            p["airspeed"] = speed
+            p["groundspeed"] = speed
+            p["heading"] = np.mod(np.round(hdg_deg), 360)
+            p["throttle"] = 50
+            p["alt"] = s.alt_m[idx]
+        return p
+
     def build(self, i: int, msg_id: int) -> Any:
         f = self.fleet
         st = f.state
@@ -188,43 +264,7 @@ class FleetMavlink:
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return self.heartbeat(i)
         speed = float(st.speed_m_s[i])
-        course = float(st.course_rad[i])
-        hdg_deg = math_to_compass_deg(course)
-        v_n, v_e = speed * math.sin(course), speed * math.cos(course)
-        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            s = self.snapshot()
-            return M.MAVLink_global_position_int_message(
-                boot_ms,
-                round(s.lat_deg[i] * 1e7),
-                round(s.lon_deg[i] * 1e7),
-                round(s.alt_m[i] * 1000),
-                round((s.alt_m[i] - self.home_geo.alt_m[i]) * 1000),
-                round(v_n * 100),
-                round(v_e * 100),
-                0,
-                round(hdg_deg * 100) % 36000,
-            )
-        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return M.MAVLink_local_position_ned_message(
-                boot_ms,
-                float(st.north_m[i] - f.home[i, 1]),
-                float(st.east_m[i] - f.home[i, 0]),
-                float(-(st.up_m[i] - f.home[i, 2])),
-                v_n,
-                v_e,
-                0.0,
-            )
-        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            yaw = math.radians(hdg_deg)
-            yaw = yaw - 2 * math.pi if yaw > math.pi else yaw
-            roll = float(bank_angle_rad(np.asarray(st.lat_accel_m_s2[i])))
-            yaw_rate = -float(st.lat_accel_m_s2[i]) / max(speed, 1e-3)
-            return M.MAVLink_attitude_message(boot_ms, roll, 0.0, yaw, 0.0, 0.0, yaw_rate)
-        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
-            s = self.snapshot()
-            return M.MAVLink_vfr_hud_message(
-                speed, speed, round(hdg_deg) % 360, 50, float(s.alt_m[i]), 0.0
-            )
+        hdg_deg = math_to_compass_deg(float(st.course_rad[i]))
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = (
                 M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -300,9 +340,9 @@ class FleetMavlink:
             ),
         )
 
-    def handle(self, msg: Any, served: list[int]) -> None:
+    def handle(self, msg: Any, served: dict[int, list[int]]) -> None:
         """Dispatch one decoded message to the vehicles it is addressed to among those
-        ``served`` by the endpoint it arrived on."""
+        ``served`` (sysid -> vehicle indices) by the endpoint it arrived on."""
         self._served = served
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
@@ -347,9 +387,8 @@ class FleetMavlink:
         if tc not in (0, COMPID):
             return []
         if ts == 0:
-            return list(self._served)
-        i = self.fleet.index.get(ts)
-        return [i] if i is not None and i in self._served else []
+            return [i for ids in self._served.values() for i in ids]
+        return self._served.get(ts, [])
 
     def _param_value(self, i: int, name: str, index: int) -> None:
         self.send_msg(
@@ -369,14 +408,17 @@ class FleetMavlink:
             ids = tuple(m for group in STREAM_GROUPS.values() for m in group)
         else:
             ids = STREAM_GROUPS.get(stream, ())
-        v = self.vehicles[i]
         for msg_id in ids:
             period = self.clock.ticks_for(1.0 / rate_hz) if start and rate_hz > 0 else 0
-            self._set_interval(v, msg_id, period)
+            self._set_interval(i, msg_id, period)
 
-    def _set_interval(self, v: VehicleMav, msg_id: int, period: int) -> None:
-        v.intervals[msg_id] = period
-        v.next_due[msg_id] = self.clock.ticks + (period if period > 0 else 0)
+    def _set_interval(self, i: int, msg_id: int, period: int) -> None:
+        k = STREAM_COLUMN[msg_id]
+        self.period[i, k] = period
+        if period > 0:
+            # Keep the vehicle's phase, so its streams still share datagrams.
+            now = self.clock.ticks
+            self.next_due[i, k] = now + (self.phase[i] - now) % period
 
     def _velocity_target(self, i: int, msg: Any) -> None:
         ignore_velocity = (
@@ -443,27 +485,25 @@ class FleetMavlink:
             self.send_msg(i, self.build(i, M.MAVLINK_MSG_ID_HOME_POSITION))
             return Result.ACCEPTED
         if c == M.MAV_CMD_REQUEST_MESSAGE:
-            out = self.build(i, int(p1))
-            if out is None:
+            packets = self.packets(int(p1), np.array([i]))
+            if not packets:
                 return Result.DENIED
-            self.send_msg(i, out)
+            self.send(i, packets)
             return Result.ACCEPTED
         if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self.send_msg(i, self.build(i, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
             return Result.ACCEPTED
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(p1), p2
-            if self.build(i, msg_id) is None:
+            if msg_id not in STREAM_COLUMN:
                 return Result.DENIED
-            v = self.vehicles[i]
             if interval_us < 0:
                 period = 0
             elif interval_us == 0:
-                hz = DEFAULT_RATES_HZ.get(msg_id, 0.0)
-                period = self.clock.ticks_for(1.0 / hz) if hz > 0 else 0
+                period = self.clock.ticks_for(1.0 / DEFAULT_RATES_HZ[msg_id])
             else:
                 period = self.clock.ticks_for(interval_us / 1e6)
-            self._set_interval(v, msg_id, period)
+            self._set_interval(i, msg_id, period)
             return Result.ACCEPTED
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
             return f.arm(i, p1 >= 0.5, force=int(p2) == 21196)

@@ -70,7 +70,9 @@ class Simulator:
         self.log = log or sys.stderr
         self.clock = SimClock(tick_s=cfg.tick_s, mode=cfg.mode, speedup=cfg.speedup)
         self.events: list[tuple[float, int, str]] = []
-        self.fleet = Fleet(cfg.vehicles, cfg.params, on_event=self._on_event)
+        self.fleet = Fleet(
+            cfg.vehicles, cfg.params, on_event=self._on_event, unique_ids=cfg.single_port
+        )
         self.endpoints: list[UdpEndpoint] = []
         self._endpoint_of: list[UdpEndpoint] = []
         self.truth: TruthLog | None = None
@@ -97,6 +99,13 @@ class Simulator:
         except BaseException:
             self.close()
             raise
+        # Per endpoint: system id -> the indices of the vehicles it serves.
+        self._served_by: dict[int, dict[int, list[int]]] = {}
+        for ep in self.endpoints:
+            table: dict[int, list[int]] = {}
+            for i in ep.vehicles:
+                table.setdefault(self.fleet.sysids[i], []).append(i)
+            self._served_by[id(ep)] = table
         self._selector = selectors.DefaultSelector()
         for ep in self.endpoints:
             self._selector.register(ep.sock, selectors.EVENT_READ, ep)
@@ -130,11 +139,13 @@ class Simulator:
         ]
 
     # -- I/O -------------------------------------------------------------------------
-    def _send(self, i: int, packet: bytes) -> None:
-        self._endpoint_of[i].send(packet)
-        self.packets_out += 1
+    def _send(self, i: int, packets: list[bytes]) -> None:
+        self._endpoint_of[i].send(b"".join(packets))
+        self.packets_out += len(packets)
         if self.tlog is not None:
-            self.tlog.write(self.clock.unix_time_us(), packet)
+            stamp = self.clock.unix_time_us()
+            for packet in packets:
+                self.tlog.write(stamp, packet)
 
     def _on_event(self, i: int, text: str) -> None:
         sid = self.fleet.sysids[i]
@@ -151,7 +162,7 @@ class Simulator:
         if msg.get_type() == "TIMESYNC":
             self._timesync(ep, msg)
             return
-        self.mav.handle(msg, ep.vehicles)
+        self.mav.handle(msg, self._served_by[id(ep)])
 
     def _timesync(self, ep: UdpEndpoint, msg: Any) -> None:
         if msg.tc1 == 0:
@@ -170,9 +181,9 @@ class Simulator:
                 self._handle(ep, rx)
 
     def drain(self) -> None:
-        for ep in self.endpoints:
-            for rx in ep.receive():
-                self._handle(ep, rx)
+        """Handle everything that has arrived (one readiness check for all sockets)."""
+        while self._selector.select(timeout=0):
+            self.poll(0.0)
 
     # -- the loop ----------------------------------------------------------------
     def _tick(self) -> None:

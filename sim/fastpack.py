@@ -1,0 +1,82 @@
+"""Vectorized MAVLink 2 framing of one message type for many vehicles at once.
+
+pymavlink builds and packs one message object at a time (~20 us each); a fleet of a
+thousand vehicles at 10 Hz sends ~40,000 telemetry packets a second. For the fixed
+layout messages that stream fast, the payloads of every vehicle due at a tick are
+filled into one numpy structured array (wire field order from pymavlink's own
+``native_format``), and each row is framed with the MAVLink 2 header, trailing-zero
+truncation and the X.25 CRC with the message's CRC_EXTRA. The result is byte for
+byte what pymavlink's ``pack`` gives (tested).
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+import numpy as np
+from fastcrc.crc16 import mcrf4xx
+from numpy.typing import NDArray
+
+_NUMPY_OF = {
+    "B": "u1",
+    "b": "i1",
+    "H": "<u2",
+    "h": "<i2",
+    "I": "<u4",
+    "i": "<i4",
+    "Q": "<u8",
+    "q": "<i8",
+    "f": "<f4",
+    "d": "<f8",
+}
+_HEADER = struct.Struct("<BBBBBBBHB")
+
+
+def crc_x25(data: bytes) -> int:
+    """CRC-16/MCRF4XX, MAVLink's X.25 checksum."""
+    return int(mcrf4xx(data, 0xFFFF))
+
+
+class Framer:
+    """Frames payloads of one message type (no arrays in it) for many systems."""
+
+    def __init__(self, msg_cls: Any, component: int = 1) -> None:
+        if any(n > 1 for n in msg_cls.lengths):
+            raise ValueError(f"{msg_cls.msgname} has array fields: not supported here")
+        fmt = bytes(msg_cls.native_format).decode()[1:]
+        self.msg_cls = msg_cls
+        self.dtype = np.dtype(
+            [(name, _NUMPY_OF[c]) for name, c in zip(msg_cls.ordered_fieldnames, fmt, strict=True)]
+        )
+        self.msgid = int(msg_cls.id)
+        self.crc_extra = bytes([msg_cls.crc_extra])
+        self.component = component
+
+    def empty(self, n: int) -> NDArray[np.void]:
+        return np.zeros(n, dtype=self.dtype)
+
+    def frame(
+        self, payloads: NDArray[np.void], sysids: NDArray[np.int64], seqs: NDArray[np.int64]
+    ) -> list[bytes]:
+        """One MAVLink 2 packet per row."""
+        raw = payloads.tobytes()
+        size = self.dtype.itemsize
+        out: list[bytes] = []
+        lo, mid, hi = self.msgid & 0xFF, (self.msgid >> 8) & 0xFF, self.msgid >> 16
+        for k in range(payloads.size):
+            body = raw[k * size : (k + 1) * size].rstrip(b"\x00") or b"\x00"
+            header = _HEADER.pack(
+                0xFD,
+                len(body),
+                0,
+                0,
+                int(seqs[k]),
+                int(sysids[k]),
+                self.component,
+                lo | (mid << 8),
+                hi,
+            )
+            crc = crc_x25(header[1:] + body + self.crc_extra)
+            out.append(header + body + struct.pack("<H", crc))
+        return out
