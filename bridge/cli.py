@@ -1,7 +1,7 @@
 """The ``loiter-sitl`` command line.
 
 Subcommands: ``design`` prints the derived corridor; ``sim`` starts the simulator (it
-lives in the ``sim`` package, imported only when asked for).
+lives in the ``sim`` package, imported only when asked for); ``run`` flies a scenario.
 Exit codes: 0 success, 1 a run that failed its checks, 2 bad input.
 """
 
@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, design_corridor
 
@@ -159,6 +160,47 @@ def cmd_sim(ns: argparse.Namespace) -> int:
     return code
 
 
+def cmd_run(ns: argparse.Namespace) -> int:
+    from bridge.runner import RunOptions, format_timeline, run_scenario
+    from bridge.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(ns.scenario)
+    except ScenarioError as exc:
+        print(f"loiter-sitl run: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    opts = RunOptions(
+        lockstep=not (ns.realtime or ns.speedup is not None),
+        speedup=ns.speedup,
+        json_path=ns.json,
+        plots_dir=ns.plots,
+        tlog_path=ns.tlog,
+        truth_path=ns.truth,
+        quiet=not ns.verbose,
+    )
+    if not opts.lockstep:
+        print(f"clock: {'real time' if ns.realtime else f'speedup x{ns.speedup:g}'}")
+    try:
+        result = run_scenario(scenario, opts)
+    except KeyboardInterrupt:
+        print("loiter-sitl run: interrupted; the simulator was stopped", file=sys.stderr)
+        return EXIT_FAILED
+    except (RuntimeError, OSError) as exc:
+        print(f"loiter-sitl run: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    print(format_timeline(result))
+    run = result.results["run"]
+    print(
+        f"  wall time {run['wall_s']:.2f} s for {scenario.duration_s:g} s of flight "
+        f"({run['clock']})"
+    )
+    if ns.json:
+        print(f"  results: {ns.json}")
+    if ns.plots:
+        print(f"  plots: {ns.plots / 'trajectories.png'}, {ns.plots / 'analysis.png'}")
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="loiter-sitl",
@@ -170,6 +212,27 @@ def build_parser() -> argparse.ArgumentParser:
     p_design.set_defaults(func=cmd_design)
     p_sim = sub.add_parser("sim", help="start simulated fixed-wing vehicles (MAVLink over UDP)")
     p_sim.set_defaults(func=cmd_sim)
+    p_run = sub.add_parser(
+        "run", help="fly a scenario over MAVLink: simulator + ground-station service"
+    )
+    p_run.add_argument("scenario", type=Path, help="scenario file (YAML)")
+    clock = p_run.add_mutually_exclusive_group()
+    clock.add_argument(
+        "--lockstep", action="store_true", help="deterministic, as fast as possible (the default)"
+    )
+    clock.add_argument("--speedup", type=float, metavar="X", help="X times real time")
+    clock.add_argument("--realtime", action="store_true", help="real time")
+    p_run.add_argument("--json", type=Path, metavar="FILE", help="write the results file")
+    p_run.add_argument("--plots", type=Path, metavar="DIR", help="write the plots there")
+    p_run.add_argument("--tlog", type=Path, metavar="FILE", help="MAVLink log of the run")
+    p_run.add_argument("--truth", type=Path, metavar="FILE", help="keep the truth log")
+    p_run.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="print the service's log (discoveries, events, refusals)",
+    )
+    p_run.set_defaults(func=cmd_run)
     return parser
 
 

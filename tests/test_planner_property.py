@@ -42,6 +42,7 @@ def _replay(decision: Decision, traffic: Traffic, dt: float = 0.02) -> float:
     route = CORRIDOR.outgoing_route()
     flown = with_merge_transition(decision.profile, v_m, CFG.accel_m_s2)
     t, worst = 0.0, math.inf
+    cmd = np.full(d.shape, v_m)
     while t <= decision.t_out_s + CFG.margin_s:
         main_xy = np.stack([CORRIDOR.Q[0] - d, np.full(d.shape, CORRIDOR.main_lane_y_m)], axis=1)
         ox, oy = route.point(float(flown.distance_at(np.asarray(t))))
@@ -50,7 +51,7 @@ def _replay(decision: Decision, traffic: Traffic, dt: float = 0.02) -> float:
         if d.size > 1:
             worst = min(worst, float(np.min(np.diff(np.sort(d)))))
         if decision.room is not None and t < decision.t_out_s:
-            cmd = making_room_speeds(decision.room, traffic.t_s + t, ids, d)
+            cmd = making_room_speeds(decision.room, traffic.t_s + t, ids, d, v, cmd)
         else:
             cmd = np.full(d.shape, v_m)
         v = v + np.clip(cmd - v, -CFG.accel_m_s2 * dt, CFG.accel_m_s2 * dt)

@@ -57,20 +57,17 @@ def test_planner_case1(corridor: Corridor) -> None:
     assert j["kind"] == "gap" and j["t_out_s"] == 25.1 and j["v_out_m_s"] == 17.57
 
 
-def test_planner_case2_without_buffer_is_the_papers_plan(corridor: Corridor) -> None:
+def test_planner_case2_without_buffer_refuses_the_papers_exact_plan(corridor: Corridor) -> None:
+    # The paper packs UAV 5 exactly d_s behind the insertion point. With acceleration
+    # limits the packing stops a little short, so the prediction shows the merged UAV
+    # within d_s of UAV 5: the planner will not fly it (SPEC section 8's buffer).
     dec = plan_reinsertion(corridor, main_lane_traffic(CASE2_UPSTREAM_M), PlannerConfig(buffer_m=0))
-    assert dec.kind is Kind.COMPRESS
-    assert dec.h == 5
-    assert dec.t_out_s == pytest.approx(25.40)
-    assert dec.v_out_m_s == pytest.approx(17.36, abs=0.005)
-    assert dec.room is not None
-    assert dec.room.ahead_ids == (1, 2, 3, 4)
-    assert dec.room.behind_ids == (5, 6)
-    # The constant profile merges 50 m ahead of UAV 5 at 17.4 m/s and is then caught up
-    # while it accelerates to V_m: the planner blends to V_m before the merge instead.
-    assert dec.profile is not None and dec.profile.kind.value == "blend"
-    assert dec.profile.final_m_s == pytest.approx(25.0)
-    assert any("constant" in r and "between 99 and 5" in r for r in dec.rejected)
+    assert dec.paper_kind is Kind.COMPRESS
+    assert dec.paper_t_out_s == pytest.approx(25.40)
+    assert any(
+        r.startswith("compress h=5 (blend, t_out 25.40 s)") and "between 99 and 5" in r
+        for r in dec.rejected
+    )
 
 
 def test_planner_case2_with_the_default_buffer(corridor: Corridor) -> None:
@@ -78,6 +75,15 @@ def test_planner_case2_with_the_default_buffer(corridor: Corridor) -> None:
     assert dec.kind is Kind.COMPRESS and dec.h == 5
     # t_out = (735 - 2 x (50 + 2)) / 25
     assert dec.t_out_s == pytest.approx(25.24)
+    assert dec.v_out_m_s == pytest.approx(441.0 / 25.24)
+    assert dec.room is not None
+    assert dec.room.ahead_ids == (1, 2, 3, 4)
+    assert dec.room.behind_ids == (5, 6)
+    # The constant profile merges ahead of UAV 5 at 17.5 m/s and is then caught up
+    # while it accelerates to V_m: the planner blends to V_m before the merge instead.
+    assert dec.profile is not None and dec.profile.kind.value == "blend"
+    assert dec.profile.final_m_s == pytest.approx(25.0)
+    assert any("constant" in r and "between 99 and 5" in r for r in dec.rejected)
     assert dec.predicted is not None and dec.predicted.min_m >= 50.0
 
 
@@ -158,23 +164,35 @@ def test_making_room_law(corridor: Corridor) -> None:
         approach_accel_m_s2=1.5,
     )
     ids = np.array([0, 1, 2, 3, 9])  # 0 is ahead of the patch, 9 behind it
+    cruise = np.full(5, 25.0)
     d = np.array([200.0, 400.0, 460.0, 600.0, 900.0])
-    v = making_room_speeds(plan, 0.0, ids, d)
-    assert v[0] == 25.0 and v[4] == 25.0  # outside the plan: V_m
-    assert v[1] == pytest.approx(35.0)  # far from the patch front: V_max
-    assert v[2] == pytest.approx(25.0 + math.sqrt(2 * 1.5 * 10.0))  # 10 m of room left
-    assert v[3] == pytest.approx(15.0)  # far from the patch end: V_min
-    # At d_s from the vehicle in front, and with the patch front already passed: V_m.
-    d2 = np.array([200.0, 250.0, 300.0, 600.0, 900.0])
-    v2 = making_room_speeds(plan, 0.0, ids, d2)
-    assert v2[1] == 25.0 and v2[2] == 25.0
+    v = making_room_speeds(plan, 0.0, ids, d, cruise)
+    # The paper's commands: V_max ahead, V_min behind, V_m outside the plan.
+    assert list(v) == [25.0, 35.0, 35.0, 15.0, 25.0]
+    # Back to V_m when the room left is what it takes to return to V_m at 1.5 m/s^2
+    # after 0.3 s: at 35 m/s that is 10^2 / 3 + 3 = 36.3 m.
+    moving = np.array([25.0, 35.0, 35.0, 25.0, 25.0])
+    fast = np.array([25.0, 35.0, 35.0, 15.0, 25.0])
+    d2 = np.array([200.0, 400.0, 400.0 + 50.0 + 36.5, 600.0, 900.0])
+    assert making_room_speeds(plan, 0.0, ids, d2, moving, fast)[2] == 35.0
+    d2[2] = 400.0 + 50.0 + 36.0
+    assert making_room_speeds(plan, 0.0, ids, d2, moving, fast)[2] == 25.0
+    # Once back at V_m it does not restart while still moving fast (no chatter) ...
+    d2[2] = 400.0 + 50.0 + 40.0
+    at_vm = np.full(5, 25.0)
+    assert making_room_speeds(plan, 0.0, ids, d2, moving, at_vm)[2] == 25.0
+    # ... but does once settled, with room to spare.
+    assert making_room_speeds(plan, 0.0, ids, d2, cruise, at_vm)[2] == 35.0
+    # At d_s from the vehicle in front: V_m; with less than restart_m of room, it stays.
+    d3 = np.array([200.0, 250.0, 300.5, 600.0, 900.0])
+    assert list(making_room_speeds(plan, 0.0, ids, d3, cruise)[1:3]) == [25.0, 25.0]
     # A vehicle outside the patch just behind stops the slow-down.
-    d3 = np.array([200.0, 400.0, 460.0, 600.0, 650.0])
-    assert making_room_speeds(plan, 0.0, ids, d3)[3] == pytest.approx(25.0)
+    d4 = np.array([200.0, 400.0, 460.0, 600.0, 650.0])
+    assert making_room_speeds(plan, 0.0, ids, d4, cruise)[3] == 25.0
     # The patch end moves at V_m: after 5 s it is 125 m nearer Q.
-    d4 = np.array([200.0, 400.0, 460.0, 610.0, 900.0])
-    assert making_room_speeds(plan, 0.0, ids, d4)[3] == pytest.approx(15.0)
-    assert making_room_speeds(plan, 5.0, ids, d4)[3] == pytest.approx(25.0)
+    d5 = np.array([200.0, 400.0, 460.0, 610.0, 900.0])
+    assert making_room_speeds(plan, 0.0, ids, d5, cruise)[3] == 15.0
+    assert making_room_speeds(plan, 5.0, ids, d5, cruise)[3] == 25.0
 
 
 def _fly(corridor: Corridor, v_out: float, dt: float = 0.001) -> dict[str, float]:

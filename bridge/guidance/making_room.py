@@ -3,15 +3,18 @@ make room for a compressing insertion. Called every guidance step with the curre
 along-track state; nothing is computed once and replayed.
 
 Main-lane UAV i (1-based, nearest Q first, at the decision) is *ahead* of the insertion
-gap when i < h and *behind* it when i >= h. Ahead UAVs fly V_max towards the patch front
-(a point that left d_Pmin at the decision and moves at V_m) or the UAV in front of
-them; behind UAVs fly V_min back towards the patch end or the UAV behind them. The
-paper switches V_max/V_min -> V_m the instant a gap reaches d_s; a real vehicle cannot
-change speed instantly, so the speed offset here shrinks as sqrt(2 a room), which is
-the paper's bang-bang law in the limit of infinite acceleration and arrives at the
-spacing without overshoot when the vehicle can decelerate at ``approach_accel_m_s2``.
-The nearest vehicle in front or behind is whichever main-lane vehicle it is, inside
-the patch or not, so compression never squeezes a vehicle outside the patch.
+gap when i < h and *behind* it when i >= h. Ahead UAVs are commanded V_max towards the
+patch front (a point that left d_Pmin at the decision and moves at V_m) or the UAV in
+front of them; behind UAVs V_min back towards the patch end or the UAV behind them;
+otherwise V_m. The commands are the paper's three speeds, with a memory of the
+previous step's command (a Schmitt trigger, so that they do not chatter). The paper switches back to
+V_m the instant a gap reaches d_s, which a vehicle that cannot change speed instantly
+overshoots; here it switches when the room left is no more than the distance the
+vehicle needs to return to V_m decelerating at ``approach_accel_m_s2`` (an
+acceleration it can surely manage) after ``reaction_s``, and it does not start again for less than
+``restart_m`` of room. The nearest vehicle in front or behind is whichever main-lane
+vehicle it is, inside the patch or not, so compression never squeezes a vehicle
+outside the patch.
 """
 
 from __future__ import annotations
@@ -40,12 +43,25 @@ class RoomPlan:
     speed_max_m_s: float
     spacing_m: float
     approach_accel_m_s2: float
+    restart_m: float = 1.0
+    """Room below which a vehicle back at V_m is not sent off again (no chatter)."""
+    reaction_s: float = 0.3
+    """Delay between a command and the vehicle acting on it (guidance step, link)."""
 
 
-def _offset(room_m: float, limit_m_s: float, accel_m_s2: float) -> float:
-    if room_m <= 0.0:
-        return 0.0
-    return min(limit_m_s, math.sqrt(2.0 * accel_m_s2 * room_m))
+def _command(
+    room_m: float, speed_m_s: float, previous_m_s: float, plan: RoomPlan, target_m_s: float
+) -> float:
+    """V_max / V_min (``target_m_s``) while there is room to get back to V_m, else V_m;
+    once back at V_m, start again only when settled there and with restart_m to spare."""
+    v_m = plan.main_speed_m_s
+    rel = abs(speed_m_s - v_m)
+    stopping = rel * rel / (2.0 * plan.approach_accel_m_s2) + rel * plan.reaction_s
+    if previous_m_s == target_m_s:
+        return target_m_s if room_m > stopping else v_m
+    if rel < 0.5 and room_m > stopping + plan.restart_m:
+        return target_m_s
+    return v_m
 
 
 def making_room_speeds(
@@ -53,13 +69,16 @@ def making_room_speeds(
     t_s: float,
     ids: IntArray,
     upstream_m: FloatArray,
+    speed_m_s: FloatArray,
+    previous_m_s: FloatArray | None = None,
 ) -> FloatArray:
-    """Speed command for every main-lane vehicle (``ids`` with distances upstream of Q).
-
-    Vehicles outside the plan fly V_m (with no plan at all, use ``cruise_speeds``).
-    """
+    """Speed command for every main-lane vehicle (``ids`` with distances upstream of Q,
+    current speeds, and the commands of the previous step, V_m if None). Vehicles
+    outside the plan fly V_m."""
     d = np.asarray(upstream_m, dtype=np.float64)
+    v = np.asarray(speed_m_s, dtype=np.float64)
     v_m = plan.main_speed_m_s
+    prev = np.full(d.shape, v_m) if previous_m_s is None else np.asarray(previous_m_s)
     out = np.full(d.shape, v_m)
     if d.size == 0:
         return out
@@ -70,9 +89,6 @@ def making_room_speeds(
     elapsed = t_s - plan.t_decision_s
     front = plan.patch_front_m - v_m * elapsed
     end = plan.patch_end_m - v_m * elapsed
-    up = plan.speed_max_m_s - v_m
-    down = v_m - plan.speed_min_m_s
-    a = plan.approach_accel_m_s2
     for n, vid in enumerate(plan.ahead_ids):
         k = index_of.get(vid)
         if k is None:
@@ -81,7 +97,7 @@ def making_room_speeds(
         r = rank[k]
         if r > 0:
             room = min(room, d[k] - d[order[r - 1]] - plan.spacing_m)
-        out[k] = v_m + _offset(room, up, a)
+        out[k] = _command(room, float(v[k]), float(prev[k]), plan, plan.speed_max_m_s)
     last = len(plan.behind_ids) - 1
     for n, vid in enumerate(plan.behind_ids):
         k = index_of.get(vid)
@@ -91,7 +107,7 @@ def making_room_speeds(
         r = rank[k]
         if r + 1 < order.size:
             room = min(room, d[order[r + 1]] - d[k] - plan.spacing_m)
-        out[k] = v_m - _offset(room, down, a)
+        out[k] = _command(room, float(v[k]), float(prev[k]), plan, plan.speed_min_m_s)
     return out
 
 

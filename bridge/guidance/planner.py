@@ -52,7 +52,7 @@ class PlannerConfig:
     """Added to d_s for every planned spacing (SPEC section 8)."""
     accel_m_s2: float = 3.0
     """Longitudinal acceleration the vehicles are assumed to manage."""
-    approach_accel_m_s2: float = 1.5
+    approach_accel_m_s2: float = 2.4
     """Deceleration planned for closing up on a vehicle or the patch edge (Algorithm 2)."""
     margin_s: float = 10.0
     """Prediction horizon past the planned merge."""

@@ -82,11 +82,12 @@ def predict_main_lane(
     if d.size == 0:
         return out
     out[0] = d
+    cmd = np.full(d.shape, main_speed_m_s)
     for k in range(1, t_rel_s.size):
         dt = t_rel_s[k] - t_rel_s[k - 1]
         t_prev = t_rel_s[k - 1]
         if plan is not None and t_prev < plan_until_s:
-            cmd = making_room_speeds(plan, traffic.t_s + t_prev, ids, d)
+            cmd = making_room_speeds(plan, traffic.t_s + t_prev, ids, d, v, cmd)
         else:
             cmd = np.full(d.shape, main_speed_m_s)
         v_new = v + np.clip(cmd - v, -accel_m_s2 * dt, accel_m_s2 * dt)

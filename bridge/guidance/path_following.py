@@ -1,0 +1,102 @@
+"""Path following with course setpoints and a lateral-acceleration limit (pure).
+
+The autopilot (ArduPlane's GUIDED_CHANGE_HEADING, or the simulator's) turns towards a
+commanded course with its lateral acceleration capped at the command's limit p3. So:
+
+- On a line: course = line course - atan(e / L), with e the cross-track error (left
+  positive) and a look-ahead L proportional to speed; a moderate limit.
+- On an arc: a course well into the turn (up to 60 degrees ahead of the tangent, never
+  past the arc's exit course), with the limit set to the arc's feed-forward V^2/R
+  corrected by the radial error and rate, so the autopilot turns at exactly the
+  acceleration that flies the arc.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from bridge.corridor.geometry import Arc, Line, Segment, wrap_pi
+
+G_M_S2 = 9.80665
+
+
+@dataclass(frozen=True)
+class FollowerGains:
+    lookahead_s: float = 3.0
+    """Line look-ahead as time at the current speed."""
+    min_lookahead_m: float = 30.0
+    line_accel_m_s2: float = 4.0
+    """Lateral-acceleration limit sent on lines."""
+    arc_lead_rad: float = math.radians(60.0)
+    radial_k1_s2: float = 0.04
+    radial_k2_s: float = 0.4
+    accel_max_m_s2: float = G_M_S2 * math.tan(math.radians(45.0))
+
+
+@dataclass(frozen=True)
+class CourseCommand:
+    course_rad: float
+    """Corridor course (0 = +x, counter-clockwise)."""
+    lat_accel_m_s2: float
+    cross_track_m: float
+    along_m: float
+
+
+def follow(
+    seg: Segment,
+    x_m: float,
+    y_m: float,
+    course_rad: float,
+    speed_m_s: float,
+    gains: FollowerGains = FollowerGains(),
+) -> CourseCommand:
+    if isinstance(seg, Arc):
+        return follow_arc(seg, x_m, y_m, course_rad, speed_m_s, gains)
+    if isinstance(seg, Line):
+        return follow_line(seg, x_m, y_m, speed_m_s, gains)
+    raise TypeError(f"cannot follow {type(seg).__name__}")
+
+
+def follow_line(
+    seg: Line, x_m: float, y_m: float, speed_m_s: float, gains: FollowerGains = FollowerGains()
+) -> CourseCommand:
+    proj = seg.project(x_m, y_m)
+    look = max(gains.min_lookahead_m, gains.lookahead_s * speed_m_s)
+    course = wrap_pi(seg.course - math.atan2(proj.cross_m, look))
+    return CourseCommand(course, gains.line_accel_m_s2, proj.cross_m, proj.along_m)
+
+
+def follow_arc(
+    seg: Arc,
+    x_m: float,
+    y_m: float,
+    course_rad: float,
+    speed_m_s: float,
+    gains: FollowerGains = FollowerGains(),
+) -> CourseCommand:
+    proj = seg.project(x_m, y_m)
+    s = proj.along_m
+    d = seg.direction
+    tangent = seg.course_rad(min(max(s, 0.0), seg.length_m))
+    if seg.is_full_circle:
+        lead = gains.arc_lead_rad
+    else:
+        remaining = max(seg.length_m - s, 0.0) / seg.radius
+        lead = min(gains.arc_lead_rad, remaining)
+    course = wrap_pi(tangent + d * lead)
+    r = math.hypot(x_m - seg.center[0], y_m - seg.center[1])
+    outward = r - seg.radius
+    delta = wrap_pi(course_rad - tangent)
+    radial_rate = -d * speed_m_s * math.sin(delta)
+    v2r = speed_m_s * speed_m_s / seg.radius
+    a = v2r + gains.radial_k1_s2 * outward + gains.radial_k2_s * radial_rate
+    a = min(max(a, 0.3 * v2r), gains.accel_max_m_s2)
+    return CourseCommand(course, a, proj.cross_m, s)
+
+
+def slot_keeping_speed(
+    along_error_m: float, slot_speed_m_s: float, v_min: float, v_max: float, gain_1_s: float = 0.15
+) -> float:
+    """Loiter speed that closes the along-track error to the slot (ahead: slow down)."""
+    return min(max(slot_speed_m_s - gain_1_s * along_error_m, v_min), v_max)

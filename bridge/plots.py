@@ -1,0 +1,170 @@
+"""Plots of a run, from the simulator's truth log (matplotlib, files only).
+
+Trajectory snapshots like the paper's Figures 4 and 6 (lanes, loiter slots, the
+insertion patch, labelled vehicles) at t = 0, the decision, the transit-link entry,
+the merge and the end; analysis plots like its Figures 5 and 7 (the outgoing UAV's
+speed, lateral acceleration and flight-path angle, and the gaps between consecutive
+main-lane UAVs against time with d_s).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from bridge.corridor.lanes import Lane
+
+if TYPE_CHECKING:
+    from bridge.runner import RunResult
+    from bridge.service import GroundStation
+
+
+def _corridor_xy(res: RunResult) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
+    from bridge.runner import truth_arrays
+
+    t, ids, east, north = truth_arrays(res.header, res.truth)
+    b = math.radians(res.scenario.anchor.bearing_deg)
+    x = east * math.sin(b) + north * math.cos(b)
+    y = -east * math.cos(b) + north * math.sin(b)
+    return t, ids, x, y
+
+
+def _draw_lanes(ax: Any, res: RunResult, x_lo: float, x_hi: float) -> None:
+    c = res.scenario.corridor
+    for lane, seg in c.segments.items():
+        s = np.linspace(x_lo, x_hi, 2) if lane is Lane.MAIN else np.linspace(0, seg.length_m, 200)
+        pts = seg.points(s)
+        ax.plot(pts[:, 0], pts[:, 1], color="0.55", lw=1.0, zorder=1)
+    for name in ("D", "F", "Q", "E", "C", "I"):
+        px, py = getattr(c, name)
+        ax.annotate(
+            name, (px, py), textcoords="offset points", xytext=(4, -10), fontsize=8, color="0.35"
+        )
+
+
+def _snapshot(
+    ax: Any,
+    res: RunResult,
+    k: int,
+    t: np.ndarray,
+    ids: list[int],
+    x: np.ndarray,
+    y: np.ndarray,
+    title: str,
+) -> None:
+    sc = res.scenario
+    c = sc.corridor
+    d = sc.design
+    x_lo, x_hi = float(min(x.min(), -300.0)) - 50.0, float(max(x.max(), 400.0)) + 50.0
+    _draw_lanes(ax, res, x_lo, x_hi)
+    tk = float(t[k])
+    for slot in range(d.params.slots):
+        sx, sy = sc.slots.position(slot, tk)
+        ax.plot(sx, sy, marker="o", ms=9, mfc="none", mec="tab:green", zorder=2)
+    decisions = [dd for dd in res.results["decisions"] if dd["kind"] != "defer"]
+    for dd in decisions:
+        if dd["t_s"] - 1e-6 <= tk <= dd["t_s"] + dd["t_out_s"] + 1e-6 or tk == 0.0:
+            shift = d.params.main_lane_speed_m_s * (tk - dd["t_s"])
+            lo = c.Q[0] - d.patch_max_m + shift
+            hi = c.Q[0] - d.patch_min_m + shift
+            ax.axvspan(lo, hi, ymin=0, ymax=1, color="tab:green", alpha=0.12, lw=0, zorder=0)
+            ins = c.Q[0] - dd["insert_at_m"] + shift
+            ax.plot([ins], [c.main_lane_y_m], marker="|", ms=14, color="tab:green")
+            break
+    outgoing = {dd["vehicle"] for dd in decisions}
+    for j, vid in enumerate(ids):
+        color = "black" if vid in outgoing else "tab:blue"
+        ax.plot(x[: k + 1, j], y[: k + 1, j], color=color, lw=0.6, alpha=0.35, zorder=2)
+        ax.plot(
+            x[k, j], y[k, j], marker="^" if vid in outgoing else "o", color=color, ms=6, zorder=3
+        )
+        ax.annotate(
+            str(vid),
+            (x[k, j], y[k, j]),
+            textcoords="offset points",
+            xytext=(3, 5),
+            fontsize=8,
+            color=color,
+        )
+    ax.set_title(title, fontsize=10)
+    ax.set_aspect("equal")
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(-d.loiter_radius_m - 60.0, c.main_lane_y_m + 80.0)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def write_plots(res: RunResult, gcs: GroundStation, out_dir: Path) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t, ids, x, y = _corridor_xy(res)
+    moments: list[tuple[str, float]] = [("t = 0", 0.0)]
+    for ev in res.results["events"]:
+        if ev["event"] == "left_loiter":
+            moments.append((f"decision, UAV {ev['vehicle']} leaves the loiter", ev["t_s"]))
+        elif ev["event"] == "entered_transit_link":
+            moments.append((f"UAV {ev['vehicle']} enters the transit link", ev["t_s"]))
+        elif ev["event"] == "merged":
+            moments.append((f"UAV {ev['vehicle']} merges", ev["t_s"]))
+    moments.append(("end", float(t[-1])))
+    written: list[Path] = []
+    fig, axes = plt.subplots(len(moments), 1, figsize=(11, 3.1 * len(moments)))
+    for ax, (label, when) in zip(np.atleast_1d(axes), moments, strict=True):
+        k = int(np.clip(np.searchsorted(t, when), 0, t.size - 1))
+        _snapshot(ax, res, k, t, ids, x, y, f"{label} (t = {t[k]:.2f} s)")
+    fig.suptitle(f"{res.scenario.name}: trajectories", fontsize=12)
+    fig.tight_layout()
+    path = out_dir / "trajectories.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+
+    rows = res.truth[: (res.truth.size // len(ids)) * len(ids)].reshape(-1, len(ids))
+    outgoing = [dd["vehicle"] for dd in res.results["decisions"] if dd["kind"] != "defer"]
+    d_s = res.scenario.design.params.safety_distance_m
+    fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
+    for vid in dict.fromkeys(outgoing):
+        j = ids.index(vid)
+        axes[0].plot(t, rows["speed_m_s"][:, j], label=f"UAV {vid}")
+        axes[1].plot(t, rows["lat_accel_m_s2"][:, j], label=f"UAV {vid}")
+        course = np.degrees(np.unwrap(np.arctan2(np.gradient(y[:, j]), np.gradient(x[:, j]))))
+        axes[2].plot(t, course, label=f"UAV {vid}")
+    p = res.scenario.design.params
+    axes[0].axhline(p.speed_min_m_s, color="0.6", ls=":", lw=0.8)
+    axes[0].axhline(p.speed_max_m_s, color="0.6", ls=":", lw=0.8)
+    axes[0].set_ylabel("speed (m/s)")
+    axes[1].set_ylabel("lateral accel. (m/s^2)")
+    axes[2].set_ylabel("flight-path angle (deg)")
+    on_main = np.abs(y - res.scenario.corridor.main_lane_y_m) < 5.0
+    gaps: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for k in range(0, t.size, 5):
+        members = [j for j in range(len(ids)) if on_main[k, j]]
+        members.sort(key=lambda j: -x[k, j])
+        for a, b in itertools.pairwise(members):
+            gaps.setdefault((ids[a], ids[b]), []).append((float(t[k]), float(x[k, a] - x[k, b])))
+    for (a, b), series in gaps.items():
+        arr = np.array(series)
+        axes[3].plot(arr[:, 0], arr[:, 1], lw=1.0, label=f"{a}-{b}")
+    axes[3].axhline(d_s, color="tab:red", ls="--", lw=1.0, label="d_s")
+    axes[3].set_ylabel("gap ahead on the main lane (m)")
+    axes[3].set_xlabel("t (s)")
+    axes[3].legend(fontsize=7, ncol=6, loc="upper right")
+    for ax in axes[:3]:
+        if outgoing:
+            ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[3].grid(alpha=0.3)
+    fig.suptitle(f"{res.scenario.name}: outgoing UAV and main-lane gaps", fontsize=12)
+    fig.tight_layout()
+    path = out_dir / "analysis.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+    return written

@@ -1,0 +1,376 @@
+"""Scenario files (SPEC section 9): load, validate, and lay the vehicles out.
+
+Every error names the file, the key path, the line YAML gives for it, and what was
+expected; unknown keys are errors (typos must not pass silently).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, design_corridor
+from bridge.corridor.frames import GeoAnchor
+from bridge.corridor.lanes import Corridor
+from bridge.corridor.slots import LoiterSlots
+from bridge.guidance.planner import PlannerConfig
+
+
+class ScenarioError(ValueError):
+    """A bad scenario file; the message says where and what was expected."""
+
+    def __init__(self, file: str, path: str, line: int | None, message: str) -> None:
+        where = f"{file}:{line}" if line is not None else file
+        super().__init__(f"{where}: {path}: {message}" if path else f"{where}: {message}")
+        self.file, self.path, self.line = file, path, line
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    id: int
+    lane: str
+    """'main' or 'loiter'."""
+    x_m: float | None = None
+    slot: int | None = None
+    speed_m_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Request:
+    vehicle: int
+    reinsert_after_s: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration_s: float
+    anchor: GeoAnchor
+    design: CorridorDesign
+    slot_phase_deg: float
+    vehicles: tuple[VehicleSpec, ...]
+    requests: tuple[Request, ...]
+    planner: PlannerConfig
+    path: Path | None = None
+    corridor: Corridor = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "corridor", Corridor(self.design))
+
+    @property
+    def slots(self) -> LoiterSlots:
+        p = self.design.params
+        return LoiterSlots(
+            count=p.slots,
+            radius_m=self.design.loiter_radius_m,
+            speed_m_s=p.slot_speed_m_s,
+            phase_rad=math.radians(self.slot_phase_deg),
+        )
+
+    def initial_pose(self, v: VehicleSpec) -> tuple[float, float, float, float]:
+        """Corridor (x, y, course, speed) at t = 0."""
+        p = self.design.params
+        if v.lane == "main":
+            assert v.x_m is not None
+            speed = v.speed_m_s if v.speed_m_s is not None else p.main_lane_speed_m_s
+            return v.x_m, self.corridor.main_lane_y_m, 0.0, speed
+        assert v.slot is not None
+        a = self.slots.angle_rad(v.slot, 0.0)
+        r = self.design.loiter_radius_m
+        speed = v.speed_m_s if v.speed_m_s is not None else p.slot_speed_m_s
+        return r * math.cos(a), r * math.sin(a), a + math.pi / 2.0, speed
+
+    def fleet_yaml(self) -> str:
+        """The simulator's fleet file for these vehicles (east/north of the origin)."""
+        vehicles = []
+        for v in self.vehicles:
+            x, y, course, speed = self.initial_pose(v)
+            e, n = self.anchor.corridor_to_en(x, y)
+            vehicles.append(
+                {
+                    "sysid": v.id,
+                    "east_m": round(e, 6),
+                    "north_m": round(n, 6),
+                    "up_m": 0.0,
+                    "speed_m_s": speed,
+                    "heading_deg": round(self.anchor.course_to_heading_deg(course), 9),
+                }
+            )
+        doc = {
+            "origin": {
+                "lat_deg": self.anchor.lat_deg,
+                "lon_deg": self.anchor.lon_deg,
+                "alt_m": self.anchor.alt_m,
+            },
+            "vehicles": vehicles,
+        }
+        return yaml.safe_dump(doc, sort_keys=False)
+
+
+# -- loading -------------------------------------------------------------------------
+
+
+class _Doc:
+    """YAML mapped to plain values, with the line of every key path."""
+
+    def __init__(self, file: str, text: str) -> None:
+        self.file = file
+        self.lines: dict[str, int] = {}
+        try:
+            node = yaml.compose(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            line = mark.line + 1 if mark is not None else None
+            raise ScenarioError(file, "", line, f"not valid YAML: {exc}") from exc
+        if node is None:
+            raise ScenarioError(file, "", None, "the file is empty")
+        self.value = self._convert(node, "")
+
+    def _convert(self, node: yaml.Node, path: str) -> Any:
+        self.lines[path] = node.start_mark.line + 1
+        if isinstance(node, yaml.MappingNode):
+            out: dict[str, Any] = {}
+            for k, v in node.value:
+                key = str(yaml.safe_load(yaml.serialize(k)))
+                sub = f"{path}.{key}" if path else key
+                if key in out:
+                    raise ScenarioError(self.file, sub, k.start_mark.line + 1, "duplicate key")
+                self.lines[sub] = k.start_mark.line + 1
+                out[key] = self._convert(v, sub)
+                self.lines[sub] = k.start_mark.line + 1
+            return out
+        if isinstance(node, yaml.SequenceNode):
+            return [self._convert(v, f"{path}[{i}]") for i, v in enumerate(node.value)]
+        return yaml.safe_load(yaml.serialize(node))
+
+    def error(self, path: str, message: str) -> ScenarioError:
+        line = self.lines.get(path)
+        probe = path
+        while line is None and probe:
+            probe = probe.rpartition(".")[0] if "." in probe else ""
+            line = self.lines.get(probe)
+        return ScenarioError(self.file, path, line, message)
+
+
+def _mapping(
+    doc: _Doc, value: Any, path: str, required: set[str], optional: set[str]
+) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise doc.error(path, f"expected a mapping with keys {sorted(required | optional)}")
+    for key in value:
+        if key not in required | optional:
+            raise doc.error(
+                f"{path}.{key}" if path else key,
+                f"unknown key; expected one of {sorted(required | optional)}",
+            )
+    for key in sorted(required):
+        if key not in value:
+            raise doc.error(path, f"missing key {key!r}")
+    return value
+
+
+def _number(
+    doc: _Doc, value: Any, path: str, *, positive: bool = False, non_negative: bool = False
+) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise doc.error(path, f"expected a number, got {value!r}")
+    if positive and value <= 0:
+        raise doc.error(path, f"expected a number > 0, got {value!r}")
+    if non_negative and value < 0:
+        raise doc.error(path, f"expected a number >= 0, got {value!r}")
+    return float(value)
+
+
+def _integer(doc: _Doc, value: Any, path: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise doc.error(path, f"expected an integer in {lo}..{hi}, got {value!r}")
+    if not lo <= value <= hi:
+        raise doc.error(path, f"expected an integer in {lo}..{hi}, got {value}")
+    return value
+
+
+CORRIDOR_NUMBERS = {
+    "safety_distance_m": "safety_distance_m",
+    "speed_min_m_s": "speed_min_m_s",
+    "speed_max_m_s": "speed_max_m_s",
+    "main_lane_speed_m_s": "main_lane_speed_m_s",
+    "slot_speed_m_s": "slot_speed_m_s",
+    "transit_link_radius_m": "transit_link_radius_m",
+    "patch_length_m": "patch_length_m",
+    "loiter_radius_m": "loiter_radius_m",
+    "loiter_separation_m": "loiter_separation_m",
+}
+PLANNER_KEYS = {"buffer_m", "accel_m_s2", "approach_accel_m_s2", "margin_s"}
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ScenarioError(str(p), "", None, f"cannot read: {exc.strerror}") from exc
+    return parse_scenario(text, str(p), p)
+
+
+def parse_scenario(text: str, file: str = "<scenario>", path: Path | None = None) -> Scenario:
+    doc = _Doc(file, text)
+    top = _mapping(
+        doc, doc.value, "", {"name", "duration_s", "corridor", "vehicles"}, {"requests", "guidance"}
+    )
+    name = top["name"]
+    if not isinstance(name, str) or not name:
+        raise doc.error("name", f"expected a non-empty string, got {name!r}")
+    duration = _number(doc, top["duration_s"], "duration_s", positive=True)
+
+    c = _mapping(
+        doc,
+        top["corridor"],
+        "corridor",
+        {"origin", "main_lane_bearing_deg", "slots"},
+        set(CORRIDOR_NUMBERS) | {"slot_phase_deg"},
+    )
+    o = _mapping(doc, c["origin"], "corridor.origin", {"lat_deg", "lon_deg", "alt_m"}, set())
+    lat = _number(doc, o["lat_deg"], "corridor.origin.lat_deg")
+    lon = _number(doc, o["lon_deg"], "corridor.origin.lon_deg")
+    alt = _number(doc, o["alt_m"], "corridor.origin.alt_m")
+    bearing = _number(doc, c["main_lane_bearing_deg"], "corridor.main_lane_bearing_deg")
+    try:
+        anchor = GeoAnchor(lat_deg=lat, lon_deg=lon, alt_m=alt, bearing_deg=bearing % 360.0)
+    except ValueError as exc:
+        raise doc.error("corridor.origin", str(exc)) from exc
+    slots = _integer(doc, c["slots"], "corridor.slots", 2, 360)
+    values: dict[str, Any] = {"slots": slots}
+    defaults = CorridorParams()
+    for key, attr in CORRIDOR_NUMBERS.items():
+        if key in c:
+            values[attr] = _number(doc, c[key], f"corridor.{key}")
+        elif key in ("loiter_radius_m", "loiter_separation_m") or (
+            key == "patch_length_m" and "loiter_separation_m" in c
+        ):
+            values[attr] = None
+        else:
+            values[attr] = getattr(defaults, attr)
+    try:
+        design = design_corridor(CorridorParams(**values))
+    except DesignError as exc:
+        key = str(exc).split(" ", 1)[0]
+        sub = f"corridor.{key}" if key in c else "corridor"
+        raise doc.error(sub, f"impossible corridor: {exc}") from exc
+    phase = _number(doc, c.get("slot_phase_deg", 0.0), "corridor.slot_phase_deg")
+
+    vehicles = _vehicles(doc, top["vehicles"], design)
+    requests = _requests(doc, top.get("requests", []), vehicles)
+    planner = _planner(doc, top.get("guidance", {}))
+    scenario = Scenario(
+        name=name,
+        duration_s=duration,
+        anchor=anchor,
+        design=design,
+        slot_phase_deg=phase,
+        vehicles=vehicles,
+        requests=requests,
+        planner=planner,
+        path=path,
+    )
+    _check_separation(doc, scenario)
+    return scenario
+
+
+def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpec, ...]:
+    if not isinstance(value, list) or not value:
+        raise doc.error("vehicles", "expected a non-empty list of vehicles")
+    p = design.params
+    out: list[VehicleSpec] = []
+    seen_ids: dict[int, str] = {}
+    seen_slots: dict[int, str] = {}
+    for k, v in enumerate(value):
+        path = f"vehicles[{k}]"
+        m = _mapping(doc, v, path, {"id", "lane"}, {"x_m", "slot", "speed_m_s"})
+        vid = _integer(doc, m["id"], f"{path}.id", 1, 254)
+        if vid in seen_ids:
+            raise doc.error(f"{path}.id", f"duplicate vehicle id {vid} (also {seen_ids[vid]})")
+        seen_ids[vid] = path
+        lane = m["lane"]
+        speed = None
+        if "speed_m_s" in m:
+            speed = _number(doc, m["speed_m_s"], f"{path}.speed_m_s")
+            if not p.speed_min_m_s <= speed <= p.speed_max_m_s:
+                raise doc.error(
+                    f"{path}.speed_m_s",
+                    f"expected a speed in [{p.speed_min_m_s:g}, {p.speed_max_m_s:g}] m/s, "
+                    f"got {speed:g}",
+                )
+        if lane == "main":
+            if "slot" in m:
+                raise doc.error(f"{path}.slot", "a main-lane vehicle has no slot (use x_m)")
+            if "x_m" not in m:
+                raise doc.error(path, "missing key 'x_m' (corridor x at t = 0)")
+            out.append(
+                VehicleSpec(vid, "main", x_m=_number(doc, m["x_m"], f"{path}.x_m"), speed_m_s=speed)
+            )
+        elif lane == "loiter":
+            if "x_m" in m:
+                raise doc.error(f"{path}.x_m", "a loiter vehicle has a slot, not x_m")
+            if "slot" not in m:
+                raise doc.error(path, f"missing key 'slot' (0..{p.slots - 1})")
+            slot = _integer(doc, m["slot"], f"{path}.slot", 0, p.slots - 1)
+            if slot in seen_slots:
+                raise doc.error(f"{path}.slot", f"slot {slot} is taken by {seen_slots[slot]}")
+            seen_slots[slot] = path
+            out.append(VehicleSpec(vid, "loiter", slot=slot, speed_m_s=speed))
+        else:
+            raise doc.error(f"{path}.lane", f"expected 'main' or 'loiter', got {lane!r}")
+    return tuple(out)
+
+
+def _requests(doc: _Doc, value: Any, vehicles: tuple[VehicleSpec, ...]) -> tuple[Request, ...]:
+    if not isinstance(value, list):
+        raise doc.error("requests", "expected a list of requests")
+    lanes = {v.id: v.lane for v in vehicles}
+    out: list[Request] = []
+    for k, r in enumerate(value):
+        path = f"requests[{k}]"
+        m = _mapping(doc, r, path, {"vehicle", "reinsert_after_s"}, set())
+        vid = _integer(doc, m["vehicle"], f"{path}.vehicle", 1, 254)
+        if vid not in lanes:
+            raise doc.error(f"{path}.vehicle", f"no vehicle {vid} in 'vehicles'")
+        if lanes[vid] != "loiter":
+            raise doc.error(
+                f"{path}.vehicle",
+                f"vehicle {vid} is on the {lanes[vid]} lane; only loiter vehicles can be "
+                f"reinserted",
+            )
+        if any(q.vehicle == vid for q in out):
+            raise doc.error(f"{path}.vehicle", f"vehicle {vid} already has a request")
+        when = _number(doc, m["reinsert_after_s"], f"{path}.reinsert_after_s", non_negative=True)
+        out.append(Request(vid, when))
+    return tuple(out)
+
+
+def _planner(doc: _Doc, value: Any) -> PlannerConfig:
+    m = _mapping(doc, value, "guidance", set(), PLANNER_KEYS)
+    kwargs = {k: _number(doc, v, f"guidance.{k}", non_negative=True) for k, v in m.items()}
+    try:
+        return PlannerConfig(**kwargs)
+    except ValueError as exc:
+        raise doc.error("guidance", str(exc)) from exc
+
+
+def _check_separation(doc: _Doc, s: Scenario) -> None:
+    d_s = s.design.params.safety_distance_m
+    poses = [(k, v, s.initial_pose(v)) for k, v in enumerate(s.vehicles)]
+    for a in range(len(poses)):
+        for b in range(a + 1, len(poses)):
+            ka, va, pa = poses[a]
+            kb, vb, pb = poses[b]
+            dist = math.hypot(pa[0] - pb[0], pa[1] - pb[1])
+            if dist < d_s:
+                raise doc.error(
+                    f"vehicles[{kb}]",
+                    f"vehicle {vb.id} starts {dist:.1f} m from vehicle {va.id} "
+                    f"(vehicles[{ka}]), closer than safety_distance_m = {d_s:g} m",
+                )

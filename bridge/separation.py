@@ -1,0 +1,43 @@
+"""Separation monitoring on trajectories (pure)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class MinSeparation:
+    m: float
+    t_s: float
+    pair: tuple[int, int]
+
+    def to_json(self) -> dict[str, object]:
+        return {"m": round(self.m, 3), "t_s": round(self.t_s, 3), "pair": list(self.pair)}
+
+
+def min_separation(
+    t_s: NDArray[np.float64],
+    ids: list[int],
+    east_m: NDArray[np.float64],
+    north_m: NDArray[np.float64],
+) -> MinSeparation | None:
+    """Closest approach of any two of n vehicles over T samples ((T, n) positions)."""
+    n = len(ids)
+    if n < 2 or t_s.size == 0:
+        return None
+    iu, ju = np.triu_indices(n, k=1)
+    best: MinSeparation | None = None
+    chunk = max(1, 2_000_000 // max(iu.size, 1))
+    for start in range(0, t_s.size, chunk):
+        e = east_m[start : start + chunk]
+        no = north_m[start : start + chunk]
+        d = np.hypot(e[:, iu] - e[:, ju], no[:, iu] - no[:, ju])
+        k, p = np.unravel_index(int(np.argmin(d)), d.shape)
+        if best is None or d[k, p] < best.m:
+            best = MinSeparation(
+                float(d[k, p]), float(t_s[start + k]), (ids[int(iu[p])], ids[int(ju[p])])
+            )
+    return best

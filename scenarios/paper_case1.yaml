@@ -1,0 +1,27 @@
+# The paper's Case 1 (SPEC section 7): a gap fits between the 5th and 6th main-lane UAV.
+# Main-lane positions are 308 m further upstream at t = 0 than at the decision (12.32 s):
+# x(0) = 180 - 308 - d for d = 330, 383, 436, 489, 542, 713 m upstream of Q.
+name: paper-case-1
+duration_s: 60
+corridor:
+  origin: {lat_deg: 21.25, lon_deg: 81.63, alt_m: 100}
+  main_lane_bearing_deg: 90
+  slots: 6
+  safety_distance_m: 50
+  speed_min_m_s: 15
+  speed_max_m_s: 35
+  main_lane_speed_m_s: 25
+  slot_speed_m_s: 25
+  transit_link_radius_m: 80
+  patch_length_m: 420
+  slot_phase_deg: 183.53
+vehicles:
+  - {id: 1, lane: main, x_m: -458}
+  - {id: 2, lane: main, x_m: -511}
+  - {id: 3, lane: main, x_m: -564}
+  - {id: 4, lane: main, x_m: -617}
+  - {id: 5, lane: main, x_m: -670}
+  - {id: 6, lane: main, x_m: -841}
+  - {id: 7, lane: loiter, slot: 0}
+requests:
+  - {vehicle: 7, reinsert_after_s: 0}
