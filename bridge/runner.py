@@ -82,6 +82,8 @@ def _start_sim(sc: Scenario, work: Path, opts: RunOptions, truth: Path) -> subpr
         f"AIRSPEED_CRUISE={p.main_lane_speed_m_s:g}",
         "--param",
         f"SIM_ACCEL_MAX={sc.planner.accel_m_s2:g}",
+        "--param",
+        f"ROLL_LIMIT_DEG={sc.bank_limit_deg:g}",
     ]
     if opts.lockstep:
         args.append("--lockstep")

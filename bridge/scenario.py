@@ -19,6 +19,8 @@ from bridge.corridor.lanes import Corridor
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.planner import PlannerConfig
 
+G_M_S2 = 9.80665
+
 
 class ScenarioError(ValueError):
     """A bad scenario file; the message says where and what was expected."""
@@ -70,6 +72,14 @@ class Scenario:
             speed_m_s=p.slot_speed_m_s,
             phase_rad=math.radians(self.slot_phase_deg),
         )
+
+    @property
+    def bank_limit_deg(self) -> float:
+        """Bank the vehicles need: the transit links flown at V_max, 5 degrees to spare
+        (at least 45, ArduPlane's default ROLL_LIMIT_DEG; at most 80)."""
+        p = self.design.params
+        need = math.degrees(math.atan(p.speed_max_m_s**2 / p.transit_link_radius_m / G_M_S2))
+        return min(80.0, max(45.0, math.ceil(need + 5.0)))
 
     def initial_pose(self, v: VehicleSpec) -> tuple[float, float, float, float]:
         """Corridor (x, y, course, speed) at t = 0."""

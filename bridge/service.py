@@ -29,7 +29,13 @@ from bridge.clock import wall_monotonic_s
 from bridge.corridor.lanes import Lane
 from bridge.guidance.insertion import Kind
 from bridge.guidance.making_room import RoomPlan, making_room_speeds
-from bridge.guidance.path_following import CourseCommand, follow, slot_keeping_speed
+from bridge.guidance.path_following import (
+    G_M_S2,
+    CourseCommand,
+    FollowerGains,
+    follow,
+    slot_keeping_speed,
+)
 from bridge.guidance.planner import Decision, plan_reinsertion
 from bridge.guidance.prediction import RouteVehicle, Traffic
 from bridge.guidance.speed_profile import ProfileKind, required_speed_m_s, solve_profile
@@ -178,6 +184,9 @@ class GroundStation:
         self.corridor = scenario.corridor
         self.design = scenario.design
         self.slots = scenario.slots
+        self.gains = FollowerGains(
+            accel_max_m_s2=G_M_S2 * math.tan(math.radians(scenario.bank_limit_deg))
+        )
         self.links: list[Link] = []
         self.tracks: dict[int, Track] = {}
         self.events: list[Event] = []
@@ -321,7 +330,9 @@ class GroundStation:
                 continue
             x, y = tr.at(t)
             if tr.phase is Phase.MAIN:
-                cmd = follow(self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed)
+                cmd = follow(
+                    self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed, self.gains
+                )
                 speed = main_speeds.get(tr.sysid, self.design.params.main_lane_speed_m_s)
             elif tr.phase is Phase.LOITER:
                 cmd, speed = self._loiter(tr, t, x, y)
@@ -339,7 +350,7 @@ class GroundStation:
 
     def _loiter(self, tr: Track, t: float, x: float, y: float) -> tuple[CourseCommand, float]:
         p = self.design.params
-        cmd = follow(self.corridor.segments[Lane.LOITER], x, y, tr.course, tr.speed)
+        cmd = follow(self.corridor.segments[Lane.LOITER], x, y, tr.course, tr.speed, self.gains)
         assert tr.slot is not None
         err = self.slots.along_track_error_m(tr.slot, t, x, y)
         speed = slot_keeping_speed(err, p.slot_speed_m_s, p.speed_min_m_s, p.speed_max_m_s)
@@ -424,9 +435,9 @@ class GroundStation:
             tr.seg += 1
         if s >= self.corridor.outgoing_path_m:
             tr.phase = Phase.MAIN
-            cmd = follow(self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed)
+            cmd = follow(self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed, self.gains)
             return cmd, p.main_lane_speed_m_s
-        cmd = follow(route.segments[tr.seg], x, y, tr.course, tr.speed)
+        cmd = follow(route.segments[tr.seg], x, y, tr.course, tr.speed, self.gains)
         assert tr.decision is not None and tr.decision.merge_t_s is not None
         remaining = self.corridor.outgoing_path_m - s
         left = tr.decision.merge_t_s - t

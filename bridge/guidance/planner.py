@@ -317,14 +317,16 @@ def plan_reinsertion(
                     f"t = {traffic.t_s + sep_out.t_s:.1f} s < d_s = {d_s:g} m"
                 )
                 continue
-            moved = (
-                ""
-                if abs(t_out - cand.t_out_s) < 1e-9
-                else (
-                    f"; t_out moved from {cand.t_out_s:.2f} s to {t_out:.2f} s to fit the "
-                    f"acceleration limit"
-                )
-            )
+            moved = ""
+            if abs(t_out - cand.t_out_s) > 1e-9:
+                middle = 0.5 * (window_s[0] + window_s[1])
+                if abs(t_out - middle) < 1e-6:
+                    why = "to the middle of the free stretch (nearer, separation was lost)"
+                elif window_s[0] - 1e-9 <= cand.t_out_s <= window_s[1] + 1e-9:
+                    why = "to fit the acceleration limit"
+                else:
+                    why = "to keep d_s + buffer from the main-lane vehicles outside the patch"
+                moved = f"; t_out moved from {cand.t_out_s:.2f} s to {t_out:.2f} s {why}"
             paper_note = (
                 "the paper's choice"
                 if paper is not None and cand == paper
