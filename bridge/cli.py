@@ -153,10 +153,41 @@ def cmd_design(ns: argparse.Namespace) -> int:
 
 def cmd_sim(ns: argparse.Namespace) -> int:
     # The simulator is its own package; the command line is the top layer, which may
-    # start it. ``sim`` never imports ``bridge``.
+    # start it. ``sim`` never imports ``bridge``: a scenario's vehicles (corridor terms)
+    # are laid out here and handed over as a fleet file (east/north terms).
+    import tempfile
+
     from sim.cli import main as sim_main
 
-    code: int = sim_main(ns.rest)
+    rest = list(ns.rest)
+    if "--scenario" not in rest:
+        code: int = sim_main(rest)
+        return code
+    k = rest.index("--scenario")
+    if k + 1 >= len(rest):
+        print("loiter-sitl sim: --scenario needs a file", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from bridge.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(rest[k + 1])
+    except ScenarioError as exc:
+        print(f"loiter-sitl sim: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    del rest[k : k + 2]
+    p = scenario.design.params
+    with tempfile.TemporaryDirectory(prefix="loiter-sitl-") as tmp:
+        fleet = Path(tmp) / "fleet.yaml"
+        fleet.write_text(scenario.fleet_yaml())
+        params = [
+            f"AIRSPEED_MIN={p.speed_min_m_s:g}",
+            f"AIRSPEED_MAX={p.speed_max_m_s:g}",
+            f"ROLL_LIMIT_DEG={scenario.bank_limit_deg:g}",
+        ]
+        args = ["--fleet", str(fleet)]
+        for param in params:
+            args += ["--param", param]
+        code = sim_main(args + rest)
     return code
 
 

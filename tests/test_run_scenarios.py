@@ -1,0 +1,132 @@
+"""Whole scenarios over real UDP in lockstep: simulator process + ground-station service.
+
+Safety is measured on the simulator's truth log, never on the service's estimate."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from bridge.runner import RunOptions, RunResult, run_scenario
+from bridge.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
+_cache: dict[str, RunResult] = {}
+
+
+def run(name: str) -> RunResult:
+    if name not in _cache:
+        sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
+        _cache[name] = run_scenario(sc, RunOptions(quiet=True))
+    return _cache[name]
+
+
+def events(res: RunResult, vehicle: int) -> dict[str, float]:
+    return {e["event"]: e["t_s"] for e in res.results["events"] if e["vehicle"] == vehicle}
+
+
+def test_case1_timeline_matches_the_spec() -> None:
+    res = run("paper_case1")
+    assert res.ok, res.results["problems"]
+    (dec,) = res.results["decisions"]
+    assert dec["kind"] == "gap"
+    assert dec["t_s"] == pytest.approx(12.32, abs=0.01)
+    assert dec["t_out_s"] == pytest.approx(25.10, abs=0.01)
+    assert dec["v_out_m_s"] == pytest.approx(17.57, abs=0.01)
+    ev = events(res, 7)
+    assert ev["left_loiter"] == pytest.approx(12.32, abs=0.3)
+    assert ev["entered_transit_link"] == pytest.approx(30.27, abs=0.3)
+    assert ev["merged"] == pytest.approx(37.42, abs=0.3)
+    sep = res.results["min_separation"]
+    assert sep["m"] >= 50.0
+
+
+def test_case2_compresses_and_merges_on_time() -> None:
+    res = run("paper_case2")
+    assert res.ok, res.results["problems"]
+    (dec,) = res.results["decisions"]
+    assert dec["kind"] == "compress" and dec["h"] == 5
+    assert dec["speed_up"] == [1, 2, 3, 4] and dec["slow_down"] == [5, 6]
+    commanded: dict[int, set[float]] = {}
+    for e in res.results["events"]:
+        if e["event"] == "speed_command":
+            commanded.setdefault(e["vehicle"], set()).add(e["speed_m_s"])
+    for vid in (1, 2, 3, 4):
+        assert 35.0 in commanded[vid], vid
+    for vid in (5, 6):
+        assert 15.0 in commanded[vid], vid
+    assert events(res, 7)["merged"] == pytest.approx(37.72, abs=0.3)
+    assert res.results["min_separation"]["m"] >= 50.0
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_every_shipped_scenario_keeps_separation_and_ends_ok(path: Path) -> None:
+    res = run(path.stem)
+    assert res.ok, res.results["problems"]
+    d_s = res.scenario.design.params.safety_distance_m
+    assert res.results["min_separation"]["m"] >= d_s
+    assert not res.results["still_loitering"]
+    assert not res.results["refusals"]
+    for dec in res.results["decisions"]:
+        if dec["kind"] != "defer":
+            assert dec["predicted_min_separation"]["m"] >= d_s - 0.05
+
+
+def test_expected_decisions_of_the_special_scenarios() -> None:
+    kinds = {
+        n: [d["kind"] for d in run(n).results["decisions"]]
+        for n in ("front", "end", "defer", "outside_neighbour", "two_leaving")
+    }
+    assert kinds["front"] == ["front"]
+    assert kinds["end"] == ["end"]
+    assert kinds["defer"][0] == "defer" and kinds["defer"][1] != "defer"
+    assert len(kinds["two_leaving"]) == 2
+    out = run("outside_neighbour").results["decisions"][0]
+    # The paper would have inserted at d_Pmin = 315 m, 15 m behind UAV 1 (at 300 m).
+    assert out["paper_kind"] == "front" and out["paper_t_out_s"] == pytest.approx(12.6)
+    assert out["insert_at_m"] >= 300.0 + 50.0
+
+
+def _cli_json(tmp: Path, tag: str) -> dict[str, Any]:
+    out = tmp / f"{tag}.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "run",
+            str(ROOT / "scenarios" / "paper_case1.yaml"),
+            "--json",
+            str(out),
+            "--plots",
+            str(tmp / f"plots-{tag}"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "decision gap" in proc.stdout and "result: ok" in proc.stdout
+    return {"text": out.read_text(), "stdout": proc.stdout}
+
+
+def test_two_lockstep_runs_give_identical_json_and_plots_are_written(tmp_path: Path) -> None:
+    a = _cli_json(tmp_path, "a")
+    b = _cli_json(tmp_path, "b")
+    assert a["text"] == b["text"]
+    doc = json.loads(a["text"])
+    assert {"scenario", "ok", "corridor", "decisions", "events", "min_separation"} <= set(doc)
+    assert doc["ok"] is True
+    for name in ("trajectories.png", "analysis.png"):
+        png = tmp_path / "plots-a" / name
+        assert png.stat().st_size > 20_000
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
