@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,7 @@ def mavproxy() -> str:
 def test_mavproxy_connects_reports_mode_and_setspeed_changes_speed(tmp_path: Path) -> None:
     args = ["--count", "1", "--base-port", "0", "--param", "SIM_SP_TIMEOUT=0"]
     with running_sim(args, count=1) as sim:
+        # The simulator's failsafe is off (SIM_SP_TIMEOUT=0): it holds 25 m/s until told.
         port = sim.port(1)
         proc = subprocess.Popen(
             [
@@ -42,10 +44,17 @@ def test_mavproxy_connects_reports_mode_and_setspeed_changes_speed(tmp_path: Pat
             with Gcs(port) as gcs:
                 gcs.connect()
                 hud = None
-                for _ in range(200):
-                    hud = gcs.wait("VFR_HUD", timeout_s=10)
+                # MAVProxy's first start in a new environment compiles its modules.
+                deadline = time.monotonic() + 90
+                while time.monotonic() < deadline and proc.poll() is None:
+                    hud = gcs.wait("VFR_HUD", timeout_s=10, fresh=True)
                     if abs(hud.airspeed - 21.0) < 0.01:
                         break
+                if proc.poll() is not None:
+                    pytest.fail(
+                        f"mavproxy.py exited with {proc.returncode}: "
+                        f"{proc.communicate()[0][-2000:]}"
+                    )
                 assert hud is not None and hud.airspeed == pytest.approx(21.0, abs=0.01)
         finally:
             proc.terminate()
