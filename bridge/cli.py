@@ -232,6 +232,27 @@ def cmd_run(ns: argparse.Namespace) -> int:
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
+def cmd_takeoff(ns: argparse.Namespace) -> int:
+    from bridge.links import Link, LinkError
+    from bridge.takeoff import Takeoff, TakeoffError
+
+    try:
+        link = Link(ns.connection)
+    except (LinkError, ValueError) as exc:
+        print(f"loiter-sitl takeoff: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        Takeoff(link, timeout_s=ns.timeout).run(ns.alt)
+    except TakeoffError as exc:
+        print(f"loiter-sitl takeoff: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        return EXIT_FAILED
+    finally:
+        link.close()
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="loiter-sitl",
@@ -264,6 +285,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="print the service's log (discoveries, events, refusals)",
     )
     p_run.set_defaults(func=cmd_run)
+    p_to = sub.add_parser(
+        "takeoff", help="take an ArduPlane (SITL) vehicle from boot to GUIDED flight"
+    )
+    p_to.add_argument("connection", help="for example tcp:127.0.0.1:5760")
+    p_to.add_argument(
+        "--alt",
+        type=float,
+        default=50.0,
+        metavar="M",
+        help="TKOFF_ALT, metres above home (default 50)",
+    )
+    p_to.add_argument("--timeout", type=float, default=180.0, metavar="S")
+    p_to.set_defaults(func=cmd_takeoff)
     return parser
 
 

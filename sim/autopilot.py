@@ -47,6 +47,7 @@ class Mode(IntEnum):
     CRUISE = 7
     RTL = 11
     LOITER = 12
+    TAKEOFF = 13
     GUIDED = 15
 
 
@@ -89,7 +90,11 @@ PARAMS: dict[str, ParamSpec] = {
     "SIM_HDG_TAU": ParamSpec(1.0, 0.1, 10, "simulator: course loop time constant, s"),
     "SIM_SP_TIMEOUT": ParamSpec(5.0, 0, 600, "simulator: GUIDED setpoint timeout, s (0 off)"),
     "SIM_SP_HOLD": ParamSpec(10.0, 0, 600, "simulator: hold before circling, s"),
+    "TKOFF_ALT": ParamSpec(50.0, 5, 1000, "takeoff altitude above home, m"),
+    "SIM_EKF_DELAY": ParamSpec(8.0, 0, 120, "simulator: seconds after boot before arming works"),
 }
+
+CLIMB_RATE_M_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -111,9 +116,17 @@ class Fleet:
         params: dict[str, float] | None = None,
         on_event: Callable[[int, str], None] | None = None,
         unique_ids: bool = True,
+        arduplane: bool = False,
+        on_ground: bool = False,
     ) -> None:
         """``unique_ids`` False allows a system id twice, for vehicles on separate links
-        (like ArduPilot SITL instances that all keep sysid 1)."""
+        (like ArduPilot SITL instances that all keep sysid 1).
+
+        ``arduplane``: start in GUIDED circling where each vehicle is (as ArduPlane does
+        on entering GUIDED) and refuse the simulator-only velocity setpoint.
+        ``on_ground``: start landed, disarmed, in MANUAL; arming fails until
+        SIM_EKF_DELAY s after boot; TAKEOFF climbs to TKOFF_ALT and circles there.
+        """
         if not vehicles:
             raise ValueError("a fleet needs at least one vehicle")
         ids = [v.sysid for v in vehicles]
@@ -163,6 +176,17 @@ class Fleet:
         self.last_setpoint_s = np.zeros(n)
         self.failsafe = np.zeros(n, dtype=np.int8)
         self.on_event = on_event or (lambda i, text: None)
+        self.arduplane = arduplane or on_ground
+        self.landed = np.zeros(n, dtype=bool)
+        self.t_s = 0.0
+        if self.arduplane:
+            self.hold_active[:] = False  # GUIDED with no heading hold: circle here
+        if on_ground:
+            self.landed[:] = True
+            self.armed[:] = False
+            self.mode[:] = int(Mode.MANUAL)
+            self.state.speed_m_s[:] = 0.0
+            self.target_speed[:] = self.param_array("AIRSPEED_CRUISE")
 
     @property
     def count(self) -> int:
@@ -309,8 +333,9 @@ class Fleet:
         return Result.ACCEPTED
 
     def velocity_setpoint(self, i: int, t_s: float, speed_m_s: float, course_rad: float) -> Result:
-        """Simulator-only combined speed + course setpoint (SET_POSITION_TARGET_LOCAL_NED)."""
-        if self.mode[i] != Mode.GUIDED:
+        """Simulator-only combined speed + course setpoint (SET_POSITION_TARGET_LOCAL_NED);
+        ignored in the ArduPlane-compatible profile, as ArduPlane ignores it."""
+        if self.mode[i] != Mode.GUIDED or self.arduplane:
             return Result.FAILED
         self.target_speed[i] = float(
             np.clip(speed_m_s, self.limits.speed_min_m_s[i], self.limits.speed_max_m_s[i])
@@ -324,12 +349,39 @@ class Fleet:
 
     def arm(self, i: int, arm: bool, force: bool) -> Result:
         if arm:
+            if self.armed[i]:
+                return Result.ACCEPTED
+            if self.t_s < self.params[i]["SIM_EKF_DELAY"] and self.landed[i] and not force:
+                self.on_event(i, "Arm: waiting for EKF to be ready")
+                return Result.FAILED
             self.armed[i] = True
+            self.on_event(i, "Arming motors")
             return Result.ACCEPTED
-        if not force:
+        if not force and not self.landed[i]:
             return Result.FAILED  # ArduPlane refuses to disarm in flight unless forced
         self.armed[i] = False
         return Result.ACCEPTED
+
+    def _takeoff(self, dt_s: float) -> None:
+        """TAKEOFF mode: launch at V_min, climb to TKOFF_ALT, then circle there."""
+        climbing = (self.mode == Mode.TAKEOFF) & self.armed
+        for i in np.flatnonzero(climbing).tolist():
+            target = self.home[i, 2] + self.params[i]["TKOFF_ALT"]
+            if self.landed[i]:
+                self.landed[i] = False
+                self.state.speed_m_s[i] = self.limits.speed_min_m_s[i]
+                self.hold_active[i] = True
+                self.hold_course[i] = self.state.course_rad[i]
+                self.on_event(i, "Takeoff started")
+            if self.state.up_m[i] < target - 1e-6:
+                self.state.up_m[i] = min(target, self.state.up_m[i] + CLIMB_RATE_M_S * dt_s)
+                if self.state.up_m[i] >= target - 1e-6:
+                    self.hold_active[i] = False
+                    self.nav_east[i], self.nav_north[i] = (
+                        self.state.east_m[i],
+                        self.state.north_m[i],
+                    )
+                    self.on_event(i, f"Takeoff complete at {self.params[i]['TKOFF_ALT']:g} m")
 
     # -- every tick ------------------------------------------------------------
     def check_failsafe(self, t_s: float) -> None:
@@ -361,7 +413,7 @@ class Fleet:
         radius = self.param_array("WP_LOITER_RAD")
         tau = self.param_array("SIM_HDG_TAU")
         holding_mode = np.isin(self.mode, [int(m) for m in HOLD_MODES])
-        guided_hold = (self.mode == Mode.GUIDED) & self.hold_active
+        guided_hold = ((self.mode == Mode.GUIDED) | (self.mode == Mode.TAKEOFF)) & self.hold_active
         circling = ~(holding_mode | guided_hold)
         course = np.where(holding_mode, st.course_rad, self.hold_course)
         ff = np.zeros(n)
@@ -385,6 +437,19 @@ class Fleet:
         return sp, tau
 
     def step(self, t_s: float, dt_s: float) -> None:
+        self.t_s = t_s
         self.check_failsafe(t_s)
+        self._takeoff(dt_s)
         sp, tau = self.setpoints()
-        step(self.state, sp, self.limits, dt_s, course_tau_s=tau)
+        grounded = self.landed
+        if np.any(grounded):
+            st = self.state
+            keep = [
+                a[grounded].copy() for a in (st.east_m, st.north_m, st.speed_m_s, st.course_rad)
+            ]
+            step(st, sp, self.limits, dt_s, course_tau_s=tau)
+            st.east_m[grounded], st.north_m[grounded] = keep[0], keep[1]
+            st.speed_m_s[grounded], st.course_rad[grounded] = keep[2], keep[3]
+            st.lat_accel_m_s2[grounded] = 0.0
+        else:
+            step(self.state, sp, self.limits, dt_s, course_tau_s=tau)

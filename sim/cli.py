@@ -151,6 +151,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="local frame origin (default 21.25,81.63,100)",
     )
     src.add_argument(
+        "--profile",
+        choices=("sim", "arduplane"),
+        default="sim",
+        help="arduplane: start in GUIDED circling, no setpoint failsafe, no "
+        "simulator-only velocity setpoint (as ArduPlane)",
+    )
+    src.add_argument(
+        "--on-ground",
+        action="store_true",
+        help="start landed and disarmed in MANUAL (for a takeoff sequence)",
+    )
+    src.add_argument(
         "--param",
         type=_param,
         action="append",
@@ -188,6 +200,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="vehicle k listens on base + 10 k (default 5760; 0: any free port)",
     )
     net.add_argument("--single-port", action="store_true", help="all vehicles on the base port")
+    net.add_argument(
+        "--tcp", action="store_true", help="serve TCP instead of UDP (like ArduPilot SITL's 5760)"
+    )
     net.add_argument(
         "--out",
         action="append",
@@ -228,9 +243,13 @@ def config_from(ns: argparse.Namespace) -> SimConfig:
         host=ns.bind,
         base_port=ns.base_port,
         single_port=ns.single_port,
+        tcp=ns.tcp,
         outs=outs,
         telemetry_hz=ns.telemetry_hz,
-        params=dict(ns.param),
+        params=({"SIM_SP_TIMEOUT": 0.0} if ns.profile == "arduplane" or ns.on_ground else {})
+        | dict(ns.param),
+        arduplane=ns.profile == "arduplane",
+        on_ground=ns.on_ground,
         truth_path=ns.truth,
         tlog_path=ns.tlog,
         peer_sysid=ns.peer_sysid,

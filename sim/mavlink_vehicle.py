@@ -214,6 +214,8 @@ class FleetMavlink:
         if f.armed[i]:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         status = M.MAV_STATE_CRITICAL if f.failsafe[i] != Failsafe.NONE else M.MAV_STATE_ACTIVE
+        if f.landed[i] and not f.armed[i]:
+            status = M.MAV_STATE_STANDBY
         return M.MAVLink_heartbeat_message(
             M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(f.mode[i]), status, 3
         )
@@ -293,9 +295,8 @@ class FleetMavlink:
                 16,
             )
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            return M.MAVLink_extended_sys_state_message(
-                M.MAV_VTOL_STATE_UNDEFINED, M.MAV_LANDED_STATE_IN_AIR
-            )
+            landed = M.MAV_LANDED_STATE_ON_GROUND if f.landed[i] else M.MAV_LANDED_STATE_IN_AIR
+            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             return M.MAVLink_system_time_message(self.clock.unix_time_us(), boot_ms)
         if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:

@@ -1,4 +1,4 @@
-"""UDP endpoints for the simulated vehicles (the socket edge).
+"""UDP and TCP endpoints for the simulated vehicles (the socket edge).
 
 Each endpoint is a non-blocking UDP socket bound to a local address, serving one or
 more vehicles. It sends to every peer it has heard from (as ArduPilot's UDP server
@@ -11,11 +11,12 @@ from __future__ import annotations
 import contextlib
 import socket
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Union
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 Address = tuple[str, int]
+Endpoint = Union["UdpEndpoint", "TcpEndpoint"]
 
 
 def parse_address(text: str) -> Address:
@@ -67,6 +68,12 @@ class UdpEndpoint:
     def port(self) -> int:
         return int(self.sock.getsockname()[1])
 
+    def sockets(self) -> list[socket.socket]:
+        return [self.sock]
+
+    def readable(self, sock: socket.socket) -> list[Received]:
+        return self.receive()
+
     def send(self, packet: bytes) -> None:
         for peer in self.peers:
             # A full buffer or a closed peer port: the packet is lost, as on a radio link.
@@ -91,4 +98,82 @@ class UdpEndpoint:
                     out.append(Received(m, bytes(m.get_msgbuf()), peer))
 
     def close(self) -> None:
+        self.sock.close()
+
+
+@dataclass
+class TcpEndpoint:
+    """A TCP server for one or more vehicles, like ArduPilot SITL's SERIAL0 on 5760:
+    any number of ground stations connect; each gets every packet."""
+
+    bind: Address
+    vehicles: list[int]
+    outs: list[Address] = field(default_factory=list)
+    sock: socket.socket = field(init=False)
+    clients: dict[socket.socket, Any] = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.sock.bind(self.bind)
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(
+                f"cannot bind TCP {self.bind[0]}:{self.bind[1]} for vehicle(s) "
+                f"{self.vehicles}: {exc.strerror}"
+            ) from exc
+        self.sock.listen(8)
+        self.sock.setblocking(False)
+
+    @property
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def sockets(self) -> list[socket.socket]:
+        return [self.sock, *self.clients]
+
+    def send(self, packet: bytes) -> None:
+        for client in list(self.clients):
+            try:
+                client.sendall(packet)
+            except (BlockingIOError, BrokenPipeError, ConnectionResetError):
+                self._drop(client)
+
+    def _drop(self, client: socket.socket) -> None:
+        self.clients.pop(client, None)
+        client.close()
+
+    def readable(self, sock: socket.socket) -> list[Received]:
+        if sock is self.sock:
+            with contextlib.suppress(BlockingIOError):
+                client, _ = self.sock.accept()
+                client.setblocking(False)
+                client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                parser = mavlink.MAVLink(None)
+                parser.robust_parsing = True
+                self.clients[client] = parser
+            return []
+        out: list[Received] = []
+        parser = self.clients.get(sock)
+        if parser is None:
+            return out
+        try:
+            data = sock.recv(65536)
+        except BlockingIOError:
+            return out
+        except ConnectionResetError:
+            data = b""
+        if not data:
+            self._drop(sock)
+            return out
+        peer = sock.getpeername()
+        for m in parser.parse_buffer(data) or []:
+            if m.get_type() != "BAD_DATA":
+                out.append(Received(m, bytes(m.get_msgbuf()), peer))
+        return out
+
+    def close(self) -> None:
+        for client in list(self.clients):
+            self._drop(client)
         self.sock.close()

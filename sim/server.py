@@ -20,6 +20,7 @@ has answered at least once) the run stops with ``LockstepTimeout``, logs flushed
 
 from __future__ import annotations
 
+import contextlib
 import selectors
 import sys
 from collections.abc import Callable
@@ -35,7 +36,7 @@ from sim.clock import ClockMode, SimClock, cpu_process_s, wall_monotonic_s
 from sim.geo import Origin
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import FleetMavlink
-from sim.network import Address, Received, UdpEndpoint
+from sim.network import Address, Endpoint, Received, TcpEndpoint, UdpEndpoint
 
 
 class LockstepTimeout(RuntimeError):
@@ -54,6 +55,9 @@ class SimConfig:
     base_port: int = 5760
     port_step: int = 10
     single_port: bool = False
+    tcp: bool = False
+    arduplane: bool = False
+    on_ground: bool = False
     outs: list[Address] = field(default_factory=list)
     telemetry_hz: float = 10.0
     params: dict[str, float] = field(default_factory=dict)
@@ -71,10 +75,15 @@ class Simulator:
         self.clock = SimClock(tick_s=cfg.tick_s, mode=cfg.mode, speedup=cfg.speedup)
         self.events: list[tuple[float, int, str]] = []
         self.fleet = Fleet(
-            cfg.vehicles, cfg.params, on_event=self._on_event, unique_ids=cfg.single_port
+            cfg.vehicles,
+            cfg.params,
+            on_event=self._on_event,
+            unique_ids=cfg.single_port,
+            arduplane=cfg.arduplane,
+            on_ground=cfg.on_ground,
         )
-        self.endpoints: list[UdpEndpoint] = []
-        self._endpoint_of: list[UdpEndpoint] = []
+        self.endpoints: list[Endpoint] = []
+        self._endpoint_of: list[Endpoint] = []
         self.truth: TruthLog | None = None
         self.tlog: TLog | None = None
         self.packets_out = 0
@@ -107,8 +116,9 @@ class Simulator:
                 table.setdefault(self.fleet.sysids[i], []).append(i)
             self._served_by[id(ep)] = table
         self._selector = selectors.DefaultSelector()
+        self._registered: dict[int, set[Any]] = {}
         for ep in self.endpoints:
-            self._selector.register(ep.sock, selectors.EVENT_READ, ep)
+            self._sync(ep)
         n = self.fleet.count
         self._truth_rows = np.zeros(n, dtype=TRUTH_DTYPE)
         self._truth_rows["sysid"] = self.fleet.sysids
@@ -120,21 +130,23 @@ class Simulator:
     def _open_endpoints(self) -> None:
         cfg = self.cfg
         n = len(cfg.vehicles)
+        kind = TcpEndpoint if cfg.tcp else UdpEndpoint
         if cfg.single_port:
-            ep = UdpEndpoint((cfg.host, cfg.base_port), list(range(n)), list(cfg.outs))
+            ep = kind((cfg.host, cfg.base_port), list(range(n)), list(cfg.outs))
             self.endpoints = [ep]
             self._endpoint_of = [ep] * n
         else:
             for i in range(n):
                 port = 0 if cfg.base_port == 0 else cfg.base_port + cfg.port_step * i
-                ep = UdpEndpoint((cfg.host, port), [i], list(cfg.outs))
+                ep = kind((cfg.host, port), [i], list(cfg.outs))
                 self.endpoints.append(ep)
                 self._endpoint_of.append(ep)
 
     def connection_strings(self) -> list[tuple[int, str]]:
         """(sysid, what a pymavlink client passes to mavutil.mavlink_connection)."""
+        scheme = "tcp" if self.cfg.tcp else "udpout"
         return [
-            (sid, f"udpout:{self._endpoint_of[i].bind[0]}:{self._endpoint_of[i].port}")
+            (sid, f"{scheme}:{self._endpoint_of[i].bind[0]}:{self._endpoint_of[i].port}")
             for i, sid in enumerate(self.fleet.sysids)
         ]
 
@@ -154,7 +166,19 @@ class Simulator:
         if hasattr(self, "mav"):
             self.mav.statustext(i, text)
 
-    def _handle(self, ep: UdpEndpoint, rx: Received) -> None:
+    def _sync(self, ep: Endpoint) -> None:
+        """Keep the selector's sockets in step with the endpoint's (TCP clients come
+        and go)."""
+        now = set(ep.sockets())
+        had = self._registered.setdefault(id(ep), set())
+        for sock in had - now:
+            with contextlib.suppress(KeyError, ValueError):
+                self._selector.unregister(sock)
+        for sock in now - had:
+            self._selector.register(sock, selectors.EVENT_READ, (ep, sock))
+        self._registered[id(ep)] = now
+
+    def _handle(self, ep: Endpoint, rx: Received) -> None:
         self.packets_in += 1
         if self.tlog is not None:
             self.tlog.write(self.clock.unix_time_us(), rx.raw)
@@ -164,7 +188,7 @@ class Simulator:
             return
         self.mav.handle(msg, self._served_by[id(ep)])
 
-    def _timesync(self, ep: UdpEndpoint, msg: Any) -> None:
+    def _timesync(self, ep: Endpoint, msg: Any) -> None:
         if msg.tc1 == 0:
             # A request: answer from the first vehicle this endpoint serves.
             i = ep.vehicles[0]
@@ -176,9 +200,11 @@ class Simulator:
     def poll(self, timeout_s: float) -> None:
         """Handle everything that arrives within ``timeout_s`` (0: what is there now)."""
         for key, _ in self._selector.select(timeout=max(timeout_s, 0.0)):
-            ep: UdpEndpoint = key.data
-            for rx in ep.receive():
+            ep, sock = key.data
+            for rx in ep.readable(sock):
                 self._handle(ep, rx)
+            if isinstance(ep, TcpEndpoint):
+                self._sync(ep)
 
     def drain(self) -> None:
         """Handle everything that has arrived (one readiness check for all sockets)."""
