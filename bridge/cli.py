@@ -209,7 +209,12 @@ def cmd_run(ns: argparse.Namespace) -> int:
         truth_path=ns.truth,
         quiet=not ns.verbose,
     )
-    if not opts.lockstep:
+    from bridge.runner import clock_note
+
+    note = clock_note(scenario, opts)
+    if note:
+        print(f"clock: {note}")
+    elif not opts.lockstep:
         print(f"clock: {'real time' if ns.realtime else f'speedup x{ns.speedup:g}'}")
     try:
         result = run_scenario(scenario, opts)

@@ -37,6 +37,14 @@ def _corridor_xy(res: RunResult) -> tuple[np.ndarray, list[int], np.ndarray, np.
     return t, ids, x, y
 
 
+def _external_tracks(gcs: GroundStation) -> dict[int, np.ndarray]:
+    """The service's estimates of external vehicles: id -> (K, 4) of t, x, y, speed."""
+    out: dict[int, list[tuple[float, float, float, float]]] = {}
+    for t, vid, x, y, v in gcs.history:
+        out.setdefault(vid, []).append((t, x, y, v))
+    return {vid: np.array(rows) for vid, rows in out.items()}
+
+
 def _draw_lanes(ax: Any, res: RunResult, x_lo: float, x_hi: float) -> None:
     c = res.scenario.corridor
     for lane, seg in c.segments.items():
@@ -59,11 +67,14 @@ def _snapshot(
     x: np.ndarray,
     y: np.ndarray,
     title: str,
+    when: float,
+    external: dict[int, np.ndarray],
 ) -> None:
     sc = res.scenario
     c = sc.corridor
     d = sc.design
-    x_lo, x_hi = float(min(x.min(), -300.0)) - 50.0, float(max(x.max(), 400.0)) + 50.0
+    x_lo = float(min(x.min() if x.size else 0.0, -300.0)) - 50.0
+    x_hi = float(max(x.max() if x.size else 0.0, 400.0)) + 50.0
     _draw_lanes(ax, res, x_lo, x_hi)
     tk = float(t[k])
     for slot in range(d.params.slots):
@@ -94,10 +105,35 @@ def _snapshot(
             fontsize=8,
             color=color,
         )
+    for vid, tr in external.items():
+        past = tr[tr[:, 0] <= when + 1e-9]
+        if past.size == 0:
+            continue
+        color = "black" if vid in outgoing else "tab:purple"
+        ax.plot(past[:, 1], past[:, 2], color=color, lw=0.6, alpha=0.35, ls="--", zorder=2)
+        ax.plot(
+            past[-1, 1],
+            past[-1, 2],
+            marker="^" if vid in outgoing else "s",
+            color=color,
+            ms=6,
+            zorder=3,
+        )
+        ax.annotate(
+            f"{vid} (ext.)",
+            (past[-1, 1], past[-1, 2]),
+            textcoords="offset points",
+            xytext=(3, 5),
+            fontsize=8,
+            color=color,
+        )
     ax.set_title(title, fontsize=10)
     ax.set_aspect("equal")
     ax.set_xlim(x_lo, x_hi)
-    ax.set_ylim(-d.loiter_radius_m - 60.0, c.main_lane_y_m + 80.0)
+    low = -d.loiter_radius_m - 60.0
+    for tr in external.values():
+        low = min(low, float(tr[:, 2].min()) - 40.0)
+    ax.set_ylim(low, c.main_lane_y_m + 80.0)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
 
@@ -105,6 +141,11 @@ def _snapshot(
 def write_plots(res: RunResult, gcs: GroundStation, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     t, ids, x, y = _corridor_xy(res)
+    external = _external_tracks(gcs)
+    if t.size == 0 and external:
+        t = np.unique(np.concatenate([tr[:, 0] for tr in external.values()]))
+        x = np.zeros((t.size, 0))
+        y = np.zeros((t.size, 0))
     moments: list[tuple[str, float]] = [("t = 0", 0.0)]
     for ev in res.results["events"]:
         if ev["event"] == "left_loiter":
@@ -118,7 +159,7 @@ def write_plots(res: RunResult, gcs: GroundStation, out_dir: Path) -> list[Path]
     fig, axes = plt.subplots(len(moments), 1, figsize=(11, 3.1 * len(moments)))
     for ax, (label, when) in zip(np.atleast_1d(axes), moments, strict=True):
         k = int(np.clip(np.searchsorted(t, when), 0, t.size - 1))
-        _snapshot(ax, res, k, t, ids, x, y, f"{label} (t = {t[k]:.2f} s)")
+        _snapshot(ax, res, k, t, ids, x, y, f"{label} (t = {t[k]:.2f} s)", float(t[k]), external)
     fig.suptitle(f"{res.scenario.name}: trajectories", fontsize=12)
     fig.tight_layout()
     path = out_dir / "trajectories.png"
@@ -126,16 +167,27 @@ def write_plots(res: RunResult, gcs: GroundStation, out_dir: Path) -> list[Path]
     plt.close(fig)
     written.append(path)
 
-    rows = res.truth[: (res.truth.size // len(ids)) * len(ids)].reshape(-1, len(ids))
+    n = max(len(ids), 1)
+    rows = res.truth[: (res.truth.size // n) * n].reshape(-1, n)
     outgoing = [dd["vehicle"] for dd in res.results["decisions"] if dd["kind"] != "defer"]
     d_s = res.scenario.design.params.safety_distance_m
     fig, axes = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
     for vid in dict.fromkeys(outgoing):
-        j = ids.index(vid)
-        axes[0].plot(t, rows["speed_m_s"][:, j], label=f"UAV {vid}")
-        axes[1].plot(t, rows["lat_accel_m_s2"][:, j], label=f"UAV {vid}")
-        course = np.degrees(np.unwrap(np.arctan2(np.gradient(y[:, j]), np.gradient(x[:, j]))))
-        axes[2].plot(t, course, label=f"UAV {vid}")
+        if vid in ids:
+            j = ids.index(vid)
+            tt, xs, ys = t, x[:, j], y[:, j]
+            speed, lat = rows["speed_m_s"][:, j], rows["lat_accel_m_s2"][:, j]
+        elif vid in external and len(external[vid]) > 2:
+            tr = external[vid]  # no truth: the service's estimate
+            tt, xs, ys, speed = tr[:, 0], tr[:, 1], tr[:, 2], tr[:, 3]
+            heading = np.unwrap(np.arctan2(np.gradient(ys), np.gradient(xs)))
+            lat = speed * np.gradient(heading, tt)
+        else:
+            continue
+        axes[0].plot(tt, speed, label=f"UAV {vid}")
+        axes[1].plot(tt, lat, label=f"UAV {vid}")
+        course = np.degrees(np.unwrap(np.arctan2(np.gradient(ys), np.gradient(xs))))
+        axes[2].plot(tt, course, label=f"UAV {vid}")
     p = res.scenario.design.params
     axes[0].axhline(p.speed_min_m_s, color="0.6", ls=":", lw=0.8)
     axes[0].axhline(p.speed_max_m_s, color="0.6", ls=":", lw=0.8)

@@ -8,6 +8,7 @@ file and the plots. Every process it started is stopped on exit, Ctrl-C included
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -24,8 +25,8 @@ import numpy as np
 from bridge.clock import cpu_process_s, wall_monotonic_s
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, min_separation
-from bridge.service import GroundStation
-from sim.logs import read_truth
+from bridge.service import GroundStation, ServiceAbort
+from sim.logs import TRUTH_DTYPE, read_truth
 
 HELD_ALLOWANCE_M = 0.5
 """SPEC section 8: a truth minimum of at least d_s - 0.5 m counts as held."""
@@ -131,34 +132,62 @@ def _stop(proc: subprocess.Popen[str]) -> tuple[int, float]:
     return code, cpu
 
 
+def clock_note(sc: Scenario, opts: RunOptions) -> str | None:
+    """Why the run cannot be in lockstep, when it cannot."""
+    if sc.external and opts.lockstep:
+        ids = ", ".join(str(v.id) for v in sc.external)
+        return (
+            f"vehicle(s) {ids} external: lockstep needs every vehicle simulated, so this run "
+            f"is in real time (give --speedup X to run both faster)"
+        )
+    return None
+
+
 def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> RunResult:
     log = log or sys.stderr
+    if sc.external and opts.lockstep:
+        opts = dataclasses.replace(opts, lockstep=False)
     wall0 = wall_monotonic_s()
     cpu0 = cpu_process_s()
+    abort: str | None = None
+    code, sim_cpu = 0, 0.0
     with tempfile.TemporaryDirectory(prefix="loiter-sitl-") as tmp:
         work = Path(tmp)
         truth_path = opts.truth_path or work / "run.truth"
-        proc = _start_sim(sc, work, opts, truth_path)
+        proc = _start_sim(sc, work, opts, truth_path) if sc.simulated else None
         gcs: GroundStation | None = None
         try:
-            conns = _connections(proc, len(sc.vehicles))
+            conns = _connections(proc, len(sc.simulated)) if proc is not None else {}
+            conns.update({v.id: v.connection for v in sc.external if v.connection})
             gcs = GroundStation(
                 sc,
                 conns,
                 frame_s=opts.frame_s,
                 lockstep=opts.lockstep,
+                speedup=opts.speedup or 1.0,
                 log=open(os.devnull, "w") if opts.quiet else log,  # noqa: SIM115
             )
-            gcs.run(sc.duration_s, alive=lambda: proc.poll() is None)
+            try:
+                gcs.run(sc.duration_s, alive=lambda: proc is None or proc.poll() is None)
+            except ServiceAbort as exc:
+                abort = str(exc)
+                print(f"loiter-sitl run: {abort}", file=log)
         finally:
             if gcs is not None:
                 gcs.close()
-            code, sim_cpu = _stop(proc)
+            if proc is not None:
+                code, sim_cpu = _stop(proc)
         gcs_cpu = cpu_process_s() - cpu0
-        header, truth = read_truth(truth_path)
+        if proc is not None:
+            header, truth = read_truth(truth_path)
+        else:
+            header, truth = {"sysids": [], "tick_s": 0.0}, np.zeros(0, dtype=TRUTH_DTYPE)
     wall = wall_monotonic_s() - wall0
     assert gcs is not None
     results = _results(sc, gcs, header, truth)
+    if abort is not None:
+        results["problems"].insert(0, abort)
+        results["ok"] = False
     results["run"] = {
         "clock": "lockstep"
         if opts.lockstep
@@ -183,6 +212,9 @@ def truth_arrays(
 ) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
     ids: list[int] = list(header["sysids"])
     n = len(ids)
+    if n == 0:
+        empty = np.zeros((0, 0))
+        return np.zeros(0), ids, empty, empty
     rows = truth[: (truth.size // n) * n].reshape(-1, n)
     return rows["t_s"][:, 0], ids, rows["east_m"].astype(float), rows["north_m"].astype(float)
 
@@ -213,11 +245,21 @@ def _results(
             problems.append(
                 f"vehicle {dec.vehicle} merged at {ev.t_s:.2f} s, planned {dec.merge_t_s:.2f} s"
             )
+    est = gcs.min_estimate
+    if sc.external and est is not None and est[0] < d_s - HELD_ALLOWANCE_M:
+        problems.append(
+            f"separation lost (estimate; external vehicles have no truth here): "
+            f"{est[0]:.2f} m between {est[2][0]} and {est[2][1]} at t = {est[1]:.2f} s"
+        )
+    for tr in gcs.tracks.values():
+        if tr.external and tr.phase.value == "join":
+            problems.append(f"vehicle {tr.sysid} never settled on its lane")
     for e in gcs.events:
         if e.event == "link_lost":
             problems.append(f"vehicle {e.vehicle}: link lost at {e.t_s:.2f} s")
-    pending = [r.vehicle for r in sc.requests if gcs.tracks[r.vehicle].phase.value == "loiter"]
-    est = gcs.min_estimate
+    pending = [
+        r.vehicle for r in sc.requests if gcs.tracks[r.vehicle].phase.value in ("loiter", "join")
+    ]
     return {
         "scenario": sc.name,
         "ok": not problems,
@@ -234,6 +276,7 @@ def _results(
         else round(max(0.0, d_s + sc.planner.buffer_m - sep.m), 3),
         "still_loitering": pending,
         "refusals": [str(r) for r in gcs.refusals],
+        "joins": [e.to_json() for e in gcs.events if e.event == "joined"],
         "commands_sent": sum(tr.commander.sent for tr in gcs.tracks.values()),
     }
 

@@ -18,6 +18,7 @@ from bridge.corridor.frames import GeoAnchor
 from bridge.corridor.lanes import Corridor
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.planner import PlannerConfig
+from bridge.links import parse_connection
 
 G_M_S2 = 9.80665
 
@@ -39,6 +40,16 @@ class VehicleSpec:
     x_m: float | None = None
     slot: int | None = None
     speed_m_s: float | None = None
+    source: str = "sim"
+    """'sim' (started in the built-in simulator) or 'external' (already flying)."""
+    connection: str | None = None
+    """How to reach an external vehicle (udpout:, udpin:, tcp:)."""
+    profile: str = "auto"
+    """'arduplane', 'sim' or 'auto' (from its HEARTBEAT)."""
+
+    @property
+    def external(self) -> bool:
+        return self.source == "external"
 
 
 @dataclass(frozen=True)
@@ -74,6 +85,14 @@ class Scenario:
         )
 
     @property
+    def simulated(self) -> tuple[VehicleSpec, ...]:
+        return tuple(v for v in self.vehicles if not v.external)
+
+    @property
+    def external(self) -> tuple[VehicleSpec, ...]:
+        return tuple(v for v in self.vehicles if v.external)
+
+    @property
     def bank_limit_deg(self) -> float:
         """Bank the vehicles need: the transit links flown at V_max, 5 degrees to spare
         (at least 45, ArduPlane's default ROLL_LIMIT_DEG; at most 80)."""
@@ -97,7 +116,7 @@ class Scenario:
     def fleet_yaml(self) -> str:
         """The simulator's fleet file for these vehicles (east/north of the origin)."""
         vehicles = []
-        for v in self.vehicles:
+        for v in self.simulated:
             x, y, course, speed = self.initial_pose(v)
             e, n = self.anchor.corridor_to_en(x, y)
             vehicles.append(
@@ -299,7 +318,34 @@ def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpe
     seen_slots: dict[int, str] = {}
     for k, v in enumerate(value):
         path = f"vehicles[{k}]"
-        m = _mapping(doc, v, path, {"id", "lane"}, {"x_m", "slot", "speed_m_s"})
+        m = _mapping(
+            doc,
+            v,
+            path,
+            {"id", "lane"},
+            {"x_m", "slot", "speed_m_s", "source", "connection", "profile"},
+        )
+        source = m.get("source", "sim")
+        if source not in ("sim", "external"):
+            raise doc.error(f"{path}.source", f"expected 'sim' or 'external', got {source!r}")
+        connection = m.get("connection")
+        if source == "external":
+            if not isinstance(connection, str):
+                raise doc.error(
+                    path, "an external vehicle needs 'connection' (for example tcp:127.0.0.1:5760)"
+                )
+            try:
+                parse_connection(connection)
+            except ValueError as exc:
+                raise doc.error(f"{path}.connection", str(exc)) from exc
+        elif connection is not None:
+            raise doc.error(f"{path}.connection", "only an external vehicle has a connection")
+        profile = m.get("profile", "auto")
+        if profile not in ("auto", "arduplane", "sim"):
+            raise doc.error(
+                f"{path}.profile", f"expected 'auto', 'arduplane' or 'sim', got {profile!r}"
+            )
+        extra = {"source": source, "connection": connection, "profile": profile}
         vid = _integer(doc, m["id"], f"{path}.id", 1, 254)
         if vid in seen_ids:
             raise doc.error(f"{path}.id", f"duplicate vehicle id {vid} (also {seen_ids[vid]})")
@@ -320,7 +366,13 @@ def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpe
             if "x_m" not in m:
                 raise doc.error(path, "missing key 'x_m' (corridor x at t = 0)")
             out.append(
-                VehicleSpec(vid, "main", x_m=_number(doc, m["x_m"], f"{path}.x_m"), speed_m_s=speed)
+                VehicleSpec(
+                    vid,
+                    "main",
+                    x_m=_number(doc, m["x_m"], f"{path}.x_m"),
+                    speed_m_s=speed,
+                    **extra,
+                )
             )
         elif lane == "loiter":
             if "x_m" in m:
@@ -331,7 +383,7 @@ def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpe
             if slot in seen_slots:
                 raise doc.error(f"{path}.slot", f"slot {slot} is taken by {seen_slots[slot]}")
             seen_slots[slot] = path
-            out.append(VehicleSpec(vid, "loiter", slot=slot, speed_m_s=speed))
+            out.append(VehicleSpec(vid, "loiter", slot=slot, speed_m_s=speed, **extra))
         else:
             raise doc.error(f"{path}.lane", f"expected 'main' or 'loiter', got {lane!r}")
     return tuple(out)
@@ -372,7 +424,8 @@ def _planner(doc: _Doc, value: Any) -> PlannerConfig:
 
 def _check_separation(doc: _Doc, s: Scenario) -> None:
     d_s = s.design.params.safety_distance_m
-    poses = [(k, v, s.initial_pose(v)) for k, v in enumerate(s.vehicles)]
+    # External vehicles are wherever they are; they join their lanes in flight.
+    poses = [(k, v, s.initial_pose(v)) for k, v in enumerate(s.vehicles) if not v.external]
     for a in range(len(poses)):
         for b in range(a + 1, len(poses)):
             ka, va, pa = poses[a]

@@ -25,7 +25,7 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.clock import wall_monotonic_s
+from bridge.clock import Pacer, wall_monotonic_s
 from bridge.corridor.lanes import Lane
 from bridge.guidance.insertion import Kind
 from bridge.guidance.making_room import RoomPlan, making_room_speeds
@@ -39,7 +39,7 @@ from bridge.guidance.path_following import (
 from bridge.guidance.planner import Decision, plan_reinsertion
 from bridge.guidance.prediction import RouteVehicle, Traffic
 from bridge.guidance.speed_profile import ProfileKind, required_speed_m_s, solve_profile
-from bridge.links import Link
+from bridge.links import Link, LinkError
 from bridge.scenario import Scenario
 
 LOST_AFTER_S = 3.0
@@ -47,9 +47,22 @@ KEEPALIVE_S = 1.0
 
 
 class Phase(StrEnum):
+    JOIN = "join"
+    """An external vehicle being guided onto its lane (and into its slot)."""
     MAIN = "main"
     LOITER = "loiter"
     OUTGOING = "outgoing"
+
+
+MODE_GUIDED = 15
+JOIN_ALONG_TOL_M = 10.0
+JOIN_CROSS_TOL_M = 10.0
+JOIN_SETTLE_S = 2.0
+PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX")
+
+
+class ServiceAbort(RuntimeError):
+    """Something the run cannot go on with (a vehicle's limits do not fit the corridor)."""
 
 
 @dataclass
@@ -158,6 +171,18 @@ class Track:
     s_out: float = 0.0
     s_out_t: float = 0.0
     accel_cmd: float = 0.0
+    external: bool = False
+    profile: str = "sim"
+    lane: str = "main"
+    x0_m: float | None = None
+    request_after_s: float | None = None
+    join_started_t: float | None = None
+    settled_since: float | None = None
+    params: dict[str, float] = field(default_factory=dict)
+    params_checked: bool = False
+    param_request_wall: float = -math.inf
+    mode_request_t: float = -math.inf
+    paused: bool = False
 
     def at(self, t_s: float) -> tuple[float, float]:
         """Position extrapolated to ``t_s``."""
@@ -175,11 +200,13 @@ class GroundStation:
         *,
         frame_s: float = 0.1,
         lockstep: bool = True,
+        speedup: float = 1.0,
         log: TextIO | None = None,
     ) -> None:
         self.sc = scenario
         self.frame_s = frame_s
         self.lockstep = lockstep
+        self.pacer = Pacer(frame_s, speedup)
         self.log = log or sys.stderr
         self.corridor = scenario.corridor
         self.design = scenario.design
@@ -195,6 +222,8 @@ class GroundStation:
         self.rooms: list[tuple[RoomPlan, float]] = []
         self.last_main_cmd: dict[int, float] = {}
         self.min_estimate: tuple[float, float, tuple[int, int]] | None = None
+        self.history: list[tuple[float, int, float, float, float]] = []
+        """External vehicles' estimated states (no truth for them): t, id, x, y, speed."""
         self.t = 0.0
         self.steps = 0
         self._marker: tuple[Link, int] | None = None
@@ -209,13 +238,23 @@ class GroundStation:
             if spec is None:
                 raise ValueError(f"connection for vehicle {sysid}, which the scenario lacks")
             phase = Phase.MAIN if spec.lane == "main" else Phase.LOITER
+            profile = spec.profile
+            if profile == "auto":
+                profile = "arduplane" if spec.external else "sim"
             self.tracks[sysid] = Track(
                 sysid=sysid,
                 link=link,
                 commander=Commander(link, sysid, self._refused),
-                phase=phase,
+                phase=Phase.JOIN if spec.external else phase,
                 slot=spec.slot,
-                request_t=requests.get(sysid),
+                request_t=None if spec.external else requests.get(sysid),
+                request_after_s=requests.get(sysid),
+                external=spec.external,
+                profile=profile,
+                # The built-in simulator starts every vehicle in GUIDED.
+                mode=None if spec.external else MODE_GUIDED,
+                lane=spec.lane,
+                x0_m=spec.x_m,
             )
         self._selector = selectors.DefaultSelector()
         for link in {id(x): x for x in self.links}.values():
@@ -247,8 +286,12 @@ class GroundStation:
                 tr.discovered = True
                 self._say(f"vehicle {sid} discovered on {link.connection}")
             tr.mode = msg.custom_mode
+        elif kind == "PARAM_VALUE":
+            tr.params[msg.param_id] = float(msg.param_value)
         elif kind == "GLOBAL_POSITION_INT":
-            t = msg.time_boot_ms / 1000.0
+            # Lockstep: the simulator's time. Otherwise vehicles' clocks differ (an
+            # ArduPlane's boot time is its own), so stamp fixes on arrival.
+            t = msg.time_boot_ms / 1000.0 if self.lockstep else self.pacer.scenario_time_s()
             x, y, _ = self.sc.anchor.geodetic_to_corridor(
                 msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
             )
@@ -270,7 +313,15 @@ class GroundStation:
     def poll(self, timeout_s: float) -> None:
         for key, _ in self._selector.select(timeout=max(timeout_s, 0.0)):
             link: Link = key.data
-            for msg, _raw in link.receive():
+            try:
+                received = link.receive()
+            except LinkError as exc:
+                # A TCP vehicle hung up: stop reading it; its silence is reported as a
+                # lost link by the guidance step.
+                self._selector.unregister(link.sock)
+                self._say(str(exc))
+                continue
+            for msg, _raw in received:
                 self._handle(link, msg)
 
     def drain(self) -> None:
@@ -290,9 +341,12 @@ class GroundStation:
     def run(self, until_s: float, alive: Callable[[], bool]) -> None:
         """Fly until scenario time ``until_s`` or until ``alive()`` turns False."""
         next_step = 0.0
+        self.pacer = Pacer(self.frame_s, self.pacer.speedup)
         while alive() and self.t < until_s - 1e-9:
             self.heartbeat()
-            self.poll(0.05)
+            self._request_params()
+            wait = 0.05 if self.lockstep else min(0.05, self.pacer.wait_s(next_step))
+            self.poll(wait)
             if self.lockstep:
                 if self._marker is None:
                     continue
@@ -302,10 +356,12 @@ class GroundStation:
                 self.step(ts / 1e9)
                 link.send(M.MAVLink_timesync_message(1, ts))
             else:
-                latest = max((tr.fix_t or 0.0) for tr in self.tracks.values())
-                if latest >= next_step:
-                    self.step(latest)
-                    next_step = latest + self.frame_s
+                now = self.pacer.scenario_time_s()
+                if now >= next_step:
+                    self.step(now)
+                    next_step += self.frame_s
+                    if next_step < now:  # fell behind: do not try to catch up
+                        next_step = now + self.frame_s
 
     def close(self) -> None:
         self._selector.close()
@@ -326,10 +382,12 @@ class GroundStation:
                 self._maybe_decide(tr, t)
         main_speeds = self._main_lane_speeds(t)
         for tr in ready:
-            if tr.lost:
+            if tr.lost or not self._commandable(tr, t):
                 continue
             x, y = tr.at(t)
-            if tr.phase is Phase.MAIN:
+            if tr.phase is Phase.JOIN:
+                cmd, speed = self._join(tr, t, x, y)
+            elif tr.phase is Phase.MAIN:
                 cmd = follow(
                     self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed, self.gains
                 )
@@ -342,11 +400,104 @@ class GroundStation:
             tr.commander.set_course(t, heading, cmd.lat_accel_m_s2)
             tr.commander.set_speed(t, speed, tr.accel_cmd if tr.phase is Phase.OUTGOING else 0.0)
         self._separation_estimate(t, ready)
+        for tr in ready:
+            if tr.external:
+                x, y = tr.at(t)
+                self.history.append((t, tr.sysid, x, y, tr.speed))
 
     def _event(self, t: float, vehicle: int, event: str, **detail: Any) -> None:
         self.events.append(Event(t, vehicle, event, detail))
         extra = " ".join(f"{k}={v}" for k, v in detail.items())
         self._say(f"vehicle {vehicle}: {event} {extra}".rstrip())
+
+    def _request_params(self) -> None:
+        """ArduPlane profile: read AIRSPEED_MIN/MAX, and check the corridor fits them."""
+        now = wall_monotonic_s()
+        for tr in self.tracks.values():
+            if tr.profile != "arduplane" or tr.params_checked or not tr.discovered:
+                continue
+            missing = [n for n in PARAM_NAMES if n not in tr.params]
+            if missing and now - tr.param_request_wall >= 1.0:
+                tr.param_request_wall = now
+                for name in missing:
+                    tr.link.send(
+                        M.MAVLink_param_request_read_message(tr.sysid, 1, name.encode(), -1)
+                    )
+            if missing:
+                continue
+            tr.params_checked = True
+            p = self.design.params
+            lo, hi = tr.params["AIRSPEED_MIN"], tr.params["AIRSPEED_MAX"]
+            if p.speed_min_m_s < lo - 1e-6 or p.speed_max_m_s > hi + 1e-6:
+                raise ServiceAbort(
+                    f"vehicle {tr.sysid}: the corridor's speeds [{p.speed_min_m_s:g}, "
+                    f"{p.speed_max_m_s:g}] m/s do not fit its AIRSPEED_MIN..AIRSPEED_MAX = "
+                    f"{lo:g}..{hi:g} m/s; set AIRSPEED_MIN <= {p.speed_min_m_s:g} and "
+                    f"AIRSPEED_MAX >= {p.speed_max_m_s:g} on the vehicle"
+                )
+            self._say(f"vehicle {tr.sysid}: AIRSPEED_MIN..MAX {lo:g}..{hi:g} m/s fit the corridor")
+
+    def _commandable(self, tr: Track, t: float) -> bool:
+        """Only GUIDED accepts 43000/43002. An external vehicle is put in GUIDED once, as
+        it joins; a vehicle that leaves GUIDED later is reported and left alone."""
+        if tr.mode == MODE_GUIDED:
+            if tr.paused:
+                tr.paused = False
+                self._event(t, tr.sysid, "guided_again")
+            return not (tr.profile == "arduplane" and not tr.params_checked)
+        if tr.mode is None:
+            return False
+        if tr.phase is Phase.JOIN and tr.join_started_t is None:
+            if t - tr.mode_request_t >= 2.0:
+                tr.mode_request_t = t
+                tr.link.send(
+                    M.MAVLink_command_long_message(
+                        tr.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, MODE_GUIDED, 0, 0, 0, 0, 0
+                    )
+                )
+                self._say(f"vehicle {tr.sysid}: in mode {tr.mode}, asking for GUIDED")
+            return False
+        if not tr.paused:
+            tr.paused = True
+            self._event(t, tr.sysid, "left_guided", mode=int(tr.mode))
+        return False
+
+    def _join(self, tr: Track, t: float, x: float, y: float) -> tuple[CourseCommand, float]:
+        """Guide an external vehicle onto its lane: into its loiter slot, or onto the main
+        lane at its assigned along-track position (x_m at t = 0, moving at V_m)."""
+        p = self.design.params
+        if tr.join_started_t is None:
+            tr.join_started_t = t
+            self._event(t, tr.sysid, "join_started", lane=tr.lane)
+        if tr.lane == "loiter":
+            cmd, speed = self._loiter(tr, t, x, y)
+            assert tr.slot is not None
+            along = self.slots.along_track_error_m(tr.slot, t, x, y)
+        else:
+            cmd = follow(self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed, self.gains)
+            assert tr.x0_m is not None
+            along = x - (tr.x0_m + p.main_lane_speed_m_s * t)
+            speed = min(max(p.main_lane_speed_m_s - 0.15 * along, p.speed_min_m_s), p.speed_max_m_s)
+        settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
+        if not settled:
+            tr.settled_since = None
+        elif tr.settled_since is None:
+            tr.settled_since = t
+        elif t - tr.settled_since >= JOIN_SETTLE_S:
+            tr.phase = Phase.LOITER if tr.lane == "loiter" else Phase.MAIN
+            took = t - tr.join_started_t
+            self._event(
+                t,
+                tr.sysid,
+                "joined",
+                lane=tr.lane,
+                took_s=round(took, 2),
+                along_error_m=round(along, 2),
+                cross_track_m=round(cmd.cross_track_m, 2),
+            )
+            if tr.request_after_s is not None:
+                tr.request_t = t + tr.request_after_s
+        return cmd, speed
 
     def _loiter(self, tr: Track, t: float, x: float, y: float) -> tuple[CourseCommand, float]:
         p = self.design.params
@@ -393,6 +544,8 @@ class GroundStation:
                 ids.append(tr.sysid)
                 ups.append(self.corridor.upstream_of_q_m(x))
                 speeds.append(tr.speed)
+            elif tr.phase is Phase.JOIN:
+                continue  # not on a lane yet; nothing to predict it by
             elif tr.phase is Phase.OUTGOING and tr.decision is not None:
                 merge = tr.decision.merge_t_s
                 assert merge is not None

@@ -18,7 +18,10 @@ from bridge.scenario import load_scenario
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
+# Scenarios that fly only simulated vehicles (sitl_arduplane.yaml needs an ArduPlane).
+SCENARIOS = [
+    p for p in sorted((ROOT / "scenarios").glob("*.yaml")) if not load_scenario(p).external
+]
 _cache: dict[str, RunResult] = {}
 
 

@@ -1,0 +1,130 @@
+"""Mixed fleets: an external vehicle (the simulator in its ArduPlane-compatible profile, in
+its own process, as an ArduPlane SITL would be) joins its loiter slot from 500 m off the
+corridor, over TCP and over UDP, and is then reinserted among simulated traffic."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from bridge.runner import RunOptions, run_scenario
+from bridge.scenario import load_scenario
+from tests.simproc import running_sim
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parent.parent
+SPEEDUP = 4
+
+
+def scenario_with(connection: str, tmp: Path) -> Path:
+    doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
+    doc["duration_s"] = 150
+    for v in doc["vehicles"]:
+        if v.get("source") == "external":
+            v["connection"] = connection
+    path = tmp / "mixed.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, transport: str) -> None:
+    fleet = tmp_path / "external.yaml"
+    # 500 m below the loiter circle (corridor y = -600, the circle's bottom is at -100),
+    # flying east: the main-lane bearing is 90, so corridor x/y are east/north here.
+    fleet.write_text(
+        yaml.safe_dump(
+            {
+                "origin": {"lat_deg": 21.25, "lon_deg": 81.63, "alt_m": 100},
+                "vehicles": [
+                    {
+                        "sysid": 1,
+                        "east_m": 0.0,
+                        "north_m": -600.0,
+                        "speed_m_s": 25.0,
+                        "heading_deg": 90.0,
+                    }
+                ],
+            }
+        )
+    )
+    args = [
+        "--fleet",
+        str(fleet),
+        "--profile",
+        "arduplane",
+        "--base-port",
+        "0",
+        "--speedup",
+        str(SPEEDUP),
+        "--param",
+        "AIRSPEED_MIN=14",
+        "--param",
+        "AIRSPEED_MAX=36",
+        "--param",
+        "ROLL_LIMIT_DEG=65",
+    ]
+    if transport == "tcp":
+        args.append("--tcp")
+    with running_sim(args, count=1) as ext:
+        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    r = res.results
+    assert r["ok"], r["problems"]
+    (join,) = r["joins"]
+    assert join["vehicle"] == 1 and join["lane"] == "loiter"
+    assert 10.0 < join["took_s"] < 90.0
+    assert abs(join["along_error_m"]) < 10.0 and abs(join["cross_track_m"]) < 10.0
+    decisions = [d for d in r["decisions"] if d["vehicle"] == 1]
+    assert decisions and decisions[-1]["kind"] != "defer"
+    # The request clock started when the vehicle had settled in its slot.
+    assert decisions[0]["t_s"] >= join["t_s"]
+    merged = [e for e in r["events"] if e["vehicle"] == 1 and e["event"] == "merged"]
+    assert merged, r["events"]
+    d_s = sc.design.params.safety_distance_m
+    assert r["min_separation_estimate"]["m"] >= d_s - 0.5
+    assert r["min_separation"]["m"] >= d_s  # the simulated traffic, on its truth
+    assert not r["refusals"]
+
+
+def test_limits_that_do_not_fit_the_corridor_stop_the_run(tmp_path: Path) -> None:
+    fleet = tmp_path / "external.yaml"
+    fleet.write_text(
+        yaml.safe_dump(
+            {
+                "origin": {"lat_deg": 21.25, "lon_deg": 81.63, "alt_m": 100},
+                "vehicles": [
+                    {
+                        "sysid": 1,
+                        "east_m": 0.0,
+                        "north_m": -600.0,
+                        "speed_m_s": 25.0,
+                        "heading_deg": 90.0,
+                    }
+                ],
+            }
+        )
+    )
+    args = [
+        "--fleet",
+        str(fleet),
+        "--profile",
+        "arduplane",
+        "--base-port",
+        "0",
+        "--tcp",
+        "--param",
+        "AIRSPEED_MIN=10",
+        "--param",
+        "AIRSPEED_MAX=30",
+    ]  # ArduPlane's defaults
+    with running_sim(args, count=1) as ext:
+        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=4, quiet=True))
+    assert not res.ok
+    assert (
+        "vehicle 1: the corridor's speeds [15, 35] m/s do not fit its "
+        "AIRSPEED_MIN..AIRSPEED_MAX = 10..30 m/s"
+    ) in res.results["problems"][0]
