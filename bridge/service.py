@@ -239,8 +239,8 @@ class GroundStation:
                 raise ValueError(f"connection for vehicle {sysid}, which the scenario lacks")
             phase = Phase.MAIN if spec.lane == "main" else Phase.LOITER
             profile = spec.profile
-            if profile == "auto":
-                profile = "arduplane" if spec.external else "sim"
+            if profile == "auto" and not spec.external:
+                profile = "sim"  # the built-in simulator: known
             self.tracks[sysid] = Track(
                 sysid=sysid,
                 link=link,
@@ -285,6 +285,19 @@ class GroundStation:
             if not tr.discovered:
                 tr.discovered = True
                 self._say(f"vehicle {sid} discovered on {link.connection}")
+                if tr.profile == "auto":
+                    if (
+                        msg.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+                        and msg.type == M.MAV_TYPE_FIXED_WING
+                    ):
+                        tr.profile = "arduplane"
+                        self._say(f"vehicle {sid}: ArduPilot fixed wing: ArduPlane profile")
+                    else:
+                        raise ServiceAbort(
+                            f"vehicle {sid} is not an ArduPlane (HEARTBEAT autopilot "
+                            f"{msg.autopilot}, type {msg.type}); only the arduplane and "
+                            f"sim profiles are supported"
+                        )
             tr.mode = msg.custom_mode
         elif kind == "PARAM_VALUE":
             tr.params[msg.param_id] = float(msg.param_value)

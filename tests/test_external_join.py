@@ -18,12 +18,13 @@ ROOT = Path(__file__).resolve().parent.parent
 SPEEDUP = 4
 
 
-def scenario_with(connection: str, tmp: Path) -> Path:
+def scenario_with(connection: str, tmp: Path, profile: str = "arduplane") -> Path:
     doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
     doc["duration_s"] = 150
     for v in doc["vehicles"]:
         if v.get("source") == "external":
             v["connection"] = connection
+            v["profile"] = profile
     path = tmp / "mixed.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
@@ -69,7 +70,9 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
     if transport == "tcp":
         args.append("--tcp")
     with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
+        # Over UDP the profile is left to detection from the HEARTBEAT.
+        profile = "arduplane" if transport == "tcp" else "auto"
+        sc = load_scenario(scenario_with(ext.connections[1], tmp_path, profile))
         res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
     r = res.results
     assert r["ok"], r["problems"]
