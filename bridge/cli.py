@@ -247,7 +247,20 @@ def cmd_takeoff(ns: argparse.Namespace) -> int:
         print(f"loiter-sitl takeoff: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        Takeoff(link, timeout_s=ns.timeout).run(ns.alt)
+        params = {}
+        for item in ns.param:
+            name, sep, value = item.partition("=")
+            try:
+                params[name] = float(value)
+            except ValueError:
+                sep = ""
+            if not sep or not name:
+                print(
+                    f"loiter-sitl takeoff: --param expects NAME=VALUE, got {item!r}",
+                    file=sys.stderr,
+                )
+                return EXIT_BAD_INPUT
+        Takeoff(link, timeout_s=ns.timeout).run(ns.alt, params)
     except TakeoffError as exc:
         print(f"loiter-sitl takeoff: {exc}", file=sys.stderr)
         return EXIT_FAILED
@@ -302,6 +315,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="TKOFF_ALT, metres above home (default 50)",
     )
     p_to.add_argument("--timeout", type=float, default=180.0, metavar="S")
+    p_to.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a parameter first (confirmed), e.g. AIRSPEED_MAX=36",
+    )
     p_to.set_defaults(func=cmd_takeoff)
     return parser
 

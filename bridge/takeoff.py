@@ -103,7 +103,26 @@ class Takeoff:
             self.pump(0.05)
         return self.acks.get(command)
 
-    def run(self, altitude_m: float) -> None:
+    def set_param(self, name: str, value: float) -> None:
+        """PARAM_SET until the vehicle's PARAM_VALUE confirms it."""
+        assert self.v.sysid is not None
+        self.params.pop(name, None)
+        for _ in range(10):
+            self.link.send(
+                M.MAVLink_param_set_message(
+                    self.v.sysid, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32
+                )
+            )
+            self.pump(0.5)
+            got = self.params.get(name)
+            if got is not None and abs(got - value) < 1e-3 * max(1.0, abs(value)):
+                self.say(f"{name} = {got:g}")
+                return
+        raise TakeoffError(
+            f"the vehicle did not confirm {name} = {value:g} (last value {self.params.get(name)})"
+        )
+
+    def run(self, altitude_m: float, params: dict[str, float] | None = None) -> None:
         self.say(f"waiting for a vehicle on {self.link.connection}")
         while self.v.sysid is None:
             self._check_time("waiting for a HEARTBEAT")

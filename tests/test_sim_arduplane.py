@@ -44,7 +44,19 @@ def test_takeoff_helper_from_boot_to_guided_over_tcp() -> None:
         conn = sim.connections[1]
         assert conn.startswith("tcp:")
         proc = subprocess.run(
-            [sys.executable, "-m", "bridge.cli", "takeoff", conn, "--alt", "40"],
+            [
+                sys.executable,
+                "-m",
+                "bridge.cli",
+                "takeoff",
+                conn,
+                "--alt",
+                "40",
+                "--param",
+                "AIRSPEED_MAX=36",
+                "--param",
+                "ROLL_LIMIT_DEG=65",
+            ],
             capture_output=True,
             text=True,
             check=False,
@@ -54,6 +66,7 @@ def test_takeoff_helper_from_boot_to_guided_over_tcp() -> None:
     assert proc.returncode == 0, out + proc.stderr
     assert "Arm: waiting for EKF to be ready" in out  # refused until the EKF is ready
     assert "arm: MAV_RESULT_FAILED" in out and "arm: MAV_RESULT_ACCEPTED" in out
+    assert "AIRSPEED_MAX = 36" in out and "ROLL_LIMIT_DEG = 65" in out
     assert "Takeoff complete at 40 m" in out
     assert "is flying in GUIDED at" in out
 
