@@ -2,7 +2,7 @@
 flight, with progress shown.
 
 The sequence of ../shared/MAVLINK.md: telemetry rates by SET_MESSAGE_INTERVAL,
-TKOFF_ALT by PARAM_SET, then DO_SET_MODE TAKEOFF and COMPONENT_ARM_DISARM repeated
+the given parameters and TKOFF_ALT by PARAM_SET (each confirmed), then DO_SET_MODE TAKEOFF and COMPONENT_ARM_DISARM repeated
 until both are ACCEPTED (arming FAILs with an "Arm:" STATUSTEXT until the EKF is
 ready), checking the mode in HEARTBEAT because simulated RC can override a mode
 change; wait for the altitude; then DO_SET_MODE GUIDED, confirmed in HEARTBEAT.
@@ -132,14 +132,8 @@ class Takeoff:
             (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
         ):
             self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
-        assert self.v.sysid is not None
-        self.link.send(
-            M.MAVLink_param_set_message(
-                self.v.sysid, 1, b"TKOFF_ALT", altitude_m, M.MAV_PARAM_TYPE_REAL32
-            )
-        )
-        self.pump(0.5)
-        self.say(f"TKOFF_ALT = {self.params.get('TKOFF_ALT', altitude_m):g} m")
+        for name, value in {**(params or {}), "TKOFF_ALT": altitude_m}.items():
+            self.set_param(name, value)
         while not (self.v.armed and self.v.mode == MODE_TAKEOFF):
             self._check_time("setting TAKEOFF and arming")
             if self.v.mode != MODE_TAKEOFF:
