@@ -3,9 +3,10 @@ flight, with progress shown.
 
 The sequence of ../shared/MAVLINK.md: telemetry rates by SET_MESSAGE_INTERVAL, the
 given parameters and TKOFF_ALT by PARAM_SET (each confirmed), then DO_SET_MODE
-TAKEOFF and COMPONENT_ARM_DISARM repeated until both are ACCEPTED (arming FAILs with an "Arm:" STATUSTEXT until the EKF is
-ready), checking the mode in HEARTBEAT because simulated RC can override a mode
-change; wait for the altitude; then DO_SET_MODE GUIDED, confirmed in HEARTBEAT.
+TAKEOFF and COMPONENT_ARM_DISARM repeated until both are ACCEPTED (arming FAILs with
+an "Arm:" STATUSTEXT until the EKF is ready), checking the mode in HEARTBEAT because
+simulated RC can override a mode change; wait for the altitude; then DO_SET_MODE
+GUIDED, confirmed in HEARTBEAT.
 """
 
 from __future__ import annotations
