@@ -31,6 +31,17 @@ def parse_address(text: str) -> Address:
     return host, int(port)
 
 
+def _bind(sock: socket.socket, addr: Address, proto: str, vehicles: list[int]) -> None:
+    """Bind, or close the socket and say which vehicles could not get their port."""
+    try:
+        sock.bind(addr)
+    except OSError as exc:
+        sock.close()
+        raise OSError(
+            f"cannot bind {proto} {addr[0]}:{addr[1]} for vehicle(s) {vehicles}: {exc.strerror}"
+        ) from exc
+
+
 @dataclass
 class Received:
     msg: Any
@@ -51,14 +62,7 @@ class UdpEndpoint:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
-        try:
-            self.sock.bind(self.bind)
-        except OSError as exc:
-            self.sock.close()
-            raise OSError(
-                f"cannot bind UDP {self.bind[0]}:{self.bind[1]} for vehicle(s) "
-                f"{self.vehicles}: {exc.strerror}"
-            ) from exc
+        _bind(self.sock, self.bind, "UDP", self.vehicles)
         self.sock.setblocking(False)
         self.peers = list(self.outs)
         self.parser = mavlink.MAVLink(None)
@@ -115,14 +119,7 @@ class TcpEndpoint:
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self.sock.bind(self.bind)
-        except OSError as exc:
-            self.sock.close()
-            raise OSError(
-                f"cannot bind TCP {self.bind[0]}:{self.bind[1]} for vehicle(s) "
-                f"{self.vehicles}: {exc.strerror}"
-            ) from exc
+        _bind(self.sock, self.bind, "TCP", self.vehicles)
         self.sock.listen(8)
         self.sock.setblocking(False)
 

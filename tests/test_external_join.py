@@ -30,11 +30,11 @@ def scenario_with(connection: str, tmp: Path, profile: str = "arduplane") -> Pat
     return path
 
 
-@pytest.mark.parametrize("transport", ["tcp", "udp"])
-def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, transport: str) -> None:
-    fleet = tmp_path / "external.yaml"
-    # 500 m below the loiter circle (corridor y = -600, the circle's bottom is at -100),
-    # flying east: the main-lane bearing is 90, so corridor x/y are east/north here.
+def external_fleet(tmp: Path) -> Path:
+    """One vehicle 500 m below the loiter circle (corridor y = -600; the circle's bottom
+    is at -100), flying east: the main-lane bearing is 90, so corridor x/y are
+    east/north here."""
+    fleet = tmp / "external.yaml"
     fleet.write_text(
         yaml.safe_dump(
             {
@@ -51,6 +51,12 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
             }
         )
     )
+    return fleet
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, transport: str) -> None:
+    fleet = external_fleet(tmp_path)
     args = [
         "--fleet",
         str(fleet),
@@ -93,23 +99,7 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
 
 
 def test_limits_that_do_not_fit_the_corridor_stop_the_run(tmp_path: Path) -> None:
-    fleet = tmp_path / "external.yaml"
-    fleet.write_text(
-        yaml.safe_dump(
-            {
-                "origin": {"lat_deg": 21.25, "lon_deg": 81.63, "alt_m": 100},
-                "vehicles": [
-                    {
-                        "sysid": 1,
-                        "east_m": 0.0,
-                        "north_m": -600.0,
-                        "speed_m_s": 25.0,
-                        "heading_deg": 90.0,
-                    }
-                ],
-            }
-        )
-    )
+    fleet = external_fleet(tmp_path)
     args = [
         "--fleet",
         str(fleet),
