@@ -133,3 +133,41 @@ def test_two_lockstep_runs_give_identical_json_and_plots_are_written(tmp_path: P
         png = tmp_path / "plots-a" / name
         assert png.stat().st_size > 20_000
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_ctrl_c_stops_the_simulator_too(tmp_path: Path) -> None:
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "run",
+            str(ROOT / "scenarios" / "paper_case1.yaml"),
+            "--realtime",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    children: set[int] = set()
+    deadline = time.monotonic() + 20
+    while not children and time.monotonic() < deadline:
+        time.sleep(0.2)
+        path = f"/proc/{proc.pid}/task/{proc.pid}/children"
+        if os.path.exists(path):
+            children = {int(c) for c in Path(path).read_text().split()}
+    assert children, "the runner started no simulator"
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1
+    assert "interrupted; the simulator was stopped" in err
+    for pid in children:
+        assert (
+            not os.path.exists(f"/proc/{pid}")
+            or "zombie" in open(f"/proc/{pid}/status").read().lower()
+        ), pid
