@@ -167,7 +167,5 @@ def test_ctrl_c_stops_the_simulator_too(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert "interrupted; the simulator was stopped" in err
     for pid in children:
-        assert (
-            not os.path.exists(f"/proc/{pid}")
-            or "zombie" in open(f"/proc/{pid}/status").read().lower()
-        ), pid
+        status = Path(f"/proc/{pid}/status")
+        assert not status.exists() or "zombie" in status.read_text().lower(), pid
