@@ -97,6 +97,14 @@ class Refusal:
         )
 
 
+def _band(v: float, v_min: float, v_m: float, v_max: float) -> str:
+    """Which of Algorithm 2's commands a speed is (``braking`` between them)."""
+    for name, ref in (("V_max", v_max), ("V_min", v_min), ("V_m", v_m)):
+        if abs(v - ref) < 0.05:
+            return name
+    return "braking"
+
+
 class Commander:
     """One vehicle's setpoints: sent on change and at a keep-alive rate, ACKs checked."""
 
@@ -645,9 +653,12 @@ class GroundStation:
                 for k, sid in enumerate(ids.tolist()):
                     if sid in room.ahead_ids or sid in room.behind_ids:
                         out[sid] = float(cmds[k])
+        p = self.design.params
         for sid, v in out.items():
-            if self.last_main_cmd.get(sid, v_m) != v:
-                self._event(t, sid, "speed_command", speed_m_s=round(v, 2))
+            band = _band(v, p.speed_min_m_s, p.main_lane_speed_m_s, p.speed_max_m_s)
+            before = self.last_main_cmd.get(sid, v_m)
+            if band != _band(before, p.speed_min_m_s, p.main_lane_speed_m_s, p.speed_max_m_s):
+                self._event(t, sid, "speed_command", speed_m_s=round(v, 2), to=band)
             self.last_main_cmd[sid] = v
         return out
 

@@ -57,17 +57,17 @@ def test_planner_case1(corridor: Corridor) -> None:
     assert j["kind"] == "gap" and j["t_out_s"] == 25.1 and j["v_out_m_s"] == 17.57
 
 
-def test_planner_case2_without_buffer_refuses_the_papers_exact_plan(corridor: Corridor) -> None:
-    # The paper packs UAV 5 exactly d_s behind the insertion point. With acceleration
-    # limits the packing stops a little short, so the prediction shows the merged UAV
-    # within d_s of UAV 5: the planner will not fly it (SPEC section 8's buffer).
+def test_planner_case2_without_buffer_is_the_papers_plan(corridor: Corridor) -> None:
     dec = plan_reinsertion(corridor, main_lane_traffic(CASE2_UPSTREAM_M), PlannerConfig(buffer_m=0))
-    assert dec.paper_kind is Kind.COMPRESS
-    assert dec.paper_t_out_s == pytest.approx(25.40)
-    assert any(
-        r.startswith("compress h=5 (blend, t_out 25.40 s)") and "between 99 and 5" in r
-        for r in dec.rejected
-    )
+    assert dec.kind is Kind.COMPRESS
+    assert dec.h == 5
+    assert dec.t_out_s == pytest.approx(25.40)
+    assert dec.v_out_m_s == pytest.approx(17.36, abs=0.005)
+    assert dec.room is not None
+    assert dec.room.ahead_ids == (1, 2, 3, 4)
+    assert dec.room.behind_ids == (5, 6)
+    # Packed at exactly d_s, as the paper plans: no margin left, but not lost.
+    assert dec.predicted is not None and dec.predicted.min_m >= 50.0 - 0.05
 
 
 def test_planner_case2_with_the_default_buffer(corridor: Corridor) -> None:
@@ -169,30 +169,43 @@ def test_making_room_law(corridor: Corridor) -> None:
     v = making_room_speeds(plan, 0.0, ids, d, cruise)
     # The paper's commands: V_max ahead, V_min behind, V_m outside the plan.
     assert list(v) == [25.0, 35.0, 35.0, 15.0, 25.0]
-    # Back to V_m when the room left is what it takes to return to V_m at 1.5 m/s^2
-    # after 0.3 s: at 35 m/s that is 10^2 / 3 + 3 = 36.3 m.
-    moving = np.array([25.0, 35.0, 35.0, 25.0, 25.0])
+    # At V_max it stays there while the room left exceeds what it takes to get back to
+    # V_m at 1.5 m/s^2 after 0.3 s (10^2 / 3 + 3 = 36.3 m) ...
+    moving = np.array([25.0, 25.0, 35.0, 25.0, 25.0])  # the one in front back at V_m
     fast = np.array([25.0, 35.0, 35.0, 15.0, 25.0])
     d2 = np.array([200.0, 400.0, 400.0 + 50.0 + 36.5, 600.0, 900.0])
     assert making_room_speeds(plan, 0.0, ids, d2, moving, fast)[2] == 35.0
-    d2[2] = 400.0 + 50.0 + 36.0
+    # ... then it is commanded down the braking curve, V_m when the room is gone.
+    d2[2] = 400.0 + 50.0 + 20.0
+    braking = making_room_speeds(plan, 0.0, ids, d2, moving, fast)[2]
+    a, tr = 1.5, 0.3
+    expect = 25.0 - a * tr + math.sqrt((a * tr) ** 2 + 2 * a * 20.0)
+    assert braking == pytest.approx(expect)
+    assert 25.0 < braking < 35.0
+    d2[2] = 400.0 + 50.0
     assert making_room_speeds(plan, 0.0, ids, d2, moving, fast)[2] == 25.0
-    # Once back at V_m it does not restart while still moving fast (no chatter) ...
-    d2[2] = 400.0 + 50.0 + 40.0
+    # A vehicle settled at V_m is sent off again only with more than restart_m of room.
     at_vm = np.full(5, 25.0)
-    assert making_room_speeds(plan, 0.0, ids, d2, moving, at_vm)[2] == 25.0
-    # ... but does once settled, with room to spare.
-    assert making_room_speeds(plan, 0.0, ids, d2, cruise, at_vm)[2] == 35.0
-    # At d_s from the vehicle in front: V_m; with less than restart_m of room, it stays.
     d3 = np.array([200.0, 250.0, 300.5, 600.0, 900.0])
-    assert list(making_room_speeds(plan, 0.0, ids, d3, cruise)[1:3]) == [25.0, 25.0]
+    assert list(making_room_speeds(plan, 0.0, ids, d3, cruise, at_vm)[1:3]) == [
+        25.0,
+        pytest.approx(25.0 + (-a * tr + math.sqrt((a * tr) ** 2 + 2 * a * 0.5))),
+    ]
+    d3[2] = 300.0 + 3.0
+    assert making_room_speeds(plan, 0.0, ids, d3, cruise, at_vm)[2] == 35.0
+    # The vehicle it closes up on counts the way it still goes when braking from V_max.
+    # 25 m of room alone is less than the 36.3 m it needs, plus the leader's 10^2 / 6 m.
+    d4 = np.array([200.0, 400.0, 475.0, 600.0, 900.0])
+    both_fast = np.array([25.0, 35.0, 35.0, 25.0, 25.0])
+    assert making_room_speeds(plan, 0.0, ids, d4, both_fast, fast)[2] == 35.0
+    assert making_room_speeds(plan, 0.0, ids, d4, moving, fast)[2] < 35.0
     # A vehicle outside the patch just behind stops the slow-down.
-    d4 = np.array([200.0, 400.0, 460.0, 600.0, 650.0])
-    assert making_room_speeds(plan, 0.0, ids, d4, cruise)[3] == 25.0
+    d5 = np.array([200.0, 400.0, 460.0, 600.0, 650.0])
+    assert making_room_speeds(plan, 0.0, ids, d5, cruise)[3] == 25.0
     # The patch end moves at V_m: after 5 s it is 125 m nearer Q.
-    d5 = np.array([200.0, 400.0, 460.0, 610.0, 900.0])
-    assert making_room_speeds(plan, 0.0, ids, d5, cruise)[3] == 15.0
-    assert making_room_speeds(plan, 5.0, ids, d5, cruise)[3] == 25.0
+    d6 = np.array([200.0, 400.0, 460.0, 610.0, 900.0])
+    assert making_room_speeds(plan, 0.0, ids, d6, cruise)[3] == 15.0
+    assert making_room_speeds(plan, 5.0, ids, d6, cruise)[3] == 25.0
 
 
 def _fly(corridor: Corridor, v_out: float, dt: float = 0.001) -> dict[str, float]:

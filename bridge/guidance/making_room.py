@@ -6,15 +6,18 @@ Main-lane UAV i (1-based, nearest Q first, at the decision) is *ahead* of the in
 gap when i < h and *behind* it when i >= h. Ahead UAVs are commanded V_max towards the
 patch front (a point that left d_Pmin at the decision and moves at V_m) or the UAV in
 front of them; behind UAVs V_min back towards the patch end or the UAV behind them;
-otherwise V_m. The commands are the paper's three speeds, with a memory of the
-previous step's command (a Schmitt trigger, so that they do not chatter). The paper switches back to
-V_m the instant a gap reaches d_s, which a vehicle that cannot change speed instantly
-overshoots; here it switches when the room left is no more than the distance the
-vehicle needs to return to V_m decelerating at ``approach_accel_m_s2`` (an
-acceleration it can surely manage) after ``reaction_s``, and it does not start again for less than
-``restart_m`` of room. The nearest vehicle in front or behind is whichever main-lane
-vehicle it is, inside the patch or not, so compression never squeezes a vehicle
-outside the patch.
+otherwise V_m. The paper switches back to V_m the instant a gap reaches d_s, which a
+vehicle that cannot change speed instantly overshoots. Here a vehicle is sent off at
+the paper's V_max / V_min and keeps it while the room left is more than it needs to
+get back to V_m decelerating at ``approach_accel_m_s2`` after ``reaction_s``; then it
+is commanded down that braking curve, so it arrives at V_m just as the room runs out.
+A memory of the previous step's command keeps it from chattering between the two, and
+a vehicle settled at V_m is sent off again only for more than ``restart_m`` of room.
+The room to the vehicle it closes up on counts the
+distance that vehicle will still cover if it brakes now (a train of vehicles moves
+together rather than one after the other). The nearest vehicle in front or behind is
+whichever main-lane vehicle it is, inside the patch or not, so compression never
+squeezes a vehicle outside the patch.
 """
 
 from __future__ import annotations
@@ -47,21 +50,39 @@ class RoomPlan:
     """Room below which a vehicle back at V_m is not sent off again (no chatter)."""
     reaction_s: float = 0.3
     """Delay between a command and the vehicle acting on it (guidance step, link)."""
+    leader_brake_m_s2: float = 3.0
+    """The hardest a vehicle ahead in the same group can brake back to V_m: the room it
+    is sure to add while it does is counted (the vehicles' acceleration limit)."""
 
 
 def _command(
     room_m: float, speed_m_s: float, previous_m_s: float, plan: RoomPlan, target_m_s: float
 ) -> float:
-    """V_max / V_min (``target_m_s``) while there is room to get back to V_m, else V_m;
-    once back at V_m, start again only when settled there and with restart_m to spare."""
+    """The paper's V_max / V_min (``target_m_s``) while there is room to get back to V_m;
+    then down the braking curve to V_m, so the vehicle arrives at the spacing."""
     v_m = plan.main_speed_m_s
+    if room_m <= 0.0:
+        return v_m
     rel = abs(speed_m_s - v_m)
     stopping = rel * rel / (2.0 * plan.approach_accel_m_s2) + rel * plan.reaction_s
-    if previous_m_s == target_m_s:
-        return target_m_s if room_m > stopping else v_m
-    if rel < 0.5 and room_m > stopping + plan.restart_m:
+    if previous_m_s == target_m_s and room_m > stopping:
         return target_m_s
-    return v_m
+    if previous_m_s == v_m and rel < 0.5 and room_m > stopping + plan.restart_m:
+        return target_m_s
+    # The speed offset from which braking at approach_accel_m_s2 (after the reaction
+    # time) ends at V_m just as the room runs out.
+    a, tr = plan.approach_accel_m_s2, plan.reaction_s
+    offset = -a * tr + math.sqrt((a * tr) ** 2 + 2.0 * a * room_m)
+    offset = min(offset, abs(target_m_s - v_m))
+    return v_m + math.copysign(offset, target_m_s - v_m)
+
+
+def _runout(rel_m_s: float, plan: RoomPlan) -> float:
+    """How far a vehicle moving away at ``rel_m_s`` relative to V_m still goes while it
+    brakes back to V_m as hard as it can (0 when it is not moving away)."""
+    if rel_m_s <= 0.0:
+        return 0.0
+    return rel_m_s * rel_m_s / (2.0 * plan.leader_brake_m_s2)
 
 
 def making_room_speeds(
@@ -96,7 +117,8 @@ def making_room_speeds(
         room = d[k] - front if n == 0 else math.inf
         r = rank[k]
         if r > 0:
-            room = min(room, d[k] - d[order[r - 1]] - plan.spacing_m)
+            lead = order[r - 1]
+            room = min(room, d[k] - d[lead] - plan.spacing_m + _runout(float(v[lead]) - v_m, plan))
         out[k] = _command(room, float(v[k]), float(prev[k]), plan, plan.speed_max_m_s)
     last = len(plan.behind_ids) - 1
     for n, vid in enumerate(plan.behind_ids):
@@ -106,7 +128,8 @@ def making_room_speeds(
         room = end - d[k] if n == last else math.inf
         r = rank[k]
         if r + 1 < order.size:
-            room = min(room, d[order[r + 1]] - d[k] - plan.spacing_m)
+            lead = order[r + 1]
+            room = min(room, d[lead] - d[k] - plan.spacing_m + _runout(v_m - float(v[lead]), plan))
         out[k] = _command(room, float(v[k]), float(prev[k]), plan, plan.speed_min_m_s)
     return out
 

@@ -273,6 +273,7 @@ def plan_reinsertion(
                 speed_max_m_s=p.speed_max_m_s,
                 spacing_m=spacing,
                 approach_accel_m_s2=cfg.approach_accel_m_s2,
+                leader_brake_m_s2=cfg.accel_m_s2,
             )
             pts, sep_rest = everyone_else(room, cand.t_out_s)
         else:
