@@ -51,7 +51,8 @@ class Sink:
 
 
 def run_once(count: int, duration_s: float, speedup: float) -> tuple[float, float, int]:
-    """(real-time factor, simulator CPU seconds per simulated second, packets received)."""
+    """(real-time factor, simulator CPU seconds per simulated second, datagrams received;
+    a datagram holds every packet a vehicle sends at one tick)."""
     sink = Sink()
     args = [
         sys.executable,
@@ -98,7 +99,8 @@ def main() -> None:
     ap.add_argument("--sizes", default="10,100,1000")
     ns = ap.parse_args()
     print(
-        f"{'vehicles':>8} {'max RT factor':>14} {'CPU at 1x (core %)':>19} {'packets/s at 1x':>16}"
+        f"{'vehicles':>8} {'max RT factor':>14} {'CPU at 1x (core %)':>19} "
+        f"{'datagrams/s at 1x':>18}"
     )
     for count in (int(s) for s in ns.sizes.split(",")):
         fast = [run_once(count, 20.0, 1000.0)[0] for _ in range(ns.repeat)]

@@ -14,6 +14,7 @@ the vehicles' telemetry time has advanced a frame.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import selectors
 import sys
@@ -385,6 +386,17 @@ class GroundStation:
                         next_step = now + self.frame_s
 
     def close(self) -> None:
+        # An ArduPlane holds the last 43002 course until released: release the external
+        # vehicles so they go back to circling in GUIDED instead of flying off.
+        for tr in self.tracks.values():
+            if tr.external and tr.mode == MODE_GUIDED and not tr.lost:
+                with contextlib.suppress(OSError):
+                    tr.link.send(
+                        M.MAVLink_command_long_message(
+                            tr.sysid, 1, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 2, 0, 0, 0, 0, 0, 0
+                        )
+                    )
+                    self._say(f"vehicle {tr.sysid}: heading hold released")
         self._selector.close()
         for link in {id(x): x for x in self.links}.values():
             link.close()
@@ -495,10 +507,7 @@ class GroundStation:
             assert tr.slot is not None
             along = self.slots.along_track_error_m(tr.slot, t, x, y)
         else:
-            cmd = follow(self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed, self.gains)
-            assert tr.x0_m is not None
-            along = x - (tr.x0_m + p.main_lane_speed_m_s * t)
-            speed = min(max(p.main_lane_speed_m_s - 0.15 * along, p.speed_min_m_s), p.speed_max_m_s)
+            cmd, speed, along = self._join_main(tr, t, x, y)
         settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
         if not settled:
             tr.settled_since = None
@@ -519,6 +528,32 @@ class GroundStation:
             if tr.request_after_s is not None:
                 tr.request_t = t + tr.request_after_s
         return cmd, speed
+
+    def _join_main(
+        self, tr: Track, t: float, x: float, y: float
+    ) -> tuple[CourseCommand, float, float]:
+        """Rendezvous with the vehicle's own point of the main lane (x_m + V_m t), which
+        sits in the traffic's gap: far from it, fly at a point 150 m upstream of it (so
+        the lane is met there, heading along it); near it, follow the lane and close the
+        along-track error by speed. (course, speed, along-track error)."""
+        p = self.design.params
+        assert tr.x0_m is not None
+        target_x = tr.x0_m + p.main_lane_speed_m_s * t
+        along = x - target_x
+        y_m = self.corridor.main_lane_y_m
+        near = abs(along) < 150.0 and abs(y - y_m) < 60.0
+        if near:
+            cmd = follow(self.corridor.segments[Lane.MAIN], x, y, tr.course, tr.speed, self.gains)
+            speed = p.main_lane_speed_m_s - 0.15 * along
+        else:
+            aim_x, aim_y = target_x - 150.0, y_m
+            course = math.atan2(aim_y - y, aim_x - x)
+            cmd = CourseCommand(
+                course, self.gains.line_accel_m_s2 * 2.0, cross_track_m=y - y_m, along_m=along
+            )
+            behind = along < 0.0  # the point is ahead: catch up
+            speed = p.speed_max_m_s if behind else p.main_lane_speed_m_s
+        return cmd, min(max(speed, p.speed_min_m_s), p.speed_max_m_s), along
 
     def _loiter(self, tr: Track, t: float, x: float, y: float) -> tuple[CourseCommand, float]:
         p = self.design.params

@@ -18,13 +18,19 @@ ROOT = Path(__file__).resolve().parent.parent
 SPEEDUP = 4
 
 
-def scenario_with(connection: str, tmp: Path, profile: str = "arduplane") -> Path:
+def scenario_with(
+    connection: str, tmp: Path, profile: str = "arduplane", lane: str = "loiter"
+) -> Path:
     doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
     doc["duration_s"] = 150
     for v in doc["vehicles"]:
         if v.get("source") == "external":
             v["connection"] = connection
             v["profile"] = profile
+            if lane == "main":  # join the main lane 250 m behind the last UAV, no request
+                del v["slot"]
+                v["lane"], v["x_m"] = "main", -3600.0
+                doc["requests"] = []
     path = tmp / "mixed.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
@@ -96,6 +102,35 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
     assert r["min_separation_estimate"]["m"] >= d_s - 0.5
     assert r["min_separation"]["m"] >= d_s  # the simulated traffic, on its truth
     assert not r["refusals"]
+
+
+def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) -> None:
+    fleet = external_fleet(tmp_path)
+    args = [
+        "--fleet",
+        str(fleet),
+        "--profile",
+        "arduplane",
+        "--base-port",
+        "0",
+        "--speedup",
+        str(SPEEDUP),
+        "--param",
+        "AIRSPEED_MIN=14",
+        "--param",
+        "AIRSPEED_MAX=36",
+        "--param",
+        "ROLL_LIMIT_DEG=65",
+    ]
+    with running_sim(args, count=1) as ext:
+        sc = load_scenario(scenario_with(ext.connections[1], tmp_path, lane="main"))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    r = res.results
+    assert r["ok"], r["problems"]
+    (join,) = r["joins"]
+    assert join["lane"] == "main" and join["took_s"] > 10.0
+    assert abs(join["along_error_m"]) < 10.0 and abs(join["cross_track_m"]) < 10.0
+    assert r["min_separation_estimate"]["m"] >= sc.design.params.safety_distance_m - 0.5
 
 
 def test_limits_that_do_not_fit_the_corridor_stop_the_run(tmp_path: Path) -> None:
