@@ -107,7 +107,7 @@ def main() -> None:
         real = [run_once(count, 10.0, 1.0) for _ in range(ns.repeat)]
         cpu = statistics.median(r[1] for r in real) * 100
         pps = statistics.median(r[2] for r in real) / 10.0
-        print(f"{count:>8} {statistics.median(fast):>14.1f} {cpu:>19.1f} {pps:>16.0f}")
+        print(f"{count:>8} {statistics.median(fast):>14.1f} {cpu:>19.1f} {pps:>18.0f}")
 
 
 if __name__ == "__main__":

@@ -498,7 +498,6 @@ class GroundStation:
     def _join(self, tr: Track, t: float, x: float, y: float) -> tuple[CourseCommand, float]:
         """Guide an external vehicle onto its lane: into its loiter slot, or onto the main
         lane at its assigned along-track position (x_m at t = 0, moving at V_m)."""
-        p = self.design.params
         if tr.join_started_t is None:
             tr.join_started_t = t
             self._event(t, tr.sysid, "join_started", lane=tr.lane)
