@@ -362,8 +362,9 @@ class GroundStation:
     # -- the loop -------------------------------------------------------------------------
     def run(self, until_s: float, alive: Callable[[], bool]) -> None:
         """Fly until scenario time ``until_s`` or until ``alive()`` turns False."""
-        next_step = 0.0
-        self.pacer = Pacer(self.frame_s, self.pacer.speedup)
+        if self.steps == 0:  # scenario time starts with the first run
+            self.pacer = Pacer(self.frame_s, self.pacer.speedup)
+        next_step = self.t + self.frame_s if self.steps else 0.0
         while alive() and self.t < until_s - 1e-9:
             self.heartbeat()
             self._request_params()

@@ -1,0 +1,43 @@
+"""A vehicle that falls silent for 3 s is reported lost, and the run is not ok."""
+
+from __future__ import annotations
+
+import io
+import signal
+from pathlib import Path
+
+import pytest
+import yaml
+
+from bridge.scenario import load_scenario
+from bridge.service import GroundStation
+from tests.simproc import running_sim
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
+    doc = yaml.safe_load((ROOT / "scenarios" / "paper_case1.yaml").read_text())
+    sc_path = tmp_path / "s.yaml"
+    sc_path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    sc = load_scenario(sc_path)
+    fleet = tmp_path / "fleet.yaml"
+    fleet.write_text(sc.fleet_yaml())
+    with running_sim(
+        ["--fleet", str(fleet), "--base-port", "0", "--speedup", "5"], count=len(sc.vehicles)
+    ) as sim:
+        gcs = GroundStation(sc, sim.connections, lockstep=False, speedup=5.0, log=io.StringIO())
+        try:
+            gcs.run(6.0, alive=lambda: True)
+            assert not [e for e in gcs.events if e.event == "link_lost"]
+            sim.proc.send_signal(signal.SIGSTOP)  # the simulator falls silent
+            try:
+                gcs.run(12.0, alive=lambda: True)
+            finally:
+                sim.proc.send_signal(signal.SIGCONT)
+        finally:
+            gcs.close()
+    lost = [e for e in gcs.events if e.event == "link_lost"]
+    assert {e.vehicle for e in lost} == {v.id for v in sc.vehicles}
+    assert all(e.detail["silent_s"] > 3.0 for e in lost)
