@@ -40,4 +40,4 @@ def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
             gcs.close()
     lost = [e for e in gcs.events if e.event == "link_lost"]
     assert {e.vehicle for e in lost} == {v.id for v in sc.vehicles}
-    assert all(e.detail["silent_s"] > 3.0 for e in lost)
+    assert all(e.detail["silent_s"] >= 3.0 for e in lost)  # rounded to 0.01 s
