@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -36,6 +37,7 @@ def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
                 gcs.run(12.0, alive=lambda: True)
             finally:
                 sim.proc.send_signal(signal.SIGCONT)
+                time.sleep(0.5)  # let it run again before it is asked to stop
         finally:
             gcs.close()
     lost = [e for e in gcs.events if e.event == "link_lost"]
