@@ -236,13 +236,11 @@ class GroundStation:
         self.t = 0.0
         self.steps = 0
         self._marker: tuple[Link, int] | None = None
-        self._link_of: dict[int, Link] = {}
         requests = {r.vehicle: r.reinsert_after_s for r in scenario.requests}
         specs = {v.id: v for v in scenario.vehicles}
         for sysid, conn in connections.items():
-            link = Link(conn)
+            link = Link(conn)  # one link (socket, codec) per vehicle
             self.links.append(link)
-            self._link_of[sysid] = link
             spec = specs.get(sysid)
             if spec is None:
                 raise ValueError(f"connection for vehicle {sysid}, which the scenario lacks")
@@ -266,7 +264,7 @@ class GroundStation:
                 x0_m=spec.x_m,
             )
         self._selector = selectors.DefaultSelector()
-        for link in {id(x): x for x in self.links}.values():
+        for link in self.links:
             self._selector.register(link.sock, selectors.EVENT_READ, link)
         self._hb_wall = -math.inf
 
@@ -356,7 +354,7 @@ class GroundStation:
             return
         self._hb_wall = now
         hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
-        for link in {id(x): x for x in self.links}.values():
+        for link in self.links:
             link.send(hb)
 
     # -- the loop -------------------------------------------------------------------------
@@ -399,7 +397,7 @@ class GroundStation:
                     )
                     self._say(f"vehicle {tr.sysid}: heading hold released")
         self._selector.close()
-        for link in {id(x): x for x in self.links}.values():
+        for link in self.links:
             link.close()
 
     # -- guidance ----------------------------------------------------------------------

@@ -60,27 +60,32 @@ def external_fleet(tmp: Path) -> Path:
     return fleet
 
 
-@pytest.mark.parametrize("transport", ["tcp", "udp"])
-def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, transport: str) -> None:
-    fleet = external_fleet(tmp_path)
+FITTING = ("AIRSPEED_MIN=14", "AIRSPEED_MAX=36", "ROLL_LIMIT_DEG=65")
+"""Parameters that fit the corridor (15..35 m/s, 80 m links at 35 m/s)."""
+
+
+def external_sim_args(tmp: Path, *, tcp: bool, params: tuple[str, ...] = FITTING) -> list[str]:
+    """The external vehicle: the simulator's ArduPlane profile in its own process."""
     args = [
         "--fleet",
-        str(fleet),
+        str(external_fleet(tmp)),
         "--profile",
         "arduplane",
         "--base-port",
         "0",
         "--speedup",
         str(SPEEDUP),
-        "--param",
-        "AIRSPEED_MIN=14",
-        "--param",
-        "AIRSPEED_MAX=36",
-        "--param",
-        "ROLL_LIMIT_DEG=65",
     ]
-    if transport == "tcp":
+    if tcp:
         args.append("--tcp")
+    for param in params:
+        args += ["--param", param]
+    return args
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, transport: str) -> None:
+    args = external_sim_args(tmp_path, tcp=transport == "tcp")
     with running_sim(args, count=1) as ext:
         # Over UDP the profile is left to detection from the HEARTBEAT.
         profile = "arduplane" if transport == "tcp" else "auto"
@@ -105,23 +110,7 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
 
 
 def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) -> None:
-    fleet = external_fleet(tmp_path)
-    args = [
-        "--fleet",
-        str(fleet),
-        "--profile",
-        "arduplane",
-        "--base-port",
-        "0",
-        "--speedup",
-        str(SPEEDUP),
-        "--param",
-        "AIRSPEED_MIN=14",
-        "--param",
-        "AIRSPEED_MAX=36",
-        "--param",
-        "ROLL_LIMIT_DEG=65",
-    ]
+    args = external_sim_args(tmp_path, tcp=False)
     with running_sim(args, count=1) as ext:
         sc = load_scenario(scenario_with(ext.connections[1], tmp_path, lane="main"))
         res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
@@ -134,23 +123,11 @@ def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) ->
 
 
 def test_limits_that_do_not_fit_the_corridor_stop_the_run(tmp_path: Path) -> None:
-    fleet = external_fleet(tmp_path)
-    args = [
-        "--fleet",
-        str(fleet),
-        "--profile",
-        "arduplane",
-        "--base-port",
-        "0",
-        "--tcp",
-        "--param",
-        "AIRSPEED_MIN=10",
-        "--param",
-        "AIRSPEED_MAX=30",
-    ]  # ArduPlane's defaults
+    # ArduPlane's defaults
+    args = external_sim_args(tmp_path, tcp=True, params=("AIRSPEED_MIN=10", "AIRSPEED_MAX=30"))
     with running_sim(args, count=1) as ext:
         sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
-        res = run_scenario(sc, RunOptions(lockstep=False, speedup=4, quiet=True))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
     assert not res.ok
     assert (
         "vehicle 1: the corridor's speeds [15, 35] m/s do not fit its "
