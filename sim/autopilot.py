@@ -17,7 +17,6 @@ from enum import IntEnum
 import numpy as np
 
 from sim.dynamics import (
-    G_M_S2,
     FleetState,
     FloatArray,
     Limits,
@@ -26,6 +25,7 @@ from sim.dynamics import (
     step,
     wrap_pi,
 )
+from units import G_M_S2, compass_to_math_rad
 
 
 class Result(IntEnum):
@@ -61,14 +61,6 @@ class Failsafe(IntEnum):
     """No setpoint for SIM_SP_TIMEOUT s: holding the last course and speed."""
     CIRCLING = 2
     """No setpoint for a further SIM_SP_HOLD s: circling where it is (mode LOITER)."""
-
-
-def compass_to_math_rad(heading_deg: float) -> float:
-    return math.radians(90.0 - heading_deg)
-
-
-def math_to_compass_deg(course_rad: float) -> float:
-    return (90.0 - math.degrees(course_rad)) % 360.0
 
 
 @dataclass(frozen=True)

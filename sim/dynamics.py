@@ -21,9 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from units import G_M_S2
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-G_M_S2 = 9.80665
 TWO_PI = 2.0 * np.pi
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from bridge.corridor import Corridor, GeoAnchor, Lane, course_to_heading_deg, heading_to_course_rad
-from bridge.corridor.geometry import Arc, Line, wrap_pi
+from bridge.corridor.geometry import Arc, Line
+from units import wrap_pi
 
 
 def _close(a: tuple[float, float], b: tuple[float, float], tol: float = 1e-9) -> bool:

@@ -5,52 +5,15 @@ The corridor frame's +x points along the compass bearing of the main-lane flow a
 position. East/north/up is the local tangent plane at O on the WGS-84 ellipsoid; the
 geodetic conversion goes through Earth-centred Earth-fixed coordinates, so a round trip
 is exact to floating-point precision.
+The geodesy and the heading conversions themselves live in the shared leaf ``units``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
-
-
-def course_to_heading_deg(course_rad: float, bearing_deg: float) -> float:
-    """Corridor course (0 = +x, counter-clockwise, rad) -> compass heading (deg, [0, 360))."""
-    return (bearing_deg - math.degrees(course_rad)) % 360.0
-
-
-def heading_to_course_rad(heading_deg: float, bearing_deg: float) -> float:
-    """Compass heading (0 = north, clockwise, deg) -> corridor course in [-pi, pi)."""
-    c = math.radians(bearing_deg - heading_deg)
-    return (c + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-    lat = math.radians(lat_deg)
-    lon = math.radians(lon_deg)
-    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
-    return (
-        (n + alt_m) * math.cos(lat) * math.cos(lon),
-        (n + alt_m) * math.cos(lat) * math.sin(lon),
-        (n * (1.0 - WGS84_E2) + alt_m) * math.sin(lat),
-    )
-
-
-def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Inverse of ``geodetic_to_ecef`` by fixed-point iteration (sub-millimetre in 5 steps
-    anywhere but within a few km of the poles, which a corridor anchor excludes)."""
-    lon = math.atan2(y, x)
-    p = math.hypot(x, y)
-    lat = math.atan2(z, p * (1.0 - WGS84_E2))
-    alt = 0.0
-    for _ in range(6):
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
-        alt = p / math.cos(lat) - n
-        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
-    return math.degrees(lat), math.degrees(lon), alt
+from units import LocalFrame, course_to_heading_deg, heading_to_course_rad
 
 
 @dataclass(frozen=True)
@@ -62,11 +25,10 @@ class GeoAnchor:
     alt_m: float
     bearing_deg: float
 
+    _frame: LocalFrame = field(init=False, repr=False, compare=False)
+
     def __post_init__(self) -> None:
-        if not -85.0 <= self.lat_deg <= 85.0:
-            raise ValueError(f"origin latitude must be in [-85, 85] degrees, got {self.lat_deg}")
-        if not -180.0 <= self.lon_deg <= 180.0:
-            raise ValueError(f"origin longitude must be in [-180, 180] degrees, got {self.lon_deg}")
+        object.__setattr__(self, "_frame", LocalFrame(self.lat_deg, self.lon_deg, self.alt_m))
 
     # -- corridor <-> east/north ------------------------------------------------
     def corridor_to_en(self, x_m: float, y_m: float) -> tuple[float, float]:
@@ -83,28 +45,12 @@ class GeoAnchor:
     def enu_to_geodetic(
         self, east_m: float, north_m: float, up_m: float = 0.0
     ) -> tuple[float, float, float]:
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
-        x0, y0, z0 = geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m)
-        sl, cl = math.sin(lat0), math.cos(lat0)
-        so, co = math.sin(lon0), math.cos(lon0)
-        dx = -so * east_m - sl * co * north_m + cl * co * up_m
-        dy = co * east_m - sl * so * north_m + cl * so * up_m
-        dz = cl * north_m + sl * up_m
-        return ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
+        return self._frame.to_geodetic(east_m, north_m, up_m)
 
     def geodetic_to_enu(
         self, lat_deg: float, lon_deg: float, alt_m: float
     ) -> tuple[float, float, float]:
-        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
-        x0, y0, z0 = geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m)
-        x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
-        dx, dy, dz = x - x0, y - y0, z - z0
-        sl, cl = math.sin(lat0), math.cos(lat0)
-        so, co = math.sin(lon0), math.cos(lon0)
-        east = -so * dx + co * dy
-        north = -sl * co * dx - sl * so * dy + cl * dz
-        up = cl * co * dx + cl * so * dy + sl * dz
-        return east, north, up
+        return self._frame.to_enu(lat_deg, lon_deg, alt_m)
 
     # -- corridor <-> geodetic -------------------------------------------------
     def corridor_to_geodetic(

@@ -15,13 +15,10 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from units import wrap_pi
+
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % TWO_PI - math.pi
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bridge.corridor.geometry import TWO_PI, wrap_pi
+from bridge.corridor.geometry import TWO_PI
+from units import wrap_pi
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bridge.corridor.geometry import Arc, Line, Segment, wrap_pi
-
-G_M_S2 = 9.80665
+from bridge.corridor.geometry import Arc, Line, Segment
+from units import G_M_S2, wrap_pi
 
 
 @dataclass(frozen=True)
