@@ -21,7 +21,7 @@ import yaml
 from sim.autopilot import PARAMS, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
-from sim.network import parse_address
+from sim.network import open_ports, parse_address
 from sim.server import LockstepTimeout, SimConfig, Simulator
 
 
@@ -286,7 +286,16 @@ def run(ns: argparse.Namespace) -> int:
                 "cannot tell those vehicles apart",
                 file=sys.stderr,
             )
-        sim = Simulator(cfg)
+        ports = open_ports(
+            len(cfg.vehicles),
+            cfg.host,
+            cfg.base_port,
+            cfg.port_step,
+            single_port=cfg.single_port,
+            tcp=cfg.tcp,
+            outs=cfg.outs,
+        )
+        sim = Simulator(cfg, ports)
     except (FleetFileError, ValueError, KeyError, OSError) as exc:
         print(f"loiter-sitl sim: {exc}", file=sys.stderr)
         return 2

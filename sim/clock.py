@@ -8,22 +8,21 @@ ground station has answered the previous one.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Protocol
+
+from transport.clock import SteppedClock, WallClock, cpu_process_s
 
 
-def wall_monotonic_s() -> float:
-    """Wall time for timeouts and pacing (never for simulated time)."""
-    return time.monotonic()
+class WallSource(Protocol):
+    """The clock the simulator paces and times out by (``WallClock`` or ``SteppedClock``)."""
 
+    def monotonic_s(self) -> float: ...
 
-def wall_unix_s() -> float:
-    return time.time()
+    def sleep_until(self, deadline_s: float) -> None: ...
 
-
-def cpu_process_s() -> float:
-    return time.process_time()
+    def unix_s(self) -> float: ...
 
 
 class ClockMode(StrEnum):
@@ -31,6 +30,8 @@ class ClockMode(StrEnum):
     SPEEDUP = "speedup"
     LOCKSTEP = "lockstep"
 
+
+__all__ = ["ClockMode", "SimClock", "SteppedClock", "WallClock", "WallSource", "cpu_process_s"]
 
 LOCKSTEP_EPOCH_UNIX_S = 1_767_225_600.0
 """2026-01-01T00:00:00Z: the Unix time of t = 0 in lockstep runs, so logs are repeatable."""
@@ -44,6 +45,7 @@ class SimClock:
     ticks: int = 0
     epoch_unix_s: float = 0.0
     """Unix time of simulated t = 0 (for tlog stamps and SYSTEM_TIME)."""
+    wall: WallSource = field(default_factory=WallClock)
     _wall_start_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -55,9 +57,9 @@ class SimClock:
             raise ValueError(f"speedup must be > 0, got {self.speedup}")
 
     def start(self) -> None:
-        self._wall_start_s = wall_monotonic_s()
+        self._wall_start_s = self.wall.monotonic_s()
         self.epoch_unix_s = (
-            LOCKSTEP_EPOCH_UNIX_S if self.mode is ClockMode.LOCKSTEP else wall_unix_s()
+            LOCKSTEP_EPOCH_UNIX_S if self.mode is ClockMode.LOCKSTEP else self.wall.unix_s()
         )
 
     @property
@@ -84,5 +86,5 @@ class SimClock:
         return round(self.t_s * 1000.0)
 
     def realtime_factor(self) -> float:
-        wall = wall_monotonic_s() - self._wall_start_s
+        wall = self.wall.monotonic_s() - self._wall_start_s
         return self.t_s / wall if wall > 0 else 0.0

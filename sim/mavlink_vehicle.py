@@ -10,16 +10,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result, math_to_compass_deg
+from mavcodec import Framer
+from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
-from sim.fastpack import Framer
 from sim.geo import Origin
+from units import math_to_compass_deg
 
 M = mavlink
 COMPID = 1
@@ -108,11 +109,21 @@ FAST = (
     M.MAVLINK_MSG_ID_ATTITUDE,
     M.MAVLINK_MSG_ID_VFR_HUD,
 )
-"""Streams framed for the whole fleet at once (``fastpack``)."""
+"""Streams framed for the whole fleet at once (``mavcodec.Framer``)."""
 
 
 Send = Callable[[int, list[bytes]], None]
 """Send packets from vehicle index i to all its peers (one datagram)."""
+
+
+class DirectSink(Protocol):
+    """Takes the fleet's messages unpacked, for a ground station in the same process:
+    ``fast`` gets a fast stream's payload rows (MAVLink units, the fields ``Framer``
+    would pack), ``message`` any other message object."""
+
+    def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None: ...
+
+    def message(self, i: int, msg: Any) -> None: ...
 
 
 class FleetMavlink:
@@ -125,8 +136,10 @@ class FleetMavlink:
         clock: SimClock,
         send: Send,
         telemetry_hz: float = 10.0,
+        direct: DirectSink | None = None,
     ) -> None:
         self.fleet = fleet
+        self.direct = direct
         self.origin = origin
         self.clock = clock
         self.send = send
@@ -149,7 +162,7 @@ class FleetMavlink:
         self._snapshot: Snapshot | None = None
         self._snapshot_tick = -1
         home = fleet.home
-        hl = origin.to_geodetic(home[:, 0], home[:, 1], home[:, 2])
+        hl = origin.to_geodetic_array(home[:, 0], home[:, 1], home[:, 2])
         self.home_geo = Snapshot(hl[0], hl[1], hl[2])
         self.statustext_sent = 0
         self._served: dict[int, list[int]] = {}
@@ -158,7 +171,7 @@ class FleetMavlink:
     def snapshot(self) -> Snapshot:
         if self._snapshot is None or self._snapshot_tick != self.clock.ticks:
             st = self.fleet.state
-            lat, lon, alt = self.origin.to_geodetic(st.east_m, st.north_m, st.up_m)
+            lat, lon, alt = self.origin.to_geodetic_array(st.east_m, st.north_m, st.up_m)
             self._snapshot = Snapshot(lat, lon, alt)
             self._snapshot_tick = self.clock.ticks
         return self._snapshot
@@ -174,12 +187,33 @@ class FleetMavlink:
         sent = 0
         for k in np.flatnonzero(due.any(axis=0)):
             idx = np.flatnonzero(due[:, k])
+            if self.direct is not None:
+                sent += self._direct(STREAMS[k], idx)
+                continue
             for i, packet in zip(idx.tolist(), self.packets(STREAMS[k], idx), strict=True):
                 outbox.setdefault(i, []).append(packet)
                 sent += 1
         for i, packets in outbox.items():
             self.send(i, packets)
         return sent
+
+    def _direct(self, msg_id: int, idx: np.ndarray) -> int:
+        assert self.direct is not None
+        framer = self.framers.get(msg_id)
+        if framer is not None:
+            self.direct.fast(msg_id, idx, self._fast_payload(msg_id, framer.empty(idx.size), idx))
+            return int(idx.size)
+        for i in idx.tolist():
+            msg = self.build(i, msg_id)
+            if msg is not None:
+                self.direct.message(i, msg)
+        return int(idx.size)
+
+    def disable_streams(self, keep: tuple[int, ...]) -> None:
+        """Stop every stream but ``keep`` (message ids), for a peer that reads no more."""
+        for k, msg_id in enumerate(STREAMS):
+            if msg_id not in keep:
+                self.period[:, k] = 0
 
     def packets(self, msg_id: int, idx: np.ndarray) -> list[bytes]:
         """Packed ``msg_id`` for the vehicles ``idx`` (empty if not a known message)."""
@@ -200,6 +234,9 @@ class FleetMavlink:
         return msg_id in self.framers or self.build(0, msg_id) is not None
 
     def send_msg(self, i: int, msg: Any) -> None:
+        if self.direct is not None:
+            self.direct.message(i, msg)
+            return
         self.send(i, [self.vehicles[i].pack(msg)])
 
     def statustext(self, i: int, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
@@ -475,7 +512,7 @@ class FleetMavlink:
             if not is_int:
                 return Result.UNSUPPORTED
             lat, lon = msg.x / 1e7, msg.y / 1e7
-            e, n, u = self.origin.to_enu(np.asarray(lat), np.asarray(lon), np.asarray(msg.z))
+            e, n, u = self.origin.to_enu_array(np.asarray(lat), np.asarray(lon), np.asarray(msg.z))
             up = (
                 float(u)
                 if msg.frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)

@@ -20,8 +20,6 @@ has answered at least once) the run stops with ``LockstepTimeout``, logs flushed
 
 from __future__ import annotations
 
-import contextlib
-import selectors
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,11 +30,12 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.autopilot import Fleet, VehicleInit
-from sim.clock import ClockMode, SimClock, cpu_process_s, wall_monotonic_s
+from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
-from sim.mavlink_vehicle import FleetMavlink
-from sim.network import Address, Endpoint, Received, TcpEndpoint, UdpEndpoint
+from sim.mavlink_vehicle import DirectSink, FleetMavlink
+from sim.network import Port, Received
+from transport import Address, Poller
 
 
 class LockstepTimeout(RuntimeError):
@@ -69,10 +68,26 @@ class SimConfig:
 
 
 class Simulator:
-    def __init__(self, cfg: SimConfig, log: TextIO | None = None) -> None:
+    """The fleet behind its ports. ``ports`` are passed in (``sim.network.open_ports``
+    for UDP or TCP, loopback ends in one process); ``wall`` is the clock it paces and
+    times out by (the wall clock, or a stepped one)."""
+
+    def __init__(
+        self,
+        cfg: SimConfig,
+        ports: list[Port],
+        log: TextIO | None = None,
+        wall: WallSource | None = None,
+        direct: DirectSink | None = None,
+    ) -> None:
+        """``direct``: hand every message to a ground station in this process instead
+        of packing it for the ports (which may then be empty)."""
         self.cfg = cfg
         self.log = log or sys.stderr
-        self.clock = SimClock(tick_s=cfg.tick_s, mode=cfg.mode, speedup=cfg.speedup)
+        self.clock = SimClock(
+            tick_s=cfg.tick_s, mode=cfg.mode, speedup=cfg.speedup, wall=wall or WallClock()
+        )
+        self.ports = ports
         self.events: list[tuple[float, int, str]] = []
         self.fleet = Fleet(
             cfg.vehicles,
@@ -82,17 +97,23 @@ class Simulator:
             arduplane=cfg.arduplane,
             on_ground=cfg.on_ground,
         )
-        self.endpoints: list[Endpoint] = []
-        self._endpoint_of: list[Endpoint] = []
+        self._port_of: list[Port] = [ports[0]] * len(cfg.vehicles) if ports else []
+        for port in ports:
+            for i in port.vehicles:
+                self._port_of[i] = port
         self.truth: TruthLog | None = None
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
         self._closed = False
         try:
-            self._open_endpoints()
             self.mav = FleetMavlink(
-                self.fleet, cfg.origin, self.clock, self._send, telemetry_hz=cfg.telemetry_hz
+                self.fleet,
+                cfg.origin,
+                self.clock,
+                self._send,
+                telemetry_hz=cfg.telemetry_hz,
+                direct=direct,
             )
             if cfg.truth_path is not None:
                 self.truth = TruthLog(
@@ -108,17 +129,17 @@ class Simulator:
         except BaseException:
             self.close()
             raise
-        # Per endpoint: system id -> the indices of the vehicles it serves.
+        # Per port: system id -> the indices of the vehicles it serves.
         self._served_by: dict[int, dict[int, list[int]]] = {}
-        for ep in self.endpoints:
+        for port in ports:
             table: dict[int, list[int]] = {}
-            for i in ep.vehicles:
+            for i in port.vehicles:
                 table.setdefault(self.fleet.sysids[i], []).append(i)
-            self._served_by[id(ep)] = table
-        self._selector = selectors.DefaultSelector()
-        self._registered: dict[int, set[Any]] = {}
-        for ep in self.endpoints:
-            self._sync(ep)
+            self._served_by[id(port)] = table
+        self._poller = Poller(self.clock.wall)
+        self._port_by_transport = {id(p.transport): p for p in ports}
+        for port in ports:
+            self._poller.add(port.transport)
         n = self.fleet.count
         self._truth_rows = np.zeros(n, dtype=TRUTH_DTYPE)
         self._truth_rows["sysid"] = self.fleet.sysids
@@ -126,33 +147,13 @@ class Simulator:
         self._ever_answered = False
         self.cpu_s = 0.0
 
-    # -- setup -------------------------------------------------------------------
-    def _open_endpoints(self) -> None:
-        cfg = self.cfg
-        n = len(cfg.vehicles)
-        kind = TcpEndpoint if cfg.tcp else UdpEndpoint
-        if cfg.single_port:
-            ep = kind((cfg.host, cfg.base_port), list(range(n)), list(cfg.outs))
-            self.endpoints = [ep]
-            self._endpoint_of = [ep] * n
-        else:
-            for i in range(n):
-                port = 0 if cfg.base_port == 0 else cfg.base_port + cfg.port_step * i
-                ep = kind((cfg.host, port), [i], list(cfg.outs))
-                self.endpoints.append(ep)
-                self._endpoint_of.append(ep)
-
     def connection_strings(self) -> list[tuple[int, str]]:
         """(sysid, what a pymavlink client passes to mavutil.mavlink_connection)."""
-        scheme = "tcp" if self.cfg.tcp else "udpout"
-        return [
-            (sid, f"{scheme}:{self._endpoint_of[i].bind[0]}:{self._endpoint_of[i].port}")
-            for i, sid in enumerate(self.fleet.sysids)
-        ]
+        return [(sid, self._port_of[i].transport.name) for i, sid in enumerate(self.fleet.sysids)]
 
     # -- I/O -------------------------------------------------------------------------
     def _send(self, i: int, packets: list[bytes]) -> None:
-        self._endpoint_of[i].send(b"".join(packets))
+        self._port_of[i].send(b"".join(packets))
         self.packets_out += len(packets)
         if self.tlog is not None:
             stamp = self.clock.unix_time_us()
@@ -166,50 +167,47 @@ class Simulator:
         if hasattr(self, "mav"):
             self.mav.statustext(i, text)
 
-    def _sync(self, ep: Endpoint) -> None:
-        """Keep the selector's sockets in step with the endpoint's (TCP clients come
-        and go)."""
-        now = set(ep.sockets())
-        had = self._registered.setdefault(id(ep), set())
-        for sock in had - now:
-            with contextlib.suppress(KeyError, ValueError):
-                self._selector.unregister(sock)
-        for sock in now - had:
-            self._selector.register(sock, selectors.EVENT_READ, (ep, sock))
-        self._registered[id(ep)] = now
-
-    def _handle(self, ep: Endpoint, rx: Received) -> None:
+    def _handle(self, port: Port, rx: Received) -> None:
         self.packets_in += 1
         if self.tlog is not None:
             self.tlog.write(self.clock.unix_time_us(), rx.raw)
         msg = rx.msg
         if msg.get_type() == "TIMESYNC":
-            self._timesync(ep, msg)
+            self._timesync(port, msg)
             return
-        self.mav.handle(msg, self._served_by[id(ep)])
+        self.mav.handle(msg, self._served_by[id(port)])
 
-    def _timesync(self, ep: Endpoint, msg: Any) -> None:
+    def _timesync(self, port: Port, msg: Any) -> None:
         if msg.tc1 == 0:
-            # A request: answer from the first vehicle this endpoint serves.
-            i = ep.vehicles[0]
+            # A request: answer from the first vehicle this port serves.
+            i = port.vehicles[0]
             now_ns = round(self.clock.t_s * 1e9)
             self.mav.send_msg(i, mavlink.MAVLink_timesync_message(now_ns, msg.ts1))
         elif msg.get_srcSystem() == self.cfg.peer_sysid:
             self._answered_frame_ns = int(msg.ts1)
 
-    def poll(self, timeout_s: float) -> None:
-        """Handle everything that arrives within ``timeout_s`` (0: what is there now)."""
-        for key, _ in self._selector.select(timeout=max(timeout_s, 0.0)):
-            ep, sock = key.data
-            for rx in ep.readable(sock):
-                self._handle(ep, rx)
-            if isinstance(ep, TcpEndpoint):
-                self._sync(ep)
+    def poll(self, deadline_s: float) -> None:
+        """Handle everything that arrives until wall time ``deadline_s`` (on the injected
+        clock; a past deadline: what is there now)."""
+        for transport in self._poller.wait(deadline_s):
+            port = self._port_by_transport[id(transport)]
+            for rx in port.receive():
+                self._handle(port, rx)
 
     def drain(self) -> None:
-        """Handle everything that has arrived (one readiness check for all sockets)."""
-        while self._selector.select(timeout=0):
-            self.poll(0.0)
+        """Handle everything that has arrived."""
+        while True:
+            ready = self._poller.wait(-1.0)
+            if not ready:
+                return
+            got = False
+            for transport in ready:
+                port = self._port_by_transport[id(transport)]
+                for rx in port.receive():
+                    got = True
+                    self._handle(port, rx)
+            if not got:
+                return
 
     # -- the loop ----------------------------------------------------------------
     def _tick(self) -> None:
@@ -231,17 +229,64 @@ class Simulator:
             self.truth.write(rows)
         self.mav.send_due()
 
+    # -- lockstep, step by step (a driver in the same process uses these) --------
+    @property
+    def frame_ns(self) -> int:
+        """The current frame's TIMESYNC marker value: simulated time in ns."""
+        return round(self.clock.t_s * 1e9)
+
+    def send_marker(self) -> None:
+        """The TIMESYNC request ``tc1 = 0, ts1 = frame_ns`` from the first vehicle."""
+        self.mav.send_msg(0, mavlink.MAVLink_timesync_message(0, self.frame_ns))
+
+    @property
+    def answered(self) -> bool:
+        """Whether the lockstep peer has answered the current frame's marker."""
+        return self._answered_frame_ns == self.frame_ns
+
+    def _wait_for_listeners(self) -> None:
+        """Lockstep: nothing happens before every port has someone to send to (a UDP
+        peer heard from or an --out address, a TCP client), so the telemetry at t = 0
+        reaches the ground station as every later frame's does."""
+        wall = self.clock.wall
+        started = wall.monotonic_s()
+        next_warn = started + self.cfg.warn_s
+        while not all(p.has_listener for p in self.ports):
+            now = wall.monotonic_s()
+            if now >= next_warn:
+                waiting = [p.transport.name for p in self.ports if not p.has_listener]
+                print(
+                    f"[sim t=    0.00s] lockstep: waiting {now - started:.1f} s for a ground "
+                    f"station on {', '.join(waiting[:3])}" + (" ..." if len(waiting) > 3 else ""),
+                    file=self.log,
+                    flush=True,
+                )
+                next_warn = now + max(self.cfg.warn_s, 5.0)
+            self.poll(now + 0.05)
+
+    def begin(self) -> None:
+        """Start the clock and send the telemetry due at t = 0."""
+        self.clock.start()
+        self.mav.send_due()
+
+    def advance_frame(self) -> None:
+        """Handle what has arrived, then run the ticks of one frame (lockstep)."""
+        self.drain()
+        for _ in range(self.clock.ticks_for(self.cfg.frame_s)):
+            self._tick()
+            if self.clock.ticks % self.clock.ticks_for(self.cfg.frame_s):
+                self.drain()
+
     def _wait_for_peer(self) -> None:
-        frame_ns = round(self.clock.t_s * 1e9)
-        marker = mavlink.MAVLink_timesync_message(0, frame_ns)
-        first = 0
-        started = wall_monotonic_s()
+        wall = self.clock.wall
+        frame_ns = self.frame_ns
+        started = wall.monotonic_s()
         last_send = -1.0
         next_warn = started + self.cfg.warn_s
         while self._answered_frame_ns != frame_ns:
-            now = wall_monotonic_s()
+            now = wall.monotonic_s()
             if now - last_send >= 0.5:
-                self.mav.send_msg(first, marker)
+                self.send_marker()
                 last_send = now
             if now >= next_warn:
                 silent = now - started
@@ -249,7 +294,7 @@ class Simulator:
                 print(
                     f"[sim t={self.clock.t_s:8.2f}s] lockstep: waiting {silent:.1f} s for "
                     f"{who} (sysid {self.cfg.peer_sysid}) to answer TIMESYNC ts1={frame_ns} "
-                    f"on UDP port {self._endpoint_of[first].port}",
+                    f"on {self._port_of[0].transport.name}",
                     file=self.log,
                     flush=True,
                 )
@@ -259,7 +304,7 @@ class Simulator:
                         f"lockstep peer sysid {self.cfg.peer_sysid} silent for {silent:.1f} s "
                         f"at t = {self.clock.t_s:.2f} s; stopping"
                     )
-            self.poll(0.05)
+            self.poll(min(last_send + 0.5, next_warn))
         self._ever_answered = True
         self.drain()
 
@@ -268,11 +313,12 @@ class Simulator:
     ) -> None:
         """Run until ``duration_s`` of simulated time (None: until interrupted)."""
         cpu0 = cpu_process_s()
-        self.clock.start()
+        lockstep = self.cfg.mode is ClockMode.LOCKSTEP
+        if lockstep:
+            self._wait_for_listeners()
+        self.begin()
         end_ticks = None if duration_s is None else self.clock.ticks_for(duration_s)
         frame = self.clock.ticks_for(self.cfg.frame_s)
-        lockstep = self.cfg.mode is ClockMode.LOCKSTEP
-        self.mav.send_due()
         try:
             while end_ticks is None or self.clock.ticks < end_ticks:
                 if lockstep and self.clock.ticks % frame == 0:
@@ -284,11 +330,8 @@ class Simulator:
                     on_tick()
                 deadline = self.clock.wall_deadline_s(self.clock.ticks)
                 if deadline is not None:
-                    while True:
-                        left = deadline - wall_monotonic_s()
-                        if left <= 0:
-                            break
-                        self.poll(left)
+                    while self.clock.wall.monotonic_s() < deadline:
+                        self.poll(deadline)
         finally:
             self.cpu_s += cpu_process_s() - cpu0
             self.flush()
@@ -307,10 +350,10 @@ class Simulator:
             self.truth.close()
         if self.tlog is not None:
             self.tlog.close()
-        for ep in self.endpoints:
-            ep.close()
-        if hasattr(self, "_selector"):
-            self._selector.close()
+        for port in self.ports:
+            port.transport.close()
+        if hasattr(self, "_poller"):
+            self._poller.close()
 
     def __enter__(self) -> Simulator:
         return self

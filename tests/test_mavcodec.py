@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from sim.fastpack import Framer
+from mavcodec import Framer
 
 
 def test_global_position_int_matches_pymavlink_byte_for_byte() -> None:

@@ -1,0 +1,118 @@
+"""The transports: one test body over loopback, UDP and TCP (one parametrized fixture),
+and the MAVLink frame reader against stray bytes."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from mavcodec import FrameReader
+from transport import (
+    Poller,
+    SteppedClock,
+    TcpServer,
+    Transport,
+    TransportClosed,
+    UdpServer,
+    WallClock,
+    loopback_pair,
+    open_client,
+    parse_connection,
+)
+
+
+@pytest.fixture(params=["loopback", "udp", "tcp"])
+def pair(request: pytest.FixtureRequest) -> Iterator[tuple[Transport, Transport]]:
+    """(vehicle side, ground-station side), connected."""
+    if request.param == "loopback":
+        a, b = loopback_pair()
+        yield a, b
+    elif request.param == "udp":
+        server = UdpServer(("127.0.0.1", 0))
+        client = open_client(f"udpout:127.0.0.1:{server.port}")
+        client.send(b"hello")  # the server answers whoever it has heard
+        _receive_until(server, 1)
+        yield server, client
+        client.close()
+        server.close()
+    else:
+        tcp = TcpServer(("127.0.0.1", 0))
+        client = open_client(f"tcp:127.0.0.1:{tcp.port}")
+        deadline = WallClock().monotonic_s() + 5
+        while tcp.clients == 0 and WallClock().monotonic_s() < deadline:
+            tcp.receive()
+        yield tcp, client
+        client.close()
+        tcp.close()
+
+
+def _receive_until(t: Transport, count: int, timeout_s: float = 5.0) -> list[bytes]:
+    clock = WallClock()
+    poller = Poller(clock)
+    poller.add(t)
+    got: list[bytes] = []
+    deadline = clock.monotonic_s() + timeout_s
+    while len(got) < count and clock.monotonic_s() < deadline:
+        if poller.wait(min(deadline, clock.monotonic_s() + 0.05)) or t.pending:
+            got.extend(d.data for d in t.receive())
+    poller.close()
+    return got
+
+
+def _frames(sysid: int, n: int) -> list[bytes]:
+    codec = M.MAVLink(None, sysid, 1)
+    return [M.MAVLink_heartbeat_message(1, 3, 0, 15, 4, 3).pack(codec) for _ in range(n)]
+
+
+def test_bytes_cross_both_ways_and_decode(pair: tuple[Transport, Transport]) -> None:
+    vehicle, gcs = pair
+    for f in _frames(7, 3):
+        vehicle.send(f)
+    reader = FrameReader()
+    msgs = []
+    clock = WallClock()
+    deadline = clock.monotonic_s() + 5
+    while len(msgs) < 3 and clock.monotonic_s() < deadline:
+        for dg in gcs.receive():
+            msgs.extend(reader.datagram(dg.data, dg.stream))
+    assert [m.get_srcSystem() for m in msgs] == [7, 7, 7]
+    gcs.send(b"\xfd" + b"x" * 10)
+    assert b"".join(_receive_until(vehicle, 1)).startswith(b"\xfd")
+
+
+def test_a_stray_datagram_never_swallows_the_next_frame() -> None:
+    reader = FrameReader()
+    good = _frames(3, 1)[0]
+    assert reader.datagram(b"\xfd\x09\x00") == []  # 3 bytes from someone else
+    assert [m.get_type() for m in reader.datagram(good)] == ["HEARTBEAT"]
+    # A corrupt length inside one datagram does not hide the frames after it.
+    msgs = reader.datagram(b"\xfd\xff\x00\x00" + good)
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+    assert reader.bad_frames >= 2
+    # A stream keeps a partial frame for the next bytes.
+    assert reader.datagram(good[:5], stream=1) == []
+    assert [m.get_type() for m in reader.datagram(good[5:], stream=1)] == ["HEARTBEAT"]
+
+
+def test_loopback_close_is_reported_and_poller_waits_on_a_stepped_clock() -> None:
+    a, b = loopback_pair()
+    clock = SteppedClock()
+    poller = Poller(clock)
+    poller.add(b)
+    assert poller.wait(2.5) == [] and clock.monotonic_s() == 2.5  # no wall-clock sleep
+    a.send(b"x")
+    assert poller.wait(10.0) == [b] and clock.monotonic_s() == 2.5
+    assert [d.data for d in b.receive()] == [b"x"]
+    a.close()
+    with pytest.raises(TransportClosed):
+        b.receive()
+
+
+@pytest.mark.parametrize(
+    "text", ["udpout:h", "tcp:127.0.0.1:99999", "tcp:127.0.0.1:0", "serial:/dev/x:1", "udp::5"]
+)
+def test_bad_connection_strings_say_what_is_expected(text: str) -> None:
+    with pytest.raises(ValueError, match=r"expected|port must be"):
+        parse_connection(text)

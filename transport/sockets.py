@@ -1,0 +1,278 @@
+"""UDP and TCP transports on non-blocking sockets."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+
+from transport.base import Address, Datagram, Transport, TransportClosed, TransportError
+from transport.connection import Connection, parse_connection
+
+BUFFER_BYTES = 1 << 21
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+
+
+def _bind(sock: socket.socket, addr: Address, what: str) -> None:
+    try:
+        sock.bind(addr)
+    except (OSError, OverflowError) as exc:
+        sock.close()
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise TransportError(f"cannot bind {what} {addr[0]}:{addr[1]}: {reason}") from exc
+
+
+def _udp_socket() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, BUFFER_BYTES)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, BUFFER_BYTES)
+    return sock
+
+
+class UdpClient:
+    """A ground station's UDP link: ``udpout`` sends to a listening vehicle (from a local
+    port of its own); ``udpin`` listens and answers the address the vehicle sends from."""
+
+    def __init__(self, connection: Connection) -> None:
+        if connection.kind not in ("udpout", "udpin"):
+            raise TransportError(f"{connection}: not a UDP connection")
+        self.connection = connection
+        self._sock = _udp_socket()
+        if connection.kind == "udpin":
+            _bind(self._sock, (connection.host, connection.port), "UDP")
+            self._peer: Address | None = None
+        else:
+            local = "127.0.0.1" if connection.host in LOCAL_HOSTS else "0.0.0.0"
+            _bind(self._sock, (local, 0), "UDP")
+            self._peer = (connection.host, connection.port)
+        self._sock.setblocking(False)
+        self.bytes_in = 0
+        self.bytes_out = 0
+
+    @property
+    def name(self) -> str:
+        return str(self.connection)
+
+    def send(self, data: bytes) -> None:
+        if self._peer is None:
+            return  # udpin: nobody has spoken yet
+        with contextlib.suppress(BlockingIOError, ConnectionRefusedError):
+            self._sock.sendto(data, self._peer)
+            self.bytes_out += len(data)
+
+    def receive(self) -> list[Datagram]:
+        out: list[Datagram] = []
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(65536)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+            if self.connection.kind == "udpin":
+                self._peer = addr
+            self.bytes_in += len(data)
+            out.append(Datagram(data, addr))
+
+    def sockets(self) -> list[socket.socket]:
+        return [self._sock]
+
+    @property
+    def pending(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class UdpServer:
+    """A vehicle's UDP port: sends to every peer it has heard from and to fixed
+    ``outs`` (a ground station that listens)."""
+
+    def __init__(self, bind: Address, outs: list[Address] | None = None) -> None:
+        self._sock = _udp_socket()
+        _bind(self._sock, bind, "UDP")
+        self._sock.setblocking(False)
+        self.bind = bind
+        self.peers: list[Address] = list(outs or [])
+
+    @property
+    def port(self) -> int:
+        return int(self._sock.getsockname()[1])
+
+    @property
+    def name(self) -> str:
+        return f"udpout:{self.bind[0]}:{self.port}"
+
+    def send(self, data: bytes) -> None:
+        for peer in self.peers:
+            # A full buffer or a closed peer port: lost, as on a radio link.
+            with contextlib.suppress(BlockingIOError, ConnectionRefusedError):
+                self._sock.sendto(data, peer)
+
+    def receive(self) -> list[Datagram]:
+        out: list[Datagram] = []
+        while True:
+            try:
+                data, peer = self._sock.recvfrom(65536)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+            if peer not in self.peers:
+                self.peers.append(peer)
+            out.append(Datagram(data, peer))
+
+    def sockets(self) -> list[socket.socket]:
+        return [self._sock]
+
+    @property
+    def pending(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class TcpClient:
+    """A TCP connection to a vehicle that serves TCP (ArduPilot SITL's 5760)."""
+
+    def __init__(self, connection: Connection, timeout_s: float = 10.0) -> None:
+        self.connection = connection
+        try:
+            self._sock = socket.create_connection(
+                (connection.host, connection.port), timeout=timeout_s
+            )
+        except (OSError, OverflowError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise TransportError(f"{connection}: {reason}") from exc
+        self._sock.setblocking(False)
+        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._peer: Address = (connection.host, connection.port)
+        self._closed = False
+
+    @property
+    def name(self) -> str:
+        return str(self.connection)
+
+    def send(self, data: bytes) -> None:
+        if self._closed:
+            return
+        with contextlib.suppress(BlockingIOError, BrokenPipeError, ConnectionResetError):
+            self._sock.sendall(data)
+
+    def receive(self) -> list[Datagram]:
+        out: list[Datagram] = []
+        while not self._closed:
+            try:
+                data = self._sock.recv(65536)
+            except BlockingIOError:
+                return out
+            except ConnectionResetError:
+                data = b""
+            if not data:
+                self._closed = True
+                if out:
+                    return out
+                raise TransportClosed(f"{self.name}: closed by the vehicle")
+            out.append(Datagram(data, self._peer, stream=1))
+        raise TransportClosed(f"{self.name}: closed by the vehicle")
+
+    def sockets(self) -> list[socket.socket]:
+        return [] if self._closed else [self._sock]
+
+    @property
+    def pending(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self._closed = True
+        self._sock.close()
+
+
+class TcpServer:
+    """A TCP server, like ArduPilot SITL's SERIAL0: any number of clients connect, and
+    each gets every packet. ``generation`` changes whenever the set of sockets does."""
+
+    def __init__(self, bind: Address) -> None:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        _bind(self._sock, bind, "TCP")
+        self._sock.listen(8)
+        self._sock.setblocking(False)
+        self.bind = bind
+        self._clients: dict[socket.socket, int] = {}
+        self._next_stream = 1
+        self.generation = 0
+
+    @property
+    def port(self) -> int:
+        return int(self._sock.getsockname()[1])
+
+    @property
+    def name(self) -> str:
+        return f"tcp:{self.bind[0]}:{self.port}"
+
+    @property
+    def clients(self) -> int:
+        return len(self._clients)
+
+    def send(self, data: bytes) -> None:
+        for client in list(self._clients):
+            try:
+                client.sendall(data)
+            except (BlockingIOError, BrokenPipeError, ConnectionResetError):
+                self._drop(client)
+
+    def _drop(self, client: socket.socket) -> None:
+        if self._clients.pop(client, None) is not None:
+            self.generation += 1
+        client.close()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._sock.accept()
+            except BlockingIOError:
+                return
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._clients[client] = self._next_stream
+            self._next_stream += 1
+            self.generation += 1
+
+    def receive(self) -> list[Datagram]:
+        self._accept()
+        out: list[Datagram] = []
+        for client, stream in list(self._clients.items()):
+            while True:
+                try:
+                    data = client.recv(65536)
+                except BlockingIOError:
+                    break
+                except (ConnectionResetError, OSError):
+                    data = b""
+                if not data:
+                    self._drop(client)
+                    break
+                try:
+                    peer = client.getpeername()
+                except OSError:
+                    peer = None
+                out.append(Datagram(data, peer, stream))
+        return out
+
+    def sockets(self) -> list[socket.socket]:
+        return [self._sock, *self._clients]
+
+    @property
+    def pending(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        for client in list(self._clients):
+            self._drop(client)
+        self._sock.close()
+
+
+def open_client(connection: str | Connection) -> Transport:
+    """A ground station's link by connection string (``udpout:``, ``udpin:``, ``tcp:``)."""
+    conn = parse_connection(connection) if isinstance(connection, str) else connection
+    if conn.kind == "tcp":
+        return TcpClient(conn)
+    return UdpClient(conn)
