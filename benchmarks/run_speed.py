@@ -1,5 +1,6 @@
-"""Case 1 end to end in lockstep: wall time, real-time factor, and the CPU seconds of
-the simulator process and of the ground-station service (the runner's process).
+"""Case 1 end to end in lockstep, the three loops side by side: over UDP (the simulator
+as its own process), over loopback transports and in process. Wall time and real-time
+factor for each, and the CPU seconds of the simulator and of the service for the UDP run.
 
     python benchmarks/run_speed.py [--repeat 5] [--scenario scenarios/paper_case1.yaml]
 
@@ -12,7 +13,7 @@ import argparse
 import statistics
 from pathlib import Path
 
-from bridge.runner import RunOptions, run_scenario
+from bridge.runner import Loop, RunOptions, run_scenario
 from bridge.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,22 +25,30 @@ def main() -> None:
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper_case1.yaml")
     ns = ap.parse_args()
     sc = load_scenario(ns.scenario)
-    walls, sims, gcss = [], [], []
-    for _ in range(ns.repeat):
-        res = run_scenario(sc, RunOptions(quiet=True))
-        assert res.ok, res.results["problems"]
-        walls.append(res.wall_s)
-        sims.append(res.sim_cpu_s)
-        gcss.append(res.gcs_cpu_s)
-    wall = statistics.median(walls)
     print(
         f"scenario {sc.name}: {sc.duration_s:g} s of flight, {len(sc.vehicles)} vehicles, "
-        f"lockstep, {ns.repeat} runs (medians)"
+        f"lockstep, {ns.repeat} runs each (medians)"
     )
-    print(f"  wall time            {wall:8.2f} s   (min {min(walls):.2f}, max {max(walls):.2f})")
-    print(f"  real-time factor     {sc.duration_s / wall:8.1f} x")
-    print(f"  simulator CPU        {statistics.median(sims):8.2f} s")
-    print(f"  service + runner CPU {statistics.median(gcss):8.2f} s")
+    print(f"  {'loop':<12} {'wall (s)':>9} {'real-time factor':>17} {'vs udp':>7}")
+    udp_wall = None
+    for loop in Loop:
+        walls, sims, gcss = [], [], []
+        for _ in range(ns.repeat):
+            res = run_scenario(sc, RunOptions(loop=loop, quiet=True))
+            assert res.ok, res.results["problems"]
+            walls.append(res.wall_s)
+            sims.append(res.sim_cpu_s)
+            gcss.append(res.gcs_cpu_s)
+        wall = statistics.median(walls)
+        udp_wall = udp_wall or wall
+        print(
+            f"  {loop.value:<12} {wall:9.3f} {sc.duration_s / wall:16.1f}x {udp_wall / wall:6.1f}x"
+        )
+        if loop is Loop.UDP:
+            print(
+                f"  {'':<12} simulator CPU {statistics.median(sims):.2f} s, "
+                f"service + runner CPU {statistics.median(gcss):.2f} s"
+            )
 
 
 if __name__ == "__main__":

@@ -175,18 +175,12 @@ def cmd_sim(ns: argparse.Namespace) -> int:
         print(f"loiter-sitl sim: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     del rest[k : k + 2]
-    p = scenario.design.params
+    from bridge.launch import sim_args
+
     with tempfile.TemporaryDirectory(prefix="loiter-sitl-") as tmp:
         fleet = Path(tmp) / "fleet.yaml"
         fleet.write_text(scenario.fleet_yaml())
-        params = [
-            f"AIRSPEED_MIN={p.speed_min_m_s:g}",
-            f"AIRSPEED_MAX={p.speed_max_m_s:g}",
-            f"ROLL_LIMIT_DEG={scenario.bank_limit_deg:g}",
-        ]
-        args = ["--fleet", str(fleet)]
-        for param in params:
-            args += ["--param", param]
+        args = sim_args(scenario, fleet)
         code = sim_main(args + rest)
     return code
 
@@ -200,7 +194,18 @@ def cmd_run(ns: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"loiter-sitl run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from bridge.runner import Loop
+
+    loop = Loop(ns.loop or "udp")
+    if loop is not Loop.UDP and (ns.realtime or ns.speedup is not None or ns.tlog):
+        print(
+            f"loiter-sitl run: --{loop.value} runs in lockstep and writes no tlog; "
+            "drop --speedup, --realtime and --tlog",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     opts = RunOptions(
+        loop=loop,
         lockstep=not (ns.realtime or ns.speedup is not None),
         speedup=ns.speedup,
         json_path=ns.json,
@@ -221,14 +226,14 @@ def cmd_run(ns: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("loiter-sitl run: interrupted; the simulator was stopped", file=sys.stderr)
         return EXIT_FAILED
-    except (RuntimeError, OSError) as exc:
+    except (RuntimeError, OSError, ValueError) as exc:
         print(f"loiter-sitl run: {exc}", file=sys.stderr)
         return EXIT_FAILED
     print(format_timeline(result))
     run = result.results["run"]
     print(
         f"  wall time {run['wall_s']:.2f} s for {scenario.duration_s:g} s of flight "
-        f"({run['clock']})"
+        f"({run['clock']}" + ("" if run["loop"] == "udp" else f", {run['loop']}") + ")"
     )
     if ns.json:
         print(f"  results: {ns.json}")
@@ -292,6 +297,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     clock.add_argument("--speedup", type=float, metavar="X", help="X times real time")
     clock.add_argument("--realtime", action="store_true", help="real time")
+    loop = p_run.add_mutually_exclusive_group()
+    loop.add_argument(
+        "--in-process",
+        action="store_const",
+        const="in-process",
+        dest="loop",
+        help="simulator and station in this process, no sockets and no MAVLink bytes "
+        "(lockstep; the same decisions and events as over UDP, far faster)",
+    )
+    loop.add_argument(
+        "--loopback",
+        action="store_const",
+        const="loopback",
+        dest="loop",
+        help="simulator in this process, MAVLink bytes over in-memory links (lockstep)",
+    )
     p_run.add_argument("--json", type=Path, metavar="FILE", help="write the results file")
     p_run.add_argument("--plots", type=Path, metavar="DIR", help="write the plots there")
     p_run.add_argument("--tlog", type=Path, metavar="FILE", help="MAVLink log of the run")

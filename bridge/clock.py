@@ -1,34 +1,44 @@
 """The ground station's one clock module: nothing else in ``bridge`` reads the wall clock.
 
 Guidance time is the vehicles' time (their telemetry stamps, or the lockstep frame the
-simulator announces); the wall clock is only for pacing, link-loss timeouts and
-measuring how long a run took.
+simulator announces). The station, the pacer and the takeoff helper take a ``Clock``
+(the wall clock, or a ``SteppedClock`` in tests) for pacing, deadlines and link-loss
+timeouts.
 """
 
 from __future__ import annotations
 
-import time
+from typing import Protocol
+
+from transport.clock import SteppedClock, WallClock, cpu_process_s
+
+
+class Clock(Protocol):
+    def monotonic_s(self) -> float: ...
+
+    def sleep_until(self, deadline_s: float) -> None: ...
 
 
 def wall_monotonic_s() -> float:
-    return time.monotonic()
-
-
-def cpu_process_s() -> float:
-    return time.process_time()
+    """The wall clock, for measuring how long a run took."""
+    return WallClock().monotonic_s()
 
 
 class Pacer:
-    """Guidance steps at a fixed rate of scenario time, sped up by ``speedup``."""
+    """Scenario time on a clock, sped up by ``speedup``; starts when made."""
 
-    def __init__(self, period_s: float, speedup: float = 1.0) -> None:
+    def __init__(self, clock: Clock, period_s: float, speedup: float = 1.0) -> None:
+        self.clock = clock
         self.period_s = period_s
         self.speedup = speedup
-        self._start = wall_monotonic_s()
+        self._start = clock.monotonic_s()
 
     def scenario_time_s(self) -> float:
-        return (wall_monotonic_s() - self._start) * self.speedup
+        return (self.clock.monotonic_s() - self._start) * self.speedup
 
-    def wait_s(self, next_t_s: float) -> float:
-        """Wall seconds until scenario time ``next_t_s``."""
-        return max(0.0, (next_t_s - self.scenario_time_s()) / self.speedup)
+    def deadline_for(self, t_scenario_s: float) -> float:
+        """The clock reading at which scenario time reaches ``t_scenario_s``."""
+        return self._start + t_scenario_s / self.speedup
+
+
+__all__ = ["Clock", "Pacer", "SteppedClock", "WallClock", "cpu_process_s", "wall_monotonic_s"]

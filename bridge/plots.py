@@ -21,14 +21,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from bridge.corridor.lanes import Lane
+from bridge.report import truth_arrays
 
 if TYPE_CHECKING:
     from bridge.runner import RunResult
-    from bridge.service import GroundStation
+    from bridge.station import Report
 
 
 def _corridor_xy(res: RunResult) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
-    from bridge.runner import truth_arrays
 
     t, ids, east, north = truth_arrays(res.header, res.truth)
     b = math.radians(res.scenario.anchor.bearing_deg)
@@ -37,10 +37,10 @@ def _corridor_xy(res: RunResult) -> tuple[np.ndarray, list[int], np.ndarray, np.
     return t, ids, x, y
 
 
-def _external_tracks(gcs: GroundStation) -> dict[int, np.ndarray]:
+def _external_tracks(report: Report) -> dict[int, np.ndarray]:
     """The service's estimates of external vehicles: id -> (K, 4) of t, x, y, speed."""
     out: dict[int, list[tuple[float, float, float, float]]] = {}
-    for t, vid, x, y, v in gcs.history:
+    for t, vid, x, y, v in report.history:
         out.setdefault(vid, []).append((t, x, y, v))
     return {vid: np.array(rows) for vid, rows in out.items()}
 
@@ -138,10 +138,10 @@ def _snapshot(
     ax.set_ylabel("y (m)")
 
 
-def write_plots(res: RunResult, gcs: GroundStation, out_dir: Path) -> list[Path]:
+def write_plots(res: RunResult, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     t, ids, x, y = _corridor_xy(res)
-    external = _external_tracks(gcs)
+    external = _external_tracks(res.report)
     if t.size == 0 and external:
         t = np.unique(np.concatenate([tr[:, 0] for tr in external.values()]))
         x = np.zeros((t.size, 0))

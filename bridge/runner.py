@@ -11,32 +11,46 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
 
 from bridge.clock import cpu_process_s, wall_monotonic_s
+from bridge.edge import frame_answer
+from bridge.in_process import fly_in_process, sim_config
+from bridge.launch import read_connections, start_process
+from bridge.report import build_results, truth_separation
 from bridge.scenario import Scenario
-from bridge.separation import MinSeparation, min_separation
-from bridge.service import GroundStation, ServiceAbort
+from bridge.station import MavlinkStation, Report, ServiceAbort, Station
 from sim.logs import TRUTH_DTYPE, read_truth
+from sim.network import Port
+from sim.server import Simulator
+from transport import SteppedClock, Transport, loopback_pair, open_client
 
-HELD_ALLOWANCE_M = 0.5
-"""SPEC section 8: a truth minimum of at least d_s - 0.5 m counts as held."""
-MERGE_TOLERANCE_S = 1.0
+
+class Loop(StrEnum):
+    """How the station and the simulator are connected."""
+
+    UDP = "udp"
+    """The simulator as its own process (``python -m sim``), MAVLink over UDP."""
+    LOOPBACK = "loopback"
+    """The simulator in this process, MAVLink bytes over in-memory loopback links."""
+    IN_PROCESS = "in-process"
+    """The simulator in this process, no MAVLink bytes (``bridge.in_process``)."""
 
 
 @dataclass
 class RunOptions:
     lockstep: bool = True
     speedup: float | None = None
+    loop: Loop = Loop.UDP
     json_path: Path | None = None
     plots_dir: Path | None = None
     tlog_path: Path | None = None
@@ -50,69 +64,12 @@ class RunResult:
     scenario: Scenario
     ok: bool
     results: dict[str, Any]
+    report: Report = field(default_factory=Report)
     truth: Any = None
     header: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
     sim_cpu_s: float = 0.0
     gcs_cpu_s: float = 0.0
-
-
-def _start_sim(sc: Scenario, work: Path, opts: RunOptions, truth: Path) -> subprocess.Popen[str]:
-    fleet = work / "fleet.yaml"
-    fleet.write_text(sc.fleet_yaml())
-    p = sc.design.params
-    args = [
-        sys.executable,
-        "-m",
-        "sim",
-        "--fleet",
-        str(fleet),
-        "--base-port",
-        "0",
-        "--duration",
-        f"{sc.duration_s + opts.frame_s:g}",
-        "--frame",
-        f"{opts.frame_s:g}",
-        "--truth",
-        str(truth),
-        "--param",
-        f"AIRSPEED_MIN={p.speed_min_m_s:g}",
-        "--param",
-        f"AIRSPEED_MAX={p.speed_max_m_s:g}",
-        "--param",
-        f"AIRSPEED_CRUISE={p.main_lane_speed_m_s:g}",
-        "--param",
-        f"SIM_ACCEL_MAX={sc.planner.accel_m_s2:g}",
-        "--param",
-        f"ROLL_LIMIT_DEG={sc.bank_limit_deg:g}",
-    ]
-    if opts.lockstep:
-        args.append("--lockstep")
-    elif opts.speedup is not None:
-        args += ["--speedup", f"{opts.speedup:g}"]
-    if opts.tlog_path is not None:
-        args += ["--tlog", str(opts.tlog_path)]
-    return subprocess.Popen(
-        args,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
-
-
-def _connections(proc: subprocess.Popen[str], count: int) -> dict[int, str]:
-    conns: dict[int, str] = {}
-    assert proc.stdout is not None
-    while len(conns) < count:
-        line = proc.stdout.readline()
-        if not line:
-            err = proc.stderr.read() if proc.stderr else ""
-            raise RuntimeError(f"the simulator did not start: {err.strip()}")
-        m = re.match(r"vehicle (\d+): (\S+)", line)
-        if m:
-            conns[int(m.group(1))] = m.group(2)
-    return conns
 
 
 def _stop(proc: subprocess.Popen[str]) -> tuple[int, float]:
@@ -143,59 +100,154 @@ def clock_note(sc: Scenario, opts: RunOptions) -> str | None:
     return None
 
 
+@dataclass
+class _Flown:
+    station: Station
+    sim_exit_code: int = 0
+    sim_cpu_s: float = 0.0
+    abort: str | None = None
+
+
+def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: TextIO) -> _Flown:
+    proc = (
+        start_process(
+            sc,
+            work,
+            frame_s=opts.frame_s,
+            lockstep=opts.lockstep,
+            speedup=opts.speedup,
+            truth=truth_path,
+            tlog=opts.tlog_path,
+        )
+        if sc.simulated
+        else None
+    )
+    gcs: MavlinkStation | None = None
+    flown: _Flown | None = None
+    try:
+        conns = read_connections(proc, len(sc.simulated)) if proc is not None else {}
+        conns.update({v.id: v.connection for v in sc.external if v.connection})
+        transports: dict[int, Transport] = {sid: open_client(c) for sid, c in conns.items()}
+        gcs = MavlinkStation(
+            sc,
+            transports,
+            frame_s=opts.frame_s,
+            lockstep=opts.lockstep,
+            speedup=opts.speedup or 1.0,
+            log=log,
+        )
+        flown = _Flown(gcs.station)
+        try:
+            gcs.run(sc.duration_s, alive=lambda: proc is None or proc.poll() is None)
+        except ServiceAbort as exc:
+            flown.abort = str(exc)
+    finally:
+        if gcs is not None:
+            gcs.close()
+        if proc is not None:
+            code, cpu = _stop(proc)
+            if flown is not None:
+                flown.sim_exit_code, flown.sim_cpu_s = code, cpu
+    assert flown is not None
+    return flown
+
+
+def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO) -> _Flown:
+    """The station and the simulator in this process over loopback transports: every
+    byte, the lockstep handshake included, as over UDP."""
+    cfg = sim_config(sc, frame_s=opts.frame_s, truth=truth_path)
+    ports: list[Port] = []
+    transports: dict[int, Transport] = {}
+    for i, v in enumerate(cfg.vehicles):
+        station_end, sim_end = loopback_pair(f"loopback:{v.sysid}")
+        ports.append(Port(sim_end, [i]))
+        transports[v.sysid] = station_end
+    clock = SteppedClock()
+    sim = Simulator(cfg, ports, log=log, wall=clock)
+    gcs = MavlinkStation(sc, transports, frame_s=opts.frame_s, clock=clock, log=log)
+    flown = _Flown(gcs.station)
+    end_ticks = sim.clock.ticks_for(sc.duration_s + opts.frame_s)
+    try:
+        with sim:
+            sim.begin()
+            while sim.clock.ticks < end_ticks:
+                if gcs.station.t < sc.duration_s - 1e-9 or gcs.station.steps == 0:
+                    sim.send_marker()
+                    gcs.heartbeat()
+                    gcs.poll(-1.0)
+                    if gcs.station.marker is not None:
+                        ts, gcs.station.marker = gcs.station.marker, None
+                        gcs.drain()
+                        gcs.station.step(ts / 1e9)
+                        assert gcs._marker_link is not None
+                        gcs._marker_link.send(frame_answer(ts))
+                sim.advance_frame()
+            sim.flush()
+    except ServiceAbort as exc:
+        flown.abort = str(exc)
+    finally:
+        gcs.close()
+    return flown
+
+
 def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> RunResult:
     log = log or sys.stderr
     if sc.external and opts.lockstep:
         opts = dataclasses.replace(opts, lockstep=False)
+    if sc.external and opts.loop is not Loop.UDP:
+        ids = ", ".join(str(v.id) for v in sc.external)
+        raise ValueError(f"vehicle(s) {ids} external: only the UDP loop can reach them")
     wall0 = wall_monotonic_s()
     cpu0 = cpu_process_s()
-    abort: str | None = None
-    code, sim_cpu = 0, 0.0
+    svc_log: TextIO = open(os.devnull, "w") if opts.quiet else log  # noqa: SIM115
     with tempfile.TemporaryDirectory(prefix="loiter-sitl-") as tmp:
         work = Path(tmp)
         truth_path = opts.truth_path or work / "run.truth"
-        proc = _start_sim(sc, work, opts, truth_path) if sc.simulated else None
-        gcs: GroundStation | None = None
-        try:
-            conns = _connections(proc, len(sc.simulated)) if proc is not None else {}
-            conns.update({v.id: v.connection for v in sc.external if v.connection})
-            gcs = GroundStation(
-                sc,
-                conns,
-                frame_s=opts.frame_s,
-                lockstep=opts.lockstep,
-                speedup=opts.speedup or 1.0,
-                log=open(os.devnull, "w") if opts.quiet else log,  # noqa: SIM115
-            )
-            try:
-                gcs.run(sc.duration_s, alive=lambda: proc is None or proc.poll() is None)
-            except ServiceAbort as exc:
-                abort = str(exc)
-                print(f"loiter-sitl run: {abort}", file=log)
-        finally:
-            if gcs is not None:
-                gcs.close()
-            if proc is not None:
-                code, sim_cpu = _stop(proc)
+        if opts.loop is Loop.IN_PROCESS:
+            run = fly_in_process(sc, frame_s=opts.frame_s, truth=truth_path, log=svc_log)
+            flown = _Flown(run.station)
+        elif opts.loop is Loop.LOOPBACK:
+            flown = _fly_loopback(sc, opts, truth_path, svc_log)
+        else:
+            flown = _fly_udp(sc, opts, truth_path, work, svc_log)
+        if flown.abort is not None:
+            print(f"loiter-sitl run: {flown.abort}", file=log)
         gcs_cpu = cpu_process_s() - cpu0
-        if proc is not None:
+        if sc.simulated:
             header, truth = read_truth(truth_path)
         else:
             header, truth = {"sysids": [], "tick_s": 0.0}, np.zeros(0, dtype=TRUTH_DTYPE)
     wall = wall_monotonic_s() - wall0
-    assert gcs is not None
-    results = _results(sc, gcs, header, truth)
-    if abort is not None:
-        results["problems"].insert(0, abort)
+    station = flown.station
+    results = build_results(
+        sc,
+        station.report,
+        station.phases,
+        station.commands_sent(),
+        truth_separation(header, truth, sc.duration_s),
+    )
+    if flown.abort is not None:
+        results["problems"].insert(0, flown.abort)
         results["ok"] = False
     results["run"] = {
         "clock": "lockstep"
         if opts.lockstep
         else (f"speedup {opts.speedup:g}" if opts.speedup else "realtime"),
+        "loop": opts.loop.value,
         "wall_s": round(wall, 3),
-        "simulator_exit_code": code,
+        "simulator_exit_code": flown.sim_exit_code,
     }
-    res = RunResult(sc, bool(results["ok"]), results, truth, header, wall, sim_cpu, gcs_cpu)
+    res = RunResult(
+        sc,
+        bool(results["ok"]),
+        results,
+        station.report,
+        truth,
+        header,
+        wall,
+        flown.sim_cpu_s,
+        gcs_cpu,
+    )
     if opts.json_path is not None:
         opts.json_path.parent.mkdir(parents=True, exist_ok=True)
         stable = {k: v for k, v in results.items() if k != "run"}
@@ -203,82 +255,15 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
     if opts.plots_dir is not None:
         from bridge.plots import write_plots
 
-        write_plots(res, gcs, opts.plots_dir)
+        write_plots(res, opts.plots_dir)
     return res
 
 
-def truth_arrays(
-    header: dict[str, Any], truth: Any
-) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
-    ids: list[int] = list(header["sysids"])
-    n = len(ids)
-    if n == 0:
-        empty = np.zeros((0, 0))
-        return np.zeros(0), ids, empty, empty
-    rows = truth[: (truth.size // n) * n].reshape(-1, n)
-    return rows["t_s"][:, 0], ids, rows["east_m"].astype(float), rows["north_m"].astype(float)
-
-
-def _results(
-    sc: Scenario, gcs: GroundStation, header: dict[str, Any], truth: Any
-) -> dict[str, Any]:
-    d_s = sc.design.params.safety_distance_m
-    t, ids, east, north = truth_arrays(header, truth)
-    sep = min_separation(t, ids, east, north)
-    problems: list[str] = []
-    if sep is not None and sep.m < d_s - HELD_ALLOWANCE_M:
-        problems.append(
-            f"separation lost: {sep.m:.2f} m between {sep.pair[0]} and {sep.pair[1]} at "
-            f"t = {sep.t_s:.2f} s (d_s = {d_s:g} m)"
-        )
-    merges = {e.vehicle: e for e in gcs.events if e.event == "merged"}
-    for dec in gcs.decisions:
-        if dec.merge_t_s is None:
-            continue
-        ev = merges.get(dec.vehicle)
-        if ev is None:
-            if dec.merge_t_s <= sc.duration_s:
-                problems.append(
-                    f"vehicle {dec.vehicle} never merged (planned {dec.merge_t_s:.2f} s)"
-                )
-        elif abs(ev.t_s - dec.merge_t_s) > MERGE_TOLERANCE_S:
-            problems.append(
-                f"vehicle {dec.vehicle} merged at {ev.t_s:.2f} s, planned {dec.merge_t_s:.2f} s"
-            )
-    est = gcs.min_estimate
-    if sc.external and est is not None and est[0] < d_s - HELD_ALLOWANCE_M:
-        problems.append(
-            f"separation lost (estimate; external vehicles have no truth here): "
-            f"{est[0]:.2f} m between {est[2][0]} and {est[2][1]} at t = {est[1]:.2f} s"
-        )
-    for tr in gcs.tracks.values():
-        if tr.external and tr.phase.value == "join":
-            problems.append(f"vehicle {tr.sysid} never settled on its lane")
-    for e in gcs.events:
-        if e.event == "link_lost":
-            problems.append(f"vehicle {e.vehicle}: link lost at {e.t_s:.2f} s")
-    pending = [
-        r.vehicle for r in sc.requests if gcs.tracks[r.vehicle].phase.value in ("loiter", "join")
-    ]
-    return {
-        "scenario": sc.name,
-        "ok": not problems,
-        "problems": problems,
-        "corridor": sc.design.corridor_json(),
-        "decisions": [d.to_json() for d in gcs.decisions],
-        "events": [e.to_json() for e in sorted(gcs.events, key=lambda e: (e.t_s, e.vehicle))],
-        "min_separation": None if sep is None else sep.to_json(),
-        "min_separation_estimate": None
-        if est is None
-        else {"m": round(est[0], 3), "t_s": round(est[1], 3), "pair": list(est[2])},
-        "buffer_used_m": None
-        if sep is None
-        else round(max(0.0, d_s + sc.planner.buffer_m - sep.m), 3),
-        "still_loitering": pending,
-        "refusals": [str(r) for r in gcs.refusals],
-        "joins": [e.to_json() for e in gcs.events if e.event == "joined"],
-        "commands_sent": sum(tr.commander.sent for tr in gcs.tracks.values()),
-    }
+def run_in_process(sc: Scenario) -> dict[str, Any]:
+    """A scenario in process (no sockets, no subprocess): its results dictionary, as the
+    results file holds it (without the run's wall time)."""
+    res = run_scenario(sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True))
+    return {k: v for k, v in res.results.items() if k != "run"}
 
 
 def format_timeline(res: RunResult) -> str:
@@ -327,4 +312,4 @@ def format_timeline(res: RunResult) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["MinSeparation", "RunOptions", "RunResult", "format_timeline", "run_scenario"]
+__all__ = ["Loop", "RunOptions", "RunResult", "format_timeline", "run_in_process", "run_scenario"]

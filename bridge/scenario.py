@@ -18,9 +18,8 @@ from bridge.corridor.frames import GeoAnchor
 from bridge.corridor.lanes import Corridor
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.planner import PlannerConfig
-from bridge.links import parse_connection
-
-G_M_S2 = 9.80665
+from transport.connection import parse_connection
+from units import G_M_S2
 
 
 class ScenarioError(ValueError):

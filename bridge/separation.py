@@ -41,3 +41,27 @@ def min_separation(
                 float(d[k, p]), float(t_s[start + k]), (ids[int(iu[p])], ids[int(ju[p])])
             )
     return best
+
+
+class SeparationMonitor:
+    """The running minimum over instants: ``update(t_s, ids, x_m, y_m)`` with every
+    vehicle's position at ``t_s`` (any planar frame)."""
+
+    def __init__(self) -> None:
+        self.minimum: MinSeparation | None = None
+
+    def update(
+        self,
+        t_s: float,
+        ids: list[int],
+        x_m: NDArray[np.float64],
+        y_m: NDArray[np.float64],
+    ) -> None:
+        n = len(ids)
+        if n < 2:
+            return
+        iu, ju = np.triu_indices(n, k=1)
+        d = np.hypot(x_m[iu] - x_m[ju], y_m[iu] - y_m[ju])
+        k = int(np.argmin(d))
+        if self.minimum is None or d[k] < self.minimum.m:
+            self.minimum = MinSeparation(float(d[k]), t_s, (ids[int(iu[k])], ids[int(ju[k])]))

@@ -11,15 +11,16 @@ GUIDED, confirmed in HEARTBEAT.
 
 from __future__ import annotations
 
-import select
 import sys
 from dataclasses import dataclass
 from typing import Any, TextIO
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.clock import wall_monotonic_s
+from bridge.clock import Clock, WallClock
+from bridge.edge import gcs_heartbeat
 from bridge.links import Link
+from transport import Poller
 
 MODE_TAKEOFF = 13
 MODE_GUIDED = 15
@@ -38,38 +39,44 @@ class VehicleView:
 
 
 class Takeoff:
-    def __init__(self, link: Link, out: TextIO | None = None, timeout_s: float = 180.0) -> None:
+    def __init__(
+        self,
+        link: Link,
+        out: TextIO | None = None,
+        timeout_s: float = 180.0,
+        clock: Clock | None = None,
+    ) -> None:
         self.link = link
+        self.clock = clock or WallClock()
+        self._poller = Poller(self.clock)
+        self._poller.add(link.transport)
         self.out = out or sys.stdout
         self.timeout_s = timeout_s
         self.v = VehicleView()
         self.acks: dict[int, int] = {}
         self.params: dict[str, float] = {}
         self._last_hb = -1e9
-        self._start = wall_monotonic_s()
+        self._start = self.clock.monotonic_s()
 
     def say(self, text: str) -> None:
-        print(f"[{wall_monotonic_s() - self._start:6.1f}s] {text}", file=self.out, flush=True)
+        print(f"[{self.clock.monotonic_s() - self._start:6.1f}s] {text}", file=self.out, flush=True)
 
     def _check_time(self, what: str) -> None:
-        if wall_monotonic_s() - self._start > self.timeout_s:
+        if self.clock.monotonic_s() - self._start > self.timeout_s:
             raise TakeoffError(f"timed out after {self.timeout_s:g} s {what}")
 
     def pump(self, duration_s: float) -> None:
         """Read the link for ``duration_s``, keeping our heartbeat going."""
-        end = wall_monotonic_s() + duration_s
+        end = self.clock.monotonic_s() + duration_s
         while True:
-            now = wall_monotonic_s()
+            now = self.clock.monotonic_s()
             if now - self._last_hb >= 1.0:
-                self.link.send(
-                    M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
-                )
+                self.link.send(gcs_heartbeat())
                 self._last_hb = now
-            ready, _, _ = select.select([self.link.sock], [], [], max(0.0, min(0.05, end - now)))
-            if ready:
-                for msg, _ in self.link.receive():
+            if self._poller.wait(min(now + 0.05, end)):
+                for msg in self.link.receive():
                     self._handle(msg)
-            if wall_monotonic_s() >= end:
+            if self.clock.monotonic_s() >= end:
                 return
 
     def _handle(self, msg: Any) -> None:
@@ -99,8 +106,8 @@ class Takeoff:
         p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
         self.acks.pop(command, None)
         self.link.send(M.MAVLink_command_long_message(self.v.sysid, 1, command, 0, *p))
-        end = wall_monotonic_s() + wait_s
-        while wall_monotonic_s() < end and command not in self.acks:
+        end = self.clock.monotonic_s() + wait_s
+        while self.clock.monotonic_s() < end and command not in self.acks:
             self.pump(0.05)
         return self.acks.get(command)
 

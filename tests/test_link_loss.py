@@ -11,8 +11,9 @@ import pytest
 import yaml
 
 from bridge.scenario import load_scenario
-from bridge.service import GroundStation
+from bridge.station import MavlinkStation
 from tests.simproc import running_sim
+from transport import open_client
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,10 +29,11 @@ def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
     with running_sim(
         ["--fleet", str(fleet), "--base-port", "0", "--speedup", "5"], count=len(sc.vehicles)
     ) as sim:
-        gcs = GroundStation(sc, sim.connections, lockstep=False, speedup=5.0, log=io.StringIO())
+        links = {sid: open_client(c) for sid, c in sim.connections.items()}
+        gcs = MavlinkStation(sc, links, lockstep=False, speedup=5.0, log=io.StringIO())
         try:
             gcs.run(6.0, alive=lambda: True)
-            assert not [e for e in gcs.events if e.event == "link_lost"]
+            assert not [e for e in gcs.station.report.events if e.event == "link_lost"]
             sim.proc.send_signal(signal.SIGSTOP)  # the simulator falls silent
             try:
                 gcs.run(12.0, alive=lambda: True)
@@ -40,6 +42,6 @@ def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
                 time.sleep(0.5)  # let it run again before it is asked to stop
         finally:
             gcs.close()
-    lost = [e for e in gcs.events if e.event == "link_lost"]
+    lost = [e for e in gcs.station.report.events if e.event == "link_lost"]
     assert {e.vehicle for e in lost} == {v.id for v in sc.vehicles}
     assert all(e.detail["silent_s"] >= 3.0 for e in lost)  # rounded to 0.01 s

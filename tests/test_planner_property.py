@@ -76,5 +76,5 @@ def test_accepted_plans_keep_separation(upstream: tuple[float, ...]) -> None:
         assert decision.reason
         assert decision.next_attempt_s is not None
         return
-    assert decision.predicted is None or decision.predicted.min_m >= D_S - 0.05
+    assert decision.predicted is None or decision.predicted.m >= D_S - 0.05
     assert _replay(decision, traffic) >= D_S - 0.1

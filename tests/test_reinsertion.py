@@ -51,7 +51,7 @@ def test_planner_case1(corridor: Corridor) -> None:
     assert dec.merge_t_s == pytest.approx(37.42)
     assert dec.profile is not None and dec.profile.kind.value == "constant"
     assert dec.rejected == ()
-    assert dec.predicted is not None and dec.predicted.min_m >= 50.0
+    assert dec.predicted is not None and dec.predicted.m >= 50.0
     j = dec.to_json()
     assert {"vehicle", "t_s", "kind", "t_out_s", "v_out_m_s", "h", "insert_at_m"} <= set(j)
     assert j["kind"] == "gap" and j["t_out_s"] == 25.1 and j["v_out_m_s"] == 17.57
@@ -67,7 +67,7 @@ def test_planner_case2_without_buffer_is_the_papers_plan(corridor: Corridor) -> 
     assert dec.room.ahead_ids == (1, 2, 3, 4)
     assert dec.room.behind_ids == (5, 6)
     # Packed at exactly d_s, as the paper plans: no margin left, but not lost.
-    assert dec.predicted is not None and dec.predicted.min_m >= 50.0 - 0.05
+    assert dec.predicted is not None and dec.predicted.m >= 50.0 - 0.05
 
 
 def test_planner_case2_with_the_default_buffer(corridor: Corridor) -> None:
@@ -84,7 +84,7 @@ def test_planner_case2_with_the_default_buffer(corridor: Corridor) -> None:
     assert dec.profile is not None and dec.profile.kind.value == "blend"
     assert dec.profile.final_m_s == pytest.approx(25.0)
     assert any("constant" in r and "between 99 and 5" in r for r in dec.rejected)
-    assert dec.predicted is not None and dec.predicted.min_m >= 50.0
+    assert dec.predicted is not None and dec.predicted.m >= 50.0
 
 
 def test_patch_too_full_defers_to_the_next_lap(corridor: Corridor) -> None:
@@ -113,7 +113,7 @@ def test_end_insertion(corridor: Corridor) -> None:
     assert dec.paper_kind is Kind.END
     assert dec.kind in (Kind.END, Kind.COMPRESS, Kind.DEFER)
     if dec.kind is not Kind.DEFER:
-        assert dec.predicted is not None and dec.predicted.min_m >= 50.0
+        assert dec.predicted is not None and dec.predicted.m >= 50.0
 
 
 def test_neighbour_just_outside_the_patch_is_seen(corridor: Corridor) -> None:
@@ -147,7 +147,7 @@ def test_loiter_neighbours_are_checked(corridor: Corridor) -> None:
     )
     dec = plan_reinsertion(corridor, traffic)
     assert dec.kind is Kind.GAP
-    assert dec.predicted is not None and dec.predicted.min_m >= 50.0
+    assert dec.predicted is not None and dec.predicted.m >= 50.0
 
 
 def test_making_room_law(corridor: Corridor) -> None:

@@ -20,8 +20,8 @@ def _recv(link: Link, kind: str, timeout_s: float = 10.0, **match: object) -> ob
 
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        select.select([link.sock], [], [], 0.05)
-        for msg, _ in link.receive():
+        select.select(link.transport.sockets(), [], [], 0.05)
+        for msg in link.receive():
             if msg.get_type() == kind and all(getattr(msg, k) == v for k, v in match.items()):
                 return msg
     raise TimeoutError(f"no {kind} {match}")

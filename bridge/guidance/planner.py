@@ -127,7 +127,7 @@ class Decision:
             out["slow_down"] = list(self.room.behind_ids)
         if self.predicted is not None:
             out["predicted_min_separation"] = {
-                "m": r(self.predicted.min_m),
+                "m": r(self.predicted.m),
                 "t_s": r(self.t_s + self.predicted.t_s),
                 "pair": list(self.predicted.pair),
             }
@@ -253,7 +253,7 @@ def plan_reinsertion(
         return pts, closest(*seps)
 
     cruise_pts, cruise_sep = everyone_else(None, 0.0)
-    floor_m = d_s if cruise_sep is None else min(d_s, cruise_sep.min_m)
+    floor_m = d_s if cruise_sep is None else min(d_s, cruise_sep.m)
     route = corridor.outgoing_route()
     rejected: list[str] = []
 
@@ -279,10 +279,10 @@ def plan_reinsertion(
         else:
             room = None
             pts, sep_rest = cruise_pts, cruise_sep
-        if sep_rest is not None and sep_rest.min_m < floor_m - TOLERANCE_M:
+        if sep_rest is not None and sep_rest.m < floor_m - TOLERANCE_M:
             rejected.append(
                 f"{label}: making room brings {sep_rest.pair[0]} and {sep_rest.pair[1]} "
-                f"to {sep_rest.min_m:.1f} m at t = {traffic.t_s + sep_rest.t_s:.1f} s"
+                f"to {sep_rest.m:.1f} m at t = {traffic.t_s + sep_rest.t_s:.1f} s"
             )
             continue
         lo_m, hi_m = _window_m(patch, cand, spacing, upstream)
@@ -310,10 +310,10 @@ def plan_reinsertion(
             sep_out = min_against(
                 track, traffic.outgoing_id, pts[:n], main_ids + other_ids, t_rel[:n]
             )
-            if sep_out is not None and sep_out.min_m < d_s - TOLERANCE_M:
+            if sep_out is not None and sep_out.m < d_s - TOLERANCE_M:
                 rejected.append(
                     f"{label} ({kind.value}, t_out {t_out:.2f} s): predicted "
-                    f"{sep_out.min_m:.1f} m between "
+                    f"{sep_out.m:.1f} m between "
                     f"{sep_out.pair[0]} and {sep_out.pair[1]} at "
                     f"t = {traffic.t_s + sep_out.t_s:.1f} s < d_s = {d_s:g} m"
                 )

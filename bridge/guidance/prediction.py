@@ -17,6 +17,7 @@ from bridge.corridor.geometry import FloatArray
 from bridge.corridor.lanes import Corridor, Route
 from bridge.guidance.making_room import RoomPlan, making_room_speeds
 from bridge.guidance.speed_profile import SpeedProfile
+from bridge.separation import MinSeparation
 
 
 @dataclass(frozen=True)
@@ -50,14 +51,8 @@ class Traffic:
             raise ValueError(f"vehicle ids must be unique, got {sorted(ids)}")
 
 
-@dataclass(frozen=True)
-class Separation:
-    """The closest approach of a prediction."""
-
-    min_m: float
-    t_s: float
-    """Time of the closest approach, from the decision instant."""
-    pair: tuple[int, int]
+Separation = MinSeparation
+"""A prediction's closest approach; its ``t_s`` counts from the decision instant."""
 
 
 def time_grid(horizon_s: float, dt_s: float) -> FloatArray:
@@ -174,4 +169,4 @@ def min_against(
 
 def closest(*seps: Separation | None) -> Separation | None:
     real = [s for s in seps if s is not None]
-    return min(real, key=lambda s: s.min_m) if real else None
+    return min(real, key=lambda s: s.m) if real else None

@@ -1,0 +1,243 @@
+"""The ground station's MAVLink edge: messages <-> typed values with units.
+
+Inbound, ``Decoder.decode`` turns a pymavlink message into one of ``Fix`` (a position
+fix in corridor metres and radians, stamped in scenario seconds), ``Heartbeat``,
+``Ack``, ``ParamValue``, ``StatusText`` or ``FrameMarker`` (the simulator's lockstep
+TIMESYNC). Outbound, ``Commander`` turns each vehicle's setpoints into the commands
+ArduPlane takes in GUIDED (43000 speed, 43002 course), sent on change and at a
+keep-alive rate, and books every COMMAND_ACK. MAVLink's units (degE7, mm, cm/s, compass
+degrees) and pymavlink appear only here and in the station loop that carries bytes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from bridge.corridor.frames import GeoAnchor
+from bridge.guidance.fleet import Setpoint
+
+GCS_SYSID = 255
+GCS_COMPID = M.MAV_COMP_ID_MISSIONPLANNER
+KEEPALIVE_S = 1.0
+MODE_GUIDED = 15
+
+
+@dataclass(frozen=True, slots=True)
+class Fix:
+    t_s: float
+    x_m: float
+    y_m: float
+    up_m: float
+    speed_m_s: float
+    course_rad: float
+    """Corridor course: 0 = +x (the main-lane flow), counter-clockwise."""
+
+    def at(self, t_s: float) -> tuple[float, float]:
+        """Position extrapolated to ``t_s`` at constant velocity."""
+        dt = t_s - self.t_s
+        return (
+            self.x_m + self.speed_m_s * math.cos(self.course_rad) * dt,
+            self.y_m + self.speed_m_s * math.sin(self.course_rad) * dt,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    custom_mode: int
+    autopilot: int
+    vehicle_type: int
+
+    @property
+    def is_gcs(self) -> bool:
+        return self.vehicle_type == int(M.MAV_TYPE_GCS)
+
+    @property
+    def is_arduplane(self) -> bool:
+        return self.autopilot == int(M.MAV_AUTOPILOT_ARDUPILOTMEGA) and self.vehicle_type == int(
+            M.MAV_TYPE_FIXED_WING
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Ack:
+    command: int
+    result: int
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == int(M.MAV_RESULT_ACCEPTED)
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    name: str
+    value: float
+
+
+@dataclass(frozen=True, slots=True)
+class StatusText:
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class FrameMarker:
+    """The simulator's lockstep request: the frame at ``t_ns`` of simulated time is done."""
+
+    t_ns: int
+
+
+Inbound = Fix | Heartbeat | Ack | ParamValue | StatusText | FrameMarker
+
+
+@dataclass(frozen=True)
+class Refusal:
+    t_s: float
+    vehicle: int
+    command: int
+    result: int
+
+    def __str__(self) -> str:
+        cmd = M.enums["MAV_CMD"].get(self.command)
+        res = M.enums["MAV_RESULT"].get(self.result)
+        return (
+            f"t={self.t_s:.2f}s vehicle {self.vehicle} refused "
+            f"{cmd.name if cmd else self.command}: {res.name if res else self.result}"
+        )
+
+
+class Decoder:
+    """pymavlink messages -> typed values, in the corridor frame of ``anchor``.
+
+    ``stamp`` gives the scenario time of a fix that arrives now; None stamps fixes with
+    the vehicle's own ``time_boot_ms`` (lockstep: the simulator's clock is scenario time).
+    """
+
+    def __init__(self, anchor: GeoAnchor, stamp: Callable[[], float] | None = None) -> None:
+        self.anchor = anchor
+        self.stamp = stamp
+
+    def fix(
+        self, time_boot_ms: int, lat_e7: int, lon_e7: int, alt_mm: int, vx_cm_s: int, vy_cm_s: int
+    ) -> Fix:
+        """GLOBAL_POSITION_INT's fields (north ``vx``, east ``vy``) -> a corridor fix."""
+        t = time_boot_ms / 1000.0 if self.stamp is None else self.stamp()
+        x, y, up = self.anchor.geodetic_to_corridor(lat_e7 / 1e7, lon_e7 / 1e7, alt_mm / 1000.0)
+        speed = math.hypot(vx_cm_s, vy_cm_s) / 100.0
+        heading_deg = math.degrees(math.atan2(vy_cm_s, vx_cm_s)) % 360.0
+        return Fix(t, x, y, up, speed, self.anchor.heading_to_course_rad(heading_deg))
+
+    def decode(self, msg: Any) -> Inbound | None:
+        kind = msg.get_type()
+        if kind == "GLOBAL_POSITION_INT":
+            return self.fix(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.vx, msg.vy)
+        if kind == "HEARTBEAT":
+            return Heartbeat(int(msg.custom_mode), int(msg.autopilot), int(msg.type))
+        if kind == "COMMAND_ACK":
+            return Ack(int(msg.command), int(msg.result))
+        if kind == "PARAM_VALUE":
+            return ParamValue(str(msg.param_id), float(msg.param_value))
+        if kind == "STATUSTEXT":
+            return StatusText(str(msg.text))
+        if kind == "TIMESYNC" and msg.tc1 == 0:
+            return FrameMarker(int(msg.ts1))
+        return None
+
+
+# -- outbound -----------------------------------------------------------------------
+def wire_float(value: float) -> float:
+    """A value as a MAVLink float parameter carries it (float32)."""
+    return float(np.float32(value))
+
+
+def command_long(target: int, command: int, *params: float) -> Any:
+    p = [wire_float(v) for v in params] + [0.0] * (7 - len(params))
+    return M.MAVLink_command_long_message(target, 1, command, 0, *p)
+
+
+def set_mode_guided(target: int) -> Any:
+    return command_long(target, M.MAV_CMD_DO_SET_MODE, 1, MODE_GUIDED)
+
+
+def release_heading(target: int) -> Any:
+    return command_long(target, M.MAV_CMD_GUIDED_CHANGE_HEADING, 2, 0, 0)
+
+
+def param_request(target: int, name: str) -> Any:
+    return M.MAVLink_param_request_read_message(target, 1, name.encode(), -1)
+
+
+def gcs_heartbeat() -> Any:
+    return M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+
+
+def frame_answer(t_ns: int) -> Any:
+    return M.MAVLink_timesync_message(1, t_ns)
+
+
+class Commander:
+    """One vehicle's setpoints as 43000/43002: sent on change and every ``KEEPALIVE_S``,
+    with the ACKs booked; refusals go to ``on_refusal``."""
+
+    def __init__(
+        self,
+        target: int,
+        anchor: GeoAnchor,
+        send: Callable[[Any], None],
+        on_refusal: Callable[[Refusal], None],
+    ) -> None:
+        self.target = target
+        self.anchor = anchor
+        self.send = send
+        self.on_refusal = on_refusal
+        self.speed_m_s: float | None = None
+        self.speed_sent_t_s = -math.inf
+        self.heading_deg: float | None = None
+        self.lat_accel_m_s2: float | None = None
+        self.course_sent_t_s = -math.inf
+        self.unacked: dict[int, float] = {}
+        self.sent = 0
+        self.acked = 0
+
+    def _send(self, t_s: float, command: int, p1: float, p2: float, p3: float) -> None:
+        self.send(command_long(self.target, command, p1, p2, p3))
+        self.unacked[command] = t_s
+        self.sent += 1
+
+    def set_speed(self, t_s: float, speed_m_s: float, accel_m_s2: float = 0.0) -> None:
+        v = round(speed_m_s, 2)
+        if (
+            self.speed_m_s is None
+            or abs(v - self.speed_m_s) >= 0.05
+            or t_s - self.speed_sent_t_s >= KEEPALIVE_S
+        ):
+            self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, v, accel_m_s2)
+            self.speed_m_s, self.speed_sent_t_s = v, t_s
+
+    def set_course(self, t_s: float, heading_deg: float, lat_accel_m_s2: float) -> None:
+        h = round(heading_deg % 360.0, 2) % 360.0
+        a = round(lat_accel_m_s2, 2)
+        changed = (
+            self.heading_deg is None
+            or self.lat_accel_m_s2 is None
+            or abs((h - self.heading_deg + 180.0) % 360.0 - 180.0) >= 0.25
+            or abs(a - self.lat_accel_m_s2) >= 0.05
+        )
+        if changed or t_s - self.course_sent_t_s >= KEEPALIVE_S:
+            self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, h, a)
+            self.heading_deg, self.lat_accel_m_s2, self.course_sent_t_s = h, a, t_s
+
+    def fly(self, t_s: float, sp: Setpoint) -> None:
+        self.set_course(t_s, self.anchor.course_to_heading_deg(sp.course_rad), sp.lat_accel_m_s2)
+        self.set_speed(t_s, sp.speed_m_s, sp.accel_m_s2)
+
+    def on_ack(self, t_s: float, ack: Ack) -> None:
+        self.unacked.pop(ack.command, None)
+        self.acked += 1
+        if not ack.accepted:
+            self.on_refusal(Refusal(t_s, self.target, ack.command, ack.result))

@@ -1,0 +1,413 @@
+"""The fleet-guidance step (pure): every vehicle's estimate and the time in, every
+vehicle's setpoint, the decisions and the events out.
+
+It joins external vehicles to their lanes, follows every lane (course setpoints with a
+look-ahead on lines and feed-forward on arcs), keeps loiter UAVs in their slots by
+speed, takes the reinsertion decision when a requested UAV's slot reaches D, flies the
+outgoing branch (re-solving the speed every step from the remaining path and the time
+left to the planned merge) and makes room on the main lane (Algorithm 2, every step).
+No sockets, no pymavlink, no clock: the station loop calls ``step`` once a frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from bridge.corridor.design import CorridorDesign
+from bridge.corridor.lanes import Corridor, Lane
+from bridge.corridor.slots import LoiterSlots
+from bridge.guidance.insertion import Kind
+from bridge.guidance.making_room import RoomPlan, making_room_speeds
+from bridge.guidance.path_following import (
+    CourseCommand,
+    FollowerGains,
+    follow,
+    slot_keeping_speed,
+)
+from bridge.guidance.planner import Decision, PlannerConfig, plan_reinsertion
+from bridge.guidance.prediction import RouteVehicle, Traffic
+from bridge.guidance.speed_profile import ProfileKind, required_speed_m_s, solve_profile
+
+JOIN_ALONG_TOL_M = 10.0
+JOIN_CROSS_TOL_M = 10.0
+JOIN_SETTLE_S = 2.0
+JOIN_AIM_UPSTREAM_M = 150.0
+
+
+class Phase(StrEnum):
+    JOIN = "join"
+    """An external vehicle being guided onto its lane (and into its slot)."""
+    MAIN = "main"
+    LOITER = "loiter"
+    OUTGOING = "outgoing"
+
+
+@dataclass(frozen=True)
+class Event:
+    t_s: float
+    vehicle: int
+    event: str
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "t_s": round(self.t_s, 3),
+            "vehicle": self.vehicle,
+            "event": self.event,
+            **self.detail,
+        }
+
+    def __str__(self) -> str:
+        extra = " ".join(f"{k}={v}" for k, v in self.detail.items())
+        return f"vehicle {self.vehicle}: {self.event} {extra}".rstrip()
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """What the guidance knows of a vehicle this step (from its last fix)."""
+
+    t_s: float
+    """Time of the fix."""
+    x_m: float
+    y_m: float
+    speed_m_s: float
+    course_rad: float
+    lost: bool = False
+    commandable: bool = True
+    """False while the vehicle cannot take setpoints (not in GUIDED, not yet checked)."""
+
+    def at(self, t_s: float) -> tuple[float, float]:
+        dt = t_s - self.t_s
+        return (
+            self.x_m + self.speed_m_s * math.cos(self.course_rad) * dt,
+            self.y_m + self.speed_m_s * math.sin(self.course_rad) * dt,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    course_rad: float
+    """Corridor course."""
+    lat_accel_m_s2: float
+    speed_m_s: float
+    accel_m_s2: float = 0.0
+    """The acceleration to reach the speed with (0: the vehicle's limit)."""
+
+
+@dataclass
+class VehiclePlan:
+    """The guidance's own state of one vehicle."""
+
+    sysid: int
+    phase: Phase
+    lane: str
+    """The lane it belongs to: 'main' or 'loiter'."""
+    external: bool = False
+    slot: int | None = None
+    x0_m: float | None = None
+    """Main lane: its along-track position at t = 0 (the join target moves at V_m)."""
+    request_t_s: float | None = None
+    """Leave at its slot's first pass of D at or after this time."""
+    request_after_s: float | None = None
+    """External vehicle: the request counts from the end of its join."""
+    decision: Decision | None = None
+    last_pass_decided_t_s: float | None = None
+    out_segment: int = 0
+    out_s_m: float = 0.0
+    out_s_t_s: float = 0.0
+    join_started_t_s: float | None = None
+    settled_since_t_s: float | None = None
+
+
+@dataclass
+class StepResult:
+    setpoints: dict[int, Setpoint]
+    events: list[Event]
+    decisions: list[Decision]
+
+
+def _band(v: float, v_min: float, v_m: float, v_max: float) -> str:
+    """Which of Algorithm 2's commands a speed is (``braking`` between them)."""
+    for name, ref in (("V_max", v_max), ("V_min", v_min), ("V_m", v_m)):
+        if abs(v - ref) < 0.05:
+            return name
+    return "braking"
+
+
+class FleetGuidance:
+    """The whole fleet's guidance; ``step`` once per frame."""
+
+    def __init__(
+        self,
+        corridor: Corridor,
+        slots: LoiterSlots,
+        planner: PlannerConfig,
+        gains: FollowerGains,
+        plans: list[VehiclePlan],
+        frame_s: float = 0.1,
+    ) -> None:
+        self.corridor = corridor
+        self.design: CorridorDesign = corridor.design
+        self.slots = slots
+        self.planner = planner
+        self.gains = gains
+        self.frame_s = frame_s
+        self.plans: dict[int, VehiclePlan] = {p.sysid: p for p in plans}
+        self.rooms: list[tuple[RoomPlan, float]] = []
+        self.last_main_cmd: dict[int, float] = {}
+        self._events: list[Event] = []
+        self._decisions: list[Decision] = []
+
+    def _event(self, t_s: float, vehicle: int, event: str, **detail: Any) -> None:
+        self._events.append(Event(t_s, vehicle, event, detail))
+
+    # -- the step --------------------------------------------------------------------
+    def step(self, t_s: float, fleet: dict[int, Estimate]) -> StepResult:
+        """Setpoints for every commandable, not-lost vehicle with an estimate."""
+        self._events, self._decisions = [], []
+        for sid in fleet:
+            plan = self.plans[sid]
+            if plan.phase is Phase.LOITER:
+                self._maybe_decide(plan, t_s, fleet)
+        main_speeds = self._main_lane_speeds(t_s, fleet)
+        setpoints: dict[int, Setpoint] = {}
+        for sid, est in fleet.items():
+            if est.lost or not est.commandable:
+                continue
+            plan = self.plans[sid]
+            x, y = est.at(t_s)
+            accel = 0.0
+            if plan.phase is Phase.JOIN:
+                cmd, speed = self._join(plan, est, t_s, x, y)
+            elif plan.phase is Phase.MAIN:
+                cmd = self._follow(Lane.MAIN, x, y, est)
+                speed = main_speeds.get(sid, self.design.params.main_lane_speed_m_s)
+            elif plan.phase is Phase.LOITER:
+                cmd, speed = self._loiter(plan, est, t_s, x, y)
+            else:
+                cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
+            setpoints[sid] = Setpoint(cmd.course_rad, cmd.lat_accel_m_s2, speed, accel)
+        return StepResult(setpoints, self._events, self._decisions)
+
+    def _follow(self, lane: Lane, x: float, y: float, est: Estimate) -> CourseCommand:
+        return follow(self.corridor.segments[lane], x, y, est.course_rad, est.speed_m_s, self.gains)
+
+    # -- join ------------------------------------------------------------------------
+    def _join(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
+    ) -> tuple[CourseCommand, float]:
+        """Guide an external vehicle onto its lane: into its loiter slot, or onto the main
+        lane at its assigned along-track position (x_m at t = 0, moving at V_m)."""
+        if plan.join_started_t_s is None:
+            plan.join_started_t_s = t_s
+            self._event(t_s, plan.sysid, "join_started", lane=plan.lane)
+        if plan.lane == "loiter":
+            cmd, speed = self._loiter(plan, est, t_s, x, y)
+            assert plan.slot is not None
+            along = self.slots.along_track_error_m(plan.slot, t_s, x, y)
+        else:
+            cmd, speed, along = self._join_main(plan, est, t_s, x, y)
+        settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
+        if not settled:
+            plan.settled_since_t_s = None
+        elif plan.settled_since_t_s is None:
+            plan.settled_since_t_s = t_s
+        elif t_s - plan.settled_since_t_s >= JOIN_SETTLE_S:
+            plan.phase = Phase.LOITER if plan.lane == "loiter" else Phase.MAIN
+            self._event(
+                t_s,
+                plan.sysid,
+                "joined",
+                lane=plan.lane,
+                took_s=round(t_s - plan.join_started_t_s, 2),
+                along_error_m=round(along, 2),
+                cross_track_m=round(cmd.cross_track_m, 2),
+            )
+            if plan.request_after_s is not None:
+                plan.request_t_s = t_s + plan.request_after_s
+        return cmd, speed
+
+    def _join_main(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
+    ) -> tuple[CourseCommand, float, float]:
+        """Rendezvous with the vehicle's own point of the main lane (x_m + V_m t), which
+        sits in the traffic's gap: far from it, fly at a point 150 m upstream of it (so
+        the lane is met there, heading along it); near it, follow the lane and close the
+        along-track error by speed. (course, speed, along-track error)."""
+        p = self.design.params
+        assert plan.x0_m is not None
+        target_x = plan.x0_m + p.main_lane_speed_m_s * t_s
+        along = x - target_x
+        y_m = self.corridor.main_lane_y_m
+        near = abs(along) < JOIN_AIM_UPSTREAM_M and abs(y - y_m) < 60.0
+        if near:
+            cmd = self._follow(Lane.MAIN, x, y, est)
+            speed = p.main_lane_speed_m_s - 0.15 * along
+        else:
+            aim_x, aim_y = target_x - JOIN_AIM_UPSTREAM_M, y_m
+            course = math.atan2(aim_y - y, aim_x - x)
+            cmd = CourseCommand(
+                course, self.gains.line_accel_m_s2 * 2.0, cross_track_m=y - y_m, along_m=along
+            )
+            behind = along < 0.0  # the point is ahead: catch up
+            speed = p.speed_max_m_s if behind else p.main_lane_speed_m_s
+        return cmd, min(max(speed, p.speed_min_m_s), p.speed_max_m_s), along
+
+    # -- loiter and the decision -----------------------------------------------------
+    def _loiter(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
+    ) -> tuple[CourseCommand, float]:
+        p = self.design.params
+        cmd = self._follow(Lane.LOITER, x, y, est)
+        assert plan.slot is not None
+        err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
+        speed = slot_keeping_speed(err, p.slot_speed_m_s, p.speed_min_m_s, p.speed_max_m_s)
+        return cmd, speed
+
+    def _maybe_decide(self, plan: VehiclePlan, t_s: float, fleet: dict[int, Estimate]) -> None:
+        if plan.request_t_s is None or plan.slot is None:
+            return
+        half = self.frame_s / 2.0
+        t_pass = self.slots.next_pass_of_d(plan.slot, t_s - half)
+        if t_pass > t_s + half or t_pass < plan.request_t_s - 1e-9:
+            return
+        if (
+            plan.last_pass_decided_t_s is not None
+            and abs(t_pass - plan.last_pass_decided_t_s) < 1e-6
+        ):
+            return
+        plan.last_pass_decided_t_s = t_pass
+        decision = plan_reinsertion(self.corridor, self._traffic(plan, fleet, t_pass), self.planner)
+        self._decisions.append(decision)
+        if decision.kind is Kind.DEFER:
+            self._event(t_pass, plan.sysid, "deferred", reason=decision.reason)
+            return
+        plan.decision = decision
+        plan.phase = Phase.OUTGOING
+        plan.out_segment, plan.out_s_m, plan.out_s_t_s = 0, 0.0, t_pass
+        plan.request_t_s = None
+        self._event(t_pass, plan.sysid, "left_loiter", kind=decision.kind.value)
+        if decision.room is not None and decision.merge_t_s is not None:
+            self.rooms.append((decision.room, decision.merge_t_s))
+
+    def _traffic(self, out: VehiclePlan, fleet: dict[int, Estimate], t_pass: float) -> Traffic:
+        p = self.design.params
+        ids: list[int] = []
+        ups: list[float] = []
+        speeds: list[float] = []
+        others: list[RouteVehicle] = []
+        loiter = self.corridor.loiter_route()
+        for sid, est in fleet.items():
+            plan = self.plans[sid]
+            if plan is out or est.lost:
+                continue
+            x, y = est.at(t_pass)
+            if plan.phase is Phase.MAIN:
+                ids.append(sid)
+                ups.append(self.corridor.upstream_of_q_m(x))
+                speeds.append(est.speed_m_s)
+            elif plan.phase is Phase.JOIN:
+                continue  # not on a lane yet; nothing to predict it by
+            elif plan.phase is Phase.OUTGOING and plan.decision is not None:
+                merge = plan.decision.merge_t_s
+                assert merge is not None
+                # It will merge at its planned time: a main-lane vehicle from then on.
+                ids.append(sid)
+                ups.append(p.main_lane_speed_m_s * (merge - t_pass))
+                speeds.append(p.main_lane_speed_m_s)
+            else:
+                s = (math.atan2(y, x) % (2 * math.pi)) * self.design.loiter_radius_m
+                others.append(RouteVehicle(sid, loiter, s, p.slot_speed_m_s))
+        return Traffic(
+            t_s=t_pass,
+            main_ids=tuple(ids),
+            main_upstream_m=tuple(ups),
+            main_speed_m_s=tuple(speeds),
+            outgoing_id=out.sysid,
+            outgoing_speed_m_s=fleet[out.sysid].speed_m_s,
+            others=tuple(others),
+        )
+
+    # -- outgoing branch ---------------------------------------------------------------
+    def _outgoing(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
+    ) -> tuple[CourseCommand, float, float]:
+        """(course, speed, acceleration for the speed change)."""
+        p = self.design.params
+        route = self.corridor.outgoing_route()
+        offsets = route.offsets_m
+        seg = route.segments[plan.out_segment]
+        s = offsets[plan.out_segment] + seg.project(x, y).along_m
+        marks = (self.corridor.outgoing_lane_m, self.corridor.outgoing_path_m)
+        names = ("entered_transit_link", "merged")
+        for mark, name in zip(marks, names, strict=True):
+            if plan.out_s_m < mark <= s:
+                frac = (mark - plan.out_s_m) / max(s - plan.out_s_m, 1e-9)
+                t_cross = plan.out_s_t_s + frac * (t_s - plan.out_s_t_s)
+                detail: dict[str, Any] = {}
+                if name == "merged" and plan.decision is not None and plan.decision.merge_t_s:
+                    detail["planned_t_s"] = round(plan.decision.merge_t_s, 3)
+                self._event(t_cross, plan.sysid, name, **detail)
+        plan.out_s_m, plan.out_s_t_s = s, t_s
+        while plan.out_segment < len(route.segments) - 1 and s >= offsets[plan.out_segment + 1]:
+            plan.out_segment += 1
+        if s >= self.corridor.outgoing_path_m:
+            plan.phase = Phase.MAIN
+            return self._follow(Lane.MAIN, x, y, est), p.main_lane_speed_m_s, 0.0
+        cmd = follow(
+            route.segments[plan.out_segment], x, y, est.course_rad, est.speed_m_s, self.gains
+        )
+        assert plan.decision is not None and plan.decision.merge_t_s is not None
+        remaining = self.corridor.outgoing_path_m - s
+        left = plan.decision.merge_t_s - t_s
+        speed = required_speed_m_s(remaining, left, p.speed_min_m_s, p.speed_max_m_s)
+        accel = 0.0
+        prof = plan.decision.profile
+        if prof is not None and prof.kind is ProfileKind.BLEND:
+            # Re-solved every step: cruise, then hand the autopilot the final speed and
+            # the acceleration to reach it with (43000's p3) once the change is due.
+            a = self.planner.accel_m_s2
+            live = solve_profile(
+                remaining,
+                max(left, 1e-3),
+                v_start_m_s=est.speed_m_s,
+                v_end_m_s=p.main_lane_speed_m_s,
+                accel_m_s2=a,
+                v_min_m_s=p.speed_min_m_s,
+                v_max_m_s=p.speed_max_m_s,
+            )
+            if live is None or live.times_s[2] <= self.frame_s:
+                speed, accel = p.main_lane_speed_m_s, (0.0 if live is None else a)
+            else:
+                speed = live.cruise_m_s
+        return cmd, speed, accel
+
+    # -- making room -------------------------------------------------------------------
+    def _main_lane_speeds(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, float]:
+        p = self.design.params
+        v_m = p.main_lane_speed_m_s
+        main = [sid for sid in fleet if self.plans[sid].phase is Phase.MAIN]
+        out = {sid: v_m for sid in main}
+        self.rooms = [(room, until) for room, until in self.rooms if t_s < until]
+        if main and self.rooms:
+            ids = np.array(main, dtype=np.int64)
+            d = np.array([self.corridor.upstream_of_q_m(fleet[sid].at(t_s)[0]) for sid in main])
+            speeds = np.array([fleet[sid].speed_m_s for sid in main])
+            prev = np.array([self.last_main_cmd.get(sid, v_m) for sid in main])
+            for room, _ in self.rooms:
+                cmds = making_room_speeds(room, t_s, ids, d, speeds, prev)
+                for k, sid in enumerate(main):
+                    if sid in room.ahead_ids or sid in room.behind_ids:
+                        out[sid] = float(cmds[k])
+        for sid, v in out.items():
+            band = _band(v, p.speed_min_m_s, v_m, p.speed_max_m_s)
+            before = self.last_main_cmd.get(sid, v_m)
+            if band != _band(before, p.speed_min_m_s, v_m, p.speed_max_m_s):
+                self._event(t_s, sid, "speed_command", speed_m_s=round(v, 2), to=band)
+            self.last_main_cmd[sid] = v
+        return out

@@ -1,0 +1,133 @@
+"""The closed loop in one process, without MAVLink bytes: the same ground station
+(``Station`` and its fleet-guidance step) and the same simulator (fleet dynamics,
+autopilot and its MAVLink command semantics), frame by frame.
+
+What crosses between them is what the wire would carry, as values: the simulator's
+GLOBAL_POSITION_INT fields in MAVLink units (degE7, mm, cm/s, its time_boot_ms) go
+through the edge's own ``Decoder.fix``, and the station's commands are the same
+COMMAND_LONG objects, with float32 parameters, that the simulator's MAVLink face
+handles and ACKs. The order is the lockstep run's: the frame's telemetry, the station's
+step, its commands handled (their ACKs read before the next step), the next frame's
+ticks. So a scenario gives the same decisions and events as over UDP in lockstep.
+This is the top layer: it imports both ``sim`` and ``bridge``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from bridge.launch import sim_params
+from bridge.scenario import Scenario
+from bridge.station import Station
+from sim.autopilot import VehicleInit
+from sim.clock import ClockMode
+from sim.geo import Origin
+from sim.server import SimConfig, Simulator
+from transport import SteppedClock
+
+STATION_READS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+"""The streams the station uses; the simulator skips the others in process."""
+
+
+def sim_config(
+    sc: Scenario, *, frame_s: float, lockstep: bool = True, truth: Path | None = None
+) -> SimConfig:
+    """The simulator configuration for a scenario's simulated vehicles."""
+    vehicles: list[VehicleInit] = []
+    for v in sc.simulated:
+        x, y, course, speed = sc.initial_pose(v)
+        e, n = sc.anchor.corridor_to_en(x, y)
+        vehicles.append(
+            VehicleInit(
+                v.id,
+                round(e, 6),
+                round(n, 6),
+                0.0,
+                speed,
+                round(sc.anchor.course_to_heading_deg(course), 9) % 360.0,
+            )
+        )
+    return SimConfig(
+        vehicles=vehicles,
+        origin=Origin(sc.anchor.lat_deg, sc.anchor.lon_deg, sc.anchor.alt_m),
+        mode=ClockMode.LOCKSTEP if lockstep else ClockMode.SPEEDUP,
+        frame_s=frame_s,
+        params=sim_params(sc),
+        truth_path=truth,
+    )
+
+
+class _ToStation:
+    """The simulator's messages, as the station's edge would decode them."""
+
+    def __init__(self, station: Station, sysids: list[int]) -> None:
+        self.station = station
+        self.sysids = sysids
+        self.decoder = station.decoder
+
+    def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None:
+        if msg_id != M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return
+        fix = self.decoder.fix
+        deliver = self.station.deliver
+        rows = payload[["time_boot_ms", "lat", "lon", "alt", "vx", "vy"]].tolist()
+        for i, (t_ms, lat, lon, alt, vx, vy) in zip(idx.tolist(), rows, strict=True):
+            deliver(self.sysids[i], fix(t_ms, lat, lon, alt, vx, vy))
+
+    def message(self, i: int, msg: Any) -> None:
+        value = self.decoder.decode(msg)
+        if value is not None:
+            self.station.deliver(self.sysids[i], value)
+
+
+class _ToSimulator:
+    """The station's uplink: commands kept for the simulator until the frame ends."""
+
+    def __init__(self) -> None:
+        self.pending: list[tuple[int, Any]] = []
+
+    def send(self, sysid: int, msg: Any) -> None:
+        self.pending.append((sysid, msg))
+
+
+@dataclass
+class InProcessRun:
+    station: Station
+    simulator: Simulator
+
+
+def fly_in_process(
+    sc: Scenario, *, frame_s: float = 0.1, truth: Path | None = None, log: TextIO | None = None
+) -> InProcessRun:
+    """Fly ``sc`` (every vehicle simulated) to its duration; the caller reads the
+    station's report and the simulator's truth log."""
+    if sc.external:
+        ids = ", ".join(str(v.id) for v in sc.external)
+        raise ValueError(
+            f"vehicle(s) {ids} external: an in-process run needs every vehicle simulated"
+        )
+    uplink = _ToSimulator()
+    station = Station(sc, uplink, frame_s=frame_s, lockstep=True, clock=SteppedClock(), log=log)
+    cfg = sim_config(sc, frame_s=frame_s, truth=truth)
+    sysids = [v.sysid for v in cfg.vehicles]
+    sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=_ToStation(station, sysids))
+    served = {sid: [i] for i, sid in enumerate(sysids)}
+    with sim:
+        sim.mav.disable_streams(STATION_READS)
+        sim.begin()
+        end_ticks = sim.clock.ticks_for(sc.duration_s + frame_s)
+        while sim.clock.ticks < end_ticks:
+            t = sim.frame_ns / 1e9  # the frame's time as the TIMESYNC marker carries it
+            if t < sc.duration_s + 1e-9:
+                station.step(t)
+            commands, uplink.pending = uplink.pending, []
+            for sid, msg in commands:
+                sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})
+            sim.advance_frame()
+        sim.flush()
+    return InProcessRun(station, sim)

@@ -1,0 +1,103 @@
+"""The results of a run (SPEC section 9): built once from the station's report and the
+simulator's truth, whichever way the run was flown."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from bridge.guidance.fleet import Phase
+from bridge.scenario import Scenario
+from bridge.separation import MinSeparation, min_separation
+from bridge.station import Report
+
+HELD_ALLOWANCE_M = 0.5
+"""SPEC section 8: a truth minimum of at least d_s - 0.5 m counts as held."""
+MERGE_TOLERANCE_S = 1.0
+
+
+def truth_arrays(
+    header: dict[str, Any], truth: Any, until_s: float | None = None
+) -> tuple[np.ndarray, list[int], np.ndarray, np.ndarray]:
+    """(t_s, ids, east_m, north_m) as (T,) and (T, n) arrays, up to ``until_s``."""
+    ids: list[int] = list(header["sysids"])
+    n = len(ids)
+    if n == 0:
+        empty = np.zeros((0, 0))
+        return np.zeros(0), ids, empty, empty
+    rows = truth[: (truth.size // n) * n].reshape(-1, n)
+    if until_s is not None:
+        rows = rows[rows["t_s"][:, 0] <= until_s + 1e-9]
+    return rows["t_s"][:, 0], ids, rows["east_m"].astype(float), rows["north_m"].astype(float)
+
+
+def truth_separation(
+    header: dict[str, Any], truth: Any, until_s: float | None = None
+) -> MinSeparation | None:
+    t, ids, east, north = truth_arrays(header, truth, until_s)
+    return min_separation(t, ids, east, north)
+
+
+def _sep_json(sep: MinSeparation | None) -> dict[str, object] | None:
+    return None if sep is None else sep.to_json()
+
+
+def build_results(
+    sc: Scenario,
+    report: Report,
+    phases: dict[int, Phase],
+    commands_sent: int,
+    sep: MinSeparation | None,
+) -> dict[str, Any]:
+    d_s = sc.design.params.safety_distance_m
+    problems: list[str] = []
+    if sep is not None and sep.m < d_s - HELD_ALLOWANCE_M:
+        problems.append(
+            f"separation lost: {sep.m:.2f} m between {sep.pair[0]} and {sep.pair[1]} at "
+            f"t = {sep.t_s:.2f} s (d_s = {d_s:g} m)"
+        )
+    merges = {e.vehicle: e for e in report.events if e.event == "merged"}
+    for dec in report.decisions:
+        if dec.merge_t_s is None:
+            continue
+        ev = merges.get(dec.vehicle)
+        if ev is None:
+            if dec.merge_t_s <= sc.duration_s:
+                problems.append(
+                    f"vehicle {dec.vehicle} never merged (planned {dec.merge_t_s:.2f} s)"
+                )
+        elif abs(ev.t_s - dec.merge_t_s) > MERGE_TOLERANCE_S:
+            problems.append(
+                f"vehicle {dec.vehicle} merged at {ev.t_s:.2f} s, planned {dec.merge_t_s:.2f} s"
+            )
+    est = report.min_separation_estimate
+    if sc.external and est is not None and est.m < d_s - HELD_ALLOWANCE_M:
+        problems.append(
+            f"separation lost (estimate; external vehicles have no truth here): "
+            f"{est.m:.2f} m between {est.pair[0]} and {est.pair[1]} at t = {est.t_s:.2f} s"
+        )
+    for v in sc.external:
+        if phases[v.id] is Phase.JOIN:
+            problems.append(f"vehicle {v.id} never settled on its lane")
+    for e in report.events:
+        if e.event == "link_lost":
+            problems.append(f"vehicle {e.vehicle}: link lost at {e.t_s:.2f} s")
+    pending = [r.vehicle for r in sc.requests if phases[r.vehicle] in (Phase.LOITER, Phase.JOIN)]
+    return {
+        "scenario": sc.name,
+        "ok": not problems,
+        "problems": problems,
+        "corridor": sc.design.corridor_json(),
+        "decisions": [d.to_json() for d in report.decisions],
+        "events": [e.to_json() for e in sorted(report.events, key=lambda e: (e.t_s, e.vehicle))],
+        "min_separation": _sep_json(sep),
+        "min_separation_estimate": _sep_json(est),
+        "buffer_used_m": None
+        if sep is None
+        else round(max(0.0, d_s + sc.planner.buffer_m - sep.m), 3),
+        "still_loitering": pending,
+        "refusals": [str(r) for r in report.refusals],
+        "joins": [e.to_json() for e in report.events if e.event == "joined"],
+        "commands_sent": commands_sent,
+    }

@@ -1,0 +1,474 @@
+"""The ground station: the thin loop around the edge and the fleet-guidance step.
+
+    transports -> frame reader -> Decoder (typed values) -> vehicle link state
+    -> FleetGuidance.step -> Commander (43000/43002 on change and keep-alive) -> transports
+
+Per vehicle it keeps what the link says (discovery, mode, parameters, last heard, lost)
+apart from what the guidance plans. It checks an ArduPlane's AIRSPEED_MIN/MAX against
+the corridor, asks an external vehicle for GUIDED as it joins, reports one that leaves
+GUIDED, declares a vehicle lost after ``LOST_AFTER_S`` of silence, and keeps the
+separation estimate. Guidance runs in frames of scenario time: in lockstep one per
+TIMESYNC marker from the simulator (answered once the frame's commands are out),
+otherwise whenever the pacer's scenario time reaches the next frame. The clock is
+injected; the vehicles' messages come either from MAVLink links (``run``) or straight
+from a caller (``deliver``, for an in-process loop).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, TextIO
+
+import numpy as np
+
+from bridge.clock import Clock, Pacer, WallClock
+from bridge.edge import (
+    MODE_GUIDED,
+    Ack,
+    Commander,
+    Decoder,
+    Fix,
+    FrameMarker,
+    Heartbeat,
+    Inbound,
+    ParamValue,
+    Refusal,
+    StatusText,
+    frame_answer,
+    gcs_heartbeat,
+    param_request,
+    release_heading,
+    set_mode_guided,
+)
+from bridge.guidance.fleet import Estimate, Event, FleetGuidance, Phase, VehiclePlan
+from bridge.guidance.path_following import FollowerGains
+from bridge.guidance.planner import Decision
+from bridge.links import Link, LinkError
+from bridge.scenario import Scenario
+from bridge.separation import MinSeparation, SeparationMonitor
+from transport import Poller, Transport
+from units import G_M_S2
+
+LOST_AFTER_S = 3.0
+PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX")
+
+
+class ServiceAbort(RuntimeError):
+    """Something the run cannot go on with (a vehicle's limits do not fit the corridor)."""
+
+
+class Uplink(Protocol):
+    """Where a vehicle's outgoing messages go (a MAVLink link, or a simulator in-process)."""
+
+    def send(self, sysid: int, msg: Any) -> None: ...
+
+
+@dataclass
+class LinkState:
+    """What the link says of one vehicle."""
+
+    sysid: int
+    external: bool
+    profile: str
+    """'sim', 'arduplane' or 'auto' (from its first HEARTBEAT)."""
+    discovered: bool = False
+    mode: int | None = None
+    last_heard_t_s: float | None = None
+    lost: bool = False
+    fix: Fix | None = None
+    params: dict[str, float] = field(default_factory=dict)
+    params_checked: bool = False
+    param_request_t_s: float = -math.inf
+    """On the station's clock."""
+    mode_request_t_s: float = -math.inf
+    paused: bool = False
+
+
+@dataclass
+class Report:
+    """Everything the station records for the results: one value, written once."""
+
+    events: list[Event] = field(default_factory=list)
+    decisions: list[Decision] = field(default_factory=list)
+    refusals: list[Refusal] = field(default_factory=list)
+    separation_estimate: SeparationMonitor = field(default_factory=SeparationMonitor)
+    history: list[tuple[float, int, float, float, float]] = field(default_factory=list)
+    """External vehicles' estimated states (no truth for them): t, id, x, y, speed."""
+    commands_sent: int = 0
+
+    @property
+    def min_separation_estimate(self) -> MinSeparation | None:
+        return self.separation_estimate.minimum
+
+
+class Station:
+    def __init__(
+        self,
+        scenario: Scenario,
+        uplink: Uplink,
+        *,
+        frame_s: float = 0.1,
+        lockstep: bool = True,
+        speedup: float = 1.0,
+        clock: Clock | None = None,
+        log: TextIO | None = None,
+    ) -> None:
+        self.sc = scenario
+        self.uplink = uplink
+        self.frame_s = frame_s
+        self.lockstep = lockstep
+        self.speedup = speedup
+        self.clock = clock or WallClock()
+        self.pacer = Pacer(self.clock, frame_s, speedup)
+        self.log = log or sys.stderr
+        self.design = scenario.design
+        self.decoder = Decoder(scenario.anchor, None if lockstep else self.pacer.scenario_time_s)
+        self.report = Report()
+        self.t = 0.0
+        self.steps = 0
+        self.marker: int | None = None
+        requests = {r.vehicle: r.reinsert_after_s for r in scenario.requests}
+        plans: list[VehiclePlan] = []
+        self.links: dict[int, LinkState] = {}
+        self.commanders: dict[int, Commander] = {}
+        for spec in scenario.vehicles:
+            sid = spec.id
+            profile = "sim" if spec.profile == "auto" and not spec.external else spec.profile
+            self.links[sid] = LinkState(
+                sid,
+                spec.external,
+                profile,
+                # The built-in simulator starts every vehicle in GUIDED.
+                mode=None if spec.external else MODE_GUIDED,
+            )
+            self.commanders[sid] = Commander(sid, scenario.anchor, self._sender(sid), self._refused)
+            lane_phase = Phase.MAIN if spec.lane == "main" else Phase.LOITER
+            plans.append(
+                VehiclePlan(
+                    sysid=sid,
+                    phase=Phase.JOIN if spec.external else lane_phase,
+                    lane=spec.lane,
+                    external=spec.external,
+                    slot=spec.slot,
+                    x0_m=spec.x_m,
+                    request_t_s=None if spec.external else requests.get(sid),
+                    request_after_s=requests.get(sid),
+                )
+            )
+        gains = FollowerGains(
+            accel_max_m_s2=G_M_S2 * math.tan(math.radians(scenario.bank_limit_deg))
+        )
+        self.guidance = FleetGuidance(
+            scenario.corridor, scenario.slots, scenario.planner, gains, plans, frame_s
+        )
+
+    def _sender(self, sid: int) -> Callable[[Any], None]:
+        def send(msg: Any) -> None:
+            self.uplink.send(sid, msg)
+
+        return send
+
+    # -- log and records ---------------------------------------------------------------
+    def say(self, text: str) -> None:
+        print(f"[gcs t={self.t:8.2f}s] {text}", file=self.log, flush=True)
+
+    def _refused(self, r: Refusal) -> None:
+        self.report.refusals.append(r)
+        self.say(str(r))
+
+    def _event(self, event: Event) -> None:
+        self.report.events.append(event)
+        self.say(str(event))
+
+    @property
+    def phases(self) -> dict[int, Phase]:
+        return {sid: p.phase for sid, p in self.guidance.plans.items()}
+
+    # -- inbound ---------------------------------------------------------------------
+    def deliver(self, sysid: int, value: Inbound) -> None:
+        """One typed message from vehicle ``sysid``."""
+        if isinstance(value, FrameMarker):
+            if self.lockstep and sysid in self.links:
+                self.marker = value.t_ns
+            return
+        ls = self.links.get(sysid)
+        if ls is None:
+            return
+        if isinstance(value, Fix):
+            ls.fix = value
+            ls.last_heard_t_s = value.t_s
+        elif isinstance(value, Heartbeat):
+            if value.is_gcs:
+                return
+            self._heartbeat(ls, value)
+        elif isinstance(value, Ack):
+            self.commanders[sysid].on_ack(self.t, value)
+        elif isinstance(value, ParamValue):
+            ls.params[value.name] = value.value
+        elif isinstance(value, StatusText):
+            self.say(f"vehicle {sysid}: {value.text}")
+        if ls.fix is not None:
+            ls.last_heard_t_s = max(ls.last_heard_t_s or 0.0, ls.fix.t_s)
+
+    def _heartbeat(self, ls: LinkState, hb: Heartbeat) -> None:
+        if not ls.discovered:
+            ls.discovered = True
+            self.say(f"vehicle {ls.sysid} discovered")
+            if ls.profile == "auto":
+                if not hb.is_arduplane:
+                    raise ServiceAbort(
+                        f"vehicle {ls.sysid} is not an ArduPlane (HEARTBEAT autopilot "
+                        f"{hb.autopilot}, type {hb.vehicle_type}); only the arduplane and "
+                        f"sim profiles are supported"
+                    )
+                ls.profile = "arduplane"
+                self.say(f"vehicle {ls.sysid}: ArduPilot fixed wing: ArduPlane profile")
+        ls.mode = hb.custom_mode
+
+    # -- the frame -------------------------------------------------------------------
+    def step(self, t: float) -> None:
+        """One guidance frame at scenario time ``t``."""
+        self.t = t
+        self.steps += 1
+        fleet: dict[int, Estimate] = {}
+        for sid, ls in self.links.items():
+            fix = ls.fix
+            if fix is None:
+                continue
+            if (
+                ls.last_heard_t_s is not None
+                and t - ls.last_heard_t_s > LOST_AFTER_S
+                and not ls.lost
+            ):
+                ls.lost = True
+                silent = round(t - ls.last_heard_t_s, 2)
+                self._event(Event(t, sid, "link_lost", {"silent_s": silent}))
+            fleet[sid] = Estimate(fix.t_s, fix.x_m, fix.y_m, fix.speed_m_s, fix.course_rad, ls.lost)
+        for sid, est in fleet.items():
+            if not est.lost:
+                fleet[sid] = Estimate(
+                    est.t_s,
+                    est.x_m,
+                    est.y_m,
+                    est.speed_m_s,
+                    est.course_rad,
+                    False,
+                    self._commandable(self.links[sid], t),
+                )
+        result = self.guidance.step(t, fleet)
+        for decision in result.decisions:
+            self.report.decisions.append(decision)
+        for event in result.events:
+            self._event(event)
+        for sid, sp in result.setpoints.items():
+            self.commanders[sid].fly(t, sp)
+        live = [(sid, est) for sid, est in fleet.items() if not est.lost]
+        if len(live) >= 2:
+            pts = np.array([est.at(t) for _, est in live])
+            self.report.separation_estimate.update(
+                t, [sid for sid, _ in live], pts[:, 0], pts[:, 1]
+            )
+        for sid, est in live:
+            if self.links[sid].external:
+                x, y = est.at(t)
+                self.report.history.append((t, sid, x, y, est.speed_m_s))
+
+    def _commandable(self, ls: LinkState, t: float) -> bool:
+        """Only GUIDED accepts 43000/43002. An external vehicle is put in GUIDED once, as
+        it joins; a vehicle that leaves GUIDED later is reported and left alone."""
+        plan = self.guidance.plans[ls.sysid]
+        if ls.mode == MODE_GUIDED:
+            if ls.paused:
+                ls.paused = False
+                self._event(Event(t, ls.sysid, "guided_again"))
+            return not (ls.profile == "arduplane" and not ls.params_checked)
+        if ls.mode is None:
+            return False
+        if plan.phase is Phase.JOIN and plan.join_started_t_s is None:
+            if t - ls.mode_request_t_s >= 2.0:
+                ls.mode_request_t_s = t
+                self.uplink.send(ls.sysid, set_mode_guided(ls.sysid))
+                self.say(f"vehicle {ls.sysid}: in mode {ls.mode}, asking for GUIDED")
+            return False
+        if not ls.paused:
+            ls.paused = True
+            self._event(Event(t, ls.sysid, "left_guided", {"mode": int(ls.mode)}))
+        return False
+
+    def check_params(self) -> None:
+        """ArduPlane profile: read AIRSPEED_MIN/MAX and check the corridor fits them."""
+        now = self.clock.monotonic_s()
+        p = self.design.params
+        for ls in self.links.values():
+            if ls.profile != "arduplane" or ls.params_checked or not ls.discovered:
+                continue
+            missing = [n for n in PARAM_NAMES if n not in ls.params]
+            if missing:
+                if now - ls.param_request_t_s >= 1.0:
+                    ls.param_request_t_s = now
+                    for name in missing:
+                        self.uplink.send(ls.sysid, param_request(ls.sysid, name))
+                continue
+            ls.params_checked = True
+            lo, hi = ls.params["AIRSPEED_MIN"], ls.params["AIRSPEED_MAX"]
+            if p.speed_min_m_s < lo - 1e-6 or p.speed_max_m_s > hi + 1e-6:
+                raise ServiceAbort(
+                    f"vehicle {ls.sysid}: the corridor's speeds [{p.speed_min_m_s:g}, "
+                    f"{p.speed_max_m_s:g}] m/s do not fit its AIRSPEED_MIN..AIRSPEED_MAX = "
+                    f"{lo:g}..{hi:g} m/s; set AIRSPEED_MIN <= {p.speed_min_m_s:g} and "
+                    f"AIRSPEED_MAX >= {p.speed_max_m_s:g} on the vehicle"
+                )
+            self.say(f"vehicle {ls.sysid}: AIRSPEED_MIN..MAX {lo:g}..{hi:g} m/s fit the corridor")
+
+    def commands_sent(self) -> int:
+        return sum(c.sent for c in self.commanders.values())
+
+    def release_external(self) -> None:
+        """An ArduPlane holds the last 43002 course until released: release the external
+        vehicles so they go back to circling in GUIDED instead of flying off."""
+        for ls in self.links.values():
+            if ls.external and ls.mode == MODE_GUIDED and not ls.lost:
+                self.uplink.send(ls.sysid, release_heading(ls.sysid))
+                self.say(f"vehicle {ls.sysid}: heading hold released")
+
+
+class MavlinkUplink:
+    """The station's MAVLink links: one ``Link`` (codec and reader) per transport, any
+    number of vehicles on each; a vehicle's messages count only on its own link."""
+
+    def __init__(self, transports: dict[int, Transport], clock: Clock) -> None:
+        self.by_vehicle: dict[int, Link] = {}
+        self.links: list[Link] = []
+        seen: dict[int, Link] = {}
+        for sid, transport in transports.items():
+            link = seen.get(id(transport))
+            if link is None:
+                link = seen[id(transport)] = Link(transport)
+                self.links.append(link)
+            self.by_vehicle[sid] = link
+        self._link_of = {id(link.transport): link for link in self.links}
+        self.poller = Poller(clock)
+        for link in self.links:
+            self.poller.add(link.transport)
+
+    def send(self, sysid: int, msg: Any) -> None:
+        link = self.by_vehicle.get(sysid)
+        if link is not None:
+            link.send(msg)
+
+    def broadcast(self, msg: Any) -> None:
+        for link in self.links:
+            link.send(msg)
+
+    def receive(self, deadline_s: float, on_error: Callable[[str], None]) -> list[tuple[Link, Any]]:
+        out: list[tuple[Link, Any]] = []
+        for transport in self.poller.wait(deadline_s):
+            link = self._link_of[id(transport)]
+            try:
+                msgs = link.receive()
+            except LinkError as exc:
+                # A TCP vehicle hung up: stop reading it; its silence is reported as a
+                # lost link by the guidance step.
+                self.poller.remove(transport)
+                on_error(str(exc))
+                continue
+            out.extend((link, m) for m in msgs)
+        return out
+
+    def close(self) -> None:
+        self.poller.close()
+        for link in self.links:
+            link.close()
+
+
+class MavlinkStation:
+    """The station over MAVLink transports, in lockstep or free-running."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        transports: dict[int, Transport],
+        *,
+        frame_s: float = 0.1,
+        lockstep: bool = True,
+        speedup: float = 1.0,
+        clock: Clock | None = None,
+        log: TextIO | None = None,
+    ) -> None:
+        missing = sorted(set(transports) - {v.id for v in scenario.vehicles})
+        if missing:
+            raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
+        self.clock = clock or WallClock()
+        self.net = MavlinkUplink(transports, self.clock)
+        self.station = Station(
+            scenario,
+            self.net,
+            frame_s=frame_s,
+            lockstep=lockstep,
+            speedup=speedup,
+            clock=self.clock,
+            log=log,
+        )
+        self._hb_t = -math.inf
+        self._marker_link: Link | None = None
+
+    def heartbeat(self) -> None:
+        now = self.clock.monotonic_s()
+        if now - self._hb_t >= 1.0:
+            self._hb_t = now
+            self.net.broadcast(gcs_heartbeat())
+
+    def poll(self, deadline_s: float) -> None:
+        st = self.station
+        for link, msg in self.net.receive(deadline_s, st.say):
+            sid = msg.get_srcSystem()
+            if self.net.by_vehicle.get(sid) is not link:
+                continue
+            value = st.decoder.decode(msg)
+            if value is None:
+                continue
+            if isinstance(value, FrameMarker):
+                self._marker_link = link
+            st.deliver(sid, value)
+
+    def drain(self) -> None:
+        self.poll(-1.0)
+        while any(t.pending for t in self.net.poller.transports):
+            self.poll(-1.0)
+
+    def run(self, until_s: float, alive: Callable[[], bool]) -> None:
+        """Fly until scenario time ``until_s`` or until ``alive()`` turns False."""
+        st = self.station
+        if st.steps == 0:  # scenario time starts with the first run
+            st.pacer = Pacer(self.clock, st.frame_s, st.speedup)
+        next_step = st.t + st.frame_s if st.steps else 0.0
+        while alive() and st.t < until_s - 1e-9:
+            self.heartbeat()
+            st.check_params()
+            now = self.clock.monotonic_s()
+            if st.lockstep:
+                self.poll(now + 0.05)
+                if st.marker is None:
+                    continue
+                ts, st.marker = st.marker, None
+                self.drain()
+                st.step(ts / 1e9)
+                if self._marker_link is not None:
+                    self._marker_link.send(frame_answer(ts))
+            else:
+                self.poll(min(now + 0.05, st.pacer.deadline_for(next_step)))
+                t = st.pacer.scenario_time_s()
+                if t >= next_step:
+                    st.step(t)
+                    next_step += st.frame_s
+                    if next_step < t:  # fell behind: do not try to catch up
+                        next_step = t + st.frame_s
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.station.release_external()
+        self.net.close()
