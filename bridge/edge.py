@@ -38,14 +38,6 @@ class Fix:
     course_rad: float
     """Corridor course: 0 = +x (the main-lane flow), counter-clockwise."""
 
-    def at(self, t_s: float) -> tuple[float, float]:
-        """Position extrapolated to ``t_s`` at constant velocity."""
-        dt = t_s - self.t_s
-        return (
-            self.x_m + self.speed_m_s * math.cos(self.course_rad) * dt,
-            self.y_m + self.speed_m_s * math.sin(self.course_rad) * dt,
-        )
-
 
 @dataclass(frozen=True, slots=True)
 class Heartbeat:

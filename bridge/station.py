@@ -239,26 +239,15 @@ class Station:
             fix = ls.fix
             if fix is None:
                 continue
-            if (
-                ls.last_heard_t_s is not None
-                and t - ls.last_heard_t_s > LOST_AFTER_S
-                and not ls.lost
-            ):
+            heard = ls.last_heard_t_s
+            if heard is not None and t - heard > LOST_AFTER_S and not ls.lost:
                 ls.lost = True
-                silent = round(t - ls.last_heard_t_s, 2)
+                silent = round(t - heard, 2)
                 self._event(Event(t, sid, "link_lost", {"silent_s": silent}))
-            fleet[sid] = Estimate(fix.t_s, fix.x_m, fix.y_m, fix.speed_m_s, fix.course_rad, ls.lost)
-        for sid, est in fleet.items():
-            if not est.lost:
-                fleet[sid] = Estimate(
-                    est.t_s,
-                    est.x_m,
-                    est.y_m,
-                    est.speed_m_s,
-                    est.course_rad,
-                    False,
-                    self._commandable(self.links[sid], t),
-                )
+            commandable = not ls.lost and self._commandable(ls, t)
+            fleet[sid] = Estimate(
+                fix.t_s, fix.x_m, fix.y_m, fix.speed_m_s, fix.course_rad, ls.lost, commandable
+            )
         result = self.guidance.step(t, fleet)
         for decision in result.decisions:
             self.report.decisions.append(decision)
