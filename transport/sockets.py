@@ -28,7 +28,32 @@ def _udp_socket() -> socket.socket:
     return sock
 
 
-class UdpClient:
+class _UdpSocket:
+    """What both UDP transports share: a non-blocking socket, drained whole."""
+
+    _sock: socket.socket
+
+    def _drain(self) -> list[Datagram]:
+        out: list[Datagram] = []
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(65536)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+            out.append(Datagram(data, addr))
+
+    def sockets(self) -> list[socket.socket]:
+        return [self._sock]
+
+    @property
+    def pending(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class UdpClient(_UdpSocket):
     """A ground station's UDP link: ``udpout`` sends to a listening vehicle (from a local
     port of its own); ``udpin`` listens and answers the address the vehicle sends from."""
 
@@ -60,29 +85,14 @@ class UdpClient:
             self.bytes_out += len(data)
 
     def receive(self) -> list[Datagram]:
-        out: list[Datagram] = []
-        while True:
-            try:
-                data, addr = self._sock.recvfrom(65536)
-            except (BlockingIOError, ConnectionRefusedError):
-                return out
-            if self.connection.kind == "udpin":
-                self._peer = addr
-            self.bytes_in += len(data)
-            out.append(Datagram(data, addr))
-
-    def sockets(self) -> list[socket.socket]:
-        return [self._sock]
-
-    @property
-    def pending(self) -> bool:
-        return False
-
-    def close(self) -> None:
-        self._sock.close()
+        out = self._drain()
+        if out and self.connection.kind == "udpin":
+            self._peer = out[-1].source
+        self.bytes_in += sum(len(d.data) for d in out)
+        return out
 
 
-class UdpServer:
+class UdpServer(_UdpSocket):
     """A vehicle's UDP port: sends to every peer it has heard from and to fixed
     ``outs`` (a ground station that listens)."""
 
@@ -108,25 +118,11 @@ class UdpServer:
                 self._sock.sendto(data, peer)
 
     def receive(self) -> list[Datagram]:
-        out: list[Datagram] = []
-        while True:
-            try:
-                data, peer = self._sock.recvfrom(65536)
-            except (BlockingIOError, ConnectionRefusedError):
-                return out
-            if peer not in self.peers:
-                self.peers.append(peer)
-            out.append(Datagram(data, peer))
-
-    def sockets(self) -> list[socket.socket]:
-        return [self._sock]
-
-    @property
-    def pending(self) -> bool:
-        return False
-
-    def close(self) -> None:
-        self._sock.close()
+        out = self._drain()
+        for d in out:
+            if d.source is not None and d.source not in self.peers:
+                self.peers.append(d.source)
+        return out
 
 
 class TcpClient:
