@@ -1,6 +1,11 @@
 """Case 1 end to end in lockstep, the three loops side by side: over UDP (the simulator
-as its own process), over loopback transports and in process. Wall time and real-time
-factor for each, and the CPU seconds of the simulator and of the service for the UDP run.
+as its own process), over loopback transports and in process. For each: the real-time
+factor of the flight loop (first guidance step to last: what the issue's targets
+measure) and of the whole command (with the simulator's start and discovery), and
+the CPU seconds of the simulator and of the service for the UDP run.
+
+Baselines (this 2-core machine, before the ground-station redesign, issue 8): Case 1
+over UDP 20-29x whole command; the in-process loop did not exist.
 
     python benchmarks/run_speed.py [--repeat 5] [--scenario scenarios/paper_case1.yaml]
 
@@ -29,20 +34,26 @@ def main() -> None:
         f"scenario {sc.name}: {sc.duration_s:g} s of flight, {len(sc.vehicles)} vehicles, "
         f"lockstep, {ns.repeat} runs each (medians)"
     )
-    print(f"  {'loop':<12} {'wall (s)':>9} {'real-time factor':>17} {'vs udp':>7}")
-    udp_wall = None
+    print(
+        f"  {'loop':<12} {'flight (s)':>10} {'factor':>8} {'vs udp':>7}"
+        f" {'command (s)':>12} {'factor':>8}"
+    )
+    udp_flight = None
     for loop in Loop:
-        walls, sims, gcss = [], [], []
+        walls, flights, sims, gcss = [], [], [], []
         for _ in range(ns.repeat):
             res = run_scenario(sc, RunOptions(loop=loop, quiet=True))
             assert res.ok, res.results["problems"]
             walls.append(res.wall_s)
+            flights.append(res.flight_wall_s)
             sims.append(res.sim_cpu_s)
             gcss.append(res.gcs_cpu_s)
         wall = statistics.median(walls)
-        udp_wall = udp_wall or wall
+        flight = statistics.median(flights)
+        udp_flight = udp_flight or flight
         print(
-            f"  {loop.value:<12} {wall:9.3f} {sc.duration_s / wall:16.1f}x {udp_wall / wall:6.1f}x"
+            f"  {loop.value:<12} {flight:10.3f} {sc.duration_s / flight:7.0f}x"
+            f" {udp_flight / flight:6.1f}x {wall:12.3f} {sc.duration_s / wall:7.0f}x"
         )
         if loop is Loop.UDP:
             print(

@@ -1,6 +1,8 @@
 """The ground station's MAVLink edge: messages <-> typed values with units.
 
-Inbound, ``Decoder.decode`` turns a pymavlink message into one of ``Fix`` (a position
+Inbound, ``Decoder.decode_frame`` (a checked frame; the per-frame messages unpacked
+with ``struct``, the rest through pymavlink) and ``Decoder.decode`` (a pymavlink
+message) give one of ``Fix`` (a position
 fix in corridor metres and radians, stamped in scenario seconds), ``Heartbeat``,
 ``Ack``, ``ParamValue``, ``StatusText`` or ``FrameMarker`` (the simulator's lockstep
 TIMESYNC). Outbound, ``Commander`` turns each vehicle's setpoints into the commands
@@ -12,6 +14,7 @@ degrees) and pymavlink appear only here and in the station loop that carries byt
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -21,11 +24,34 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.corridor.frames import GeoAnchor
 from bridge.guidance.fleet import Setpoint
+from mavcodec import Frame, FrameReader
 
 GCS_SYSID = 255
 GCS_COMPID = M.MAV_COMP_ID_MISSIONPLANNER
 KEEPALIVE_S = 1.0
 MODE_GUIDED = 15
+CMD_SET_MESSAGE_INTERVAL = M.MAV_CMD_SET_MESSAGE_INTERVAL
+UNREAD_STREAMS = (
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_ATTITUDE,
+    M.MAVLINK_MSG_ID_VFR_HUD,
+    M.MAVLINK_MSG_ID_SYS_STATUS,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME,
+)
+"""Telemetry the station does not read (it reads HEARTBEAT and GLOBAL_POSITION_INT):
+with ``trim_telemetry`` it turns these off on each simulated vehicle it discovers."""
+
+# Wire layouts (pymavlink's own formats) of the messages that arrive every frame.
+_GPI_ID = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+_GPI = M.MAVLink_global_position_int_message.unpacker
+_TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
+_TIMESYNC = struct.Struct("<qq")  # tc1, ts1 (then the target extensions)
+_HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
+_HEARTBEAT = struct.Struct("<IBB")  # custom_mode, type, autopilot (then the rest)
+_ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
+_ACK = struct.Struct("<HB")  # command, result (then the extensions)
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +150,25 @@ class Decoder:
         heading_deg = math.degrees(math.atan2(vy_cm_s, vx_cm_s)) % 360.0
         return Fix(t, x, y, up, speed, self.anchor.heading_to_course_rad(heading_deg))
 
+    def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:
+        """A checked frame -> a typed value: the messages every frame brings unpacked
+        here with one ``struct`` call each, the rest through pymavlink."""
+        mid = frame.msg_id
+        if mid == _GPI_ID and not frame.signed:
+            t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(frame.payload)
+            return self.fix(t_ms, lat, lon, alt, vx, vy)
+        if mid == _TIMESYNC_ID and not frame.signed:
+            tc1, ts1 = _TIMESYNC.unpack_from(frame.payload)
+            return FrameMarker(ts1) if tc1 == 0 else None
+        if mid == _HEARTBEAT_ID and not frame.signed:
+            custom_mode, mav_type, autopilot = _HEARTBEAT.unpack_from(frame.payload)
+            return Heartbeat(custom_mode, autopilot, mav_type)
+        if mid == _ACK_ID and not frame.signed:
+            command, result = _ACK.unpack_from(frame.payload)
+            return Ack(command, result)
+        msg = reader.decode(frame)
+        return None if msg is None else self.decode(msg)
+
     def decode(self, msg: Any) -> Inbound | None:
         kind = msg.get_type()
         if kind == "GLOBAL_POSITION_INT":
@@ -150,6 +195,11 @@ def wire_float(value: float) -> float:
 def command_long(target: int, command: int, *params: float) -> Any:
     p = [wire_float(v) for v in params] + [0.0] * (7 - len(params))
     return M.MAVLink_command_long_message(target, 1, command, 0, *p)
+
+
+def message_interval(target: int, msg_id: int, interval_us: float) -> Any:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops the stream, 0 restores its default rate."""
+    return command_long(target, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
 
 
 def set_mode_guided(target: int) -> Any:

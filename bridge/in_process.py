@@ -30,9 +30,6 @@ from sim.geo import Origin
 from sim.server import SimConfig, Simulator
 from transport import SteppedClock
 
-STATION_READS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
-"""The streams the station uses; the simulator skips the others in process."""
-
 
 def sim_config(
     sc: Scenario, *, frame_s: float, lockstep: bool = True, truth: Path | None = None
@@ -112,13 +109,20 @@ def fly_in_process(
             f"vehicle(s) {ids} external: an in-process run needs every vehicle simulated"
         )
     uplink = _ToSimulator()
-    station = Station(sc, uplink, frame_s=frame_s, lockstep=True, clock=SteppedClock(), log=log)
+    station = Station(
+        sc,
+        uplink,
+        frame_s=frame_s,
+        lockstep=True,
+        clock=SteppedClock(),
+        log=log,
+        trim_telemetry=True,
+    )
     cfg = sim_config(sc, frame_s=frame_s, truth=truth)
     sysids = [v.sysid for v in cfg.vehicles]
     sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=_ToStation(station, sysids))
     served = {sid: [i] for i, sid in enumerate(sysids)}
     with sim:
-        sim.mav.disable_streams(STATION_READS)
         sim.begin()
         end_ticks = sim.clock.ticks_for(sc.duration_s + frame_s)
         while sim.clock.ticks < end_ticks:

@@ -8,7 +8,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge.edge import GCS_COMPID, GCS_SYSID
-from mavcodec import FrameReader
+from mavcodec import Frame, FrameReader
 from transport import Transport, TransportError, open_client, parse_connection
 
 LinkError = TransportError
@@ -37,6 +37,14 @@ class Link:
         out: list[Any] = []
         for dg in self.transport.receive():
             out.extend(self.reader.datagram(dg.data, dg.stream))
+        return out
+
+    def receive_frames(self) -> list[Frame]:
+        """Checked frames that have arrived, not yet decoded (``TransportError`` once
+        closed); ``reader.decode`` gives the pymavlink message of one."""
+        out: list[Frame] = []
+        for dg in self.transport.receive():
+            out.extend(self.reader.frames(dg.data, dg.stream))
         return out
 
     def close(self) -> None:

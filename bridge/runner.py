@@ -70,6 +70,9 @@ class RunResult:
     wall_s: float = 0.0
     sim_cpu_s: float = 0.0
     gcs_cpu_s: float = 0.0
+    flight_wall_s: float = 0.0
+    """Wall time of the flight loop alone: first guidance step to last over UDP, the
+    whole fly for the loops in this process (no subprocess start, no discovery)."""
 
 
 def _stop(proc: subprocess.Popen[str]) -> tuple[int, float]:
@@ -106,6 +109,7 @@ class _Flown:
     sim_exit_code: int = 0
     sim_cpu_s: float = 0.0
     abort: str | None = None
+    flight_wall_s: float = 0.0
 
 
 def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: TextIO) -> _Flown:
@@ -135,12 +139,14 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             lockstep=opts.lockstep,
             speedup=opts.speedup or 1.0,
             log=log,
+            trim_telemetry=opts.tlog_path is None,
         )
         flown = _Flown(gcs.station)
         try:
             gcs.run(sc.duration_s, alive=lambda: proc is None or proc.poll() is None)
         except ServiceAbort as exc:
             flown.abort = str(exc)
+        flown.flight_wall_s = gcs.flight_wall_s
     finally:
         if gcs is not None:
             gcs.close()
@@ -164,7 +170,9 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
         transports[v.sysid] = station_end
     clock = SteppedClock()
     sim = Simulator(cfg, ports, log=log, wall=clock)
-    gcs = MavlinkStation(sc, transports, frame_s=opts.frame_s, clock=clock, log=log)
+    gcs = MavlinkStation(
+        sc, transports, frame_s=opts.frame_s, clock=clock, log=log, trim_telemetry=True
+    )
     flown = _Flown(gcs.station)
     end_ticks = sim.clock.ticks_for(sc.duration_s + opts.frame_s)
     try:
@@ -205,9 +213,10 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         truth_path = opts.truth_path or work / "run.truth"
         if opts.loop is Loop.IN_PROCESS:
             run = fly_in_process(sc, frame_s=opts.frame_s, truth=truth_path, log=svc_log)
-            flown = _Flown(run.station)
+            flown = _Flown(run.station, flight_wall_s=wall_monotonic_s() - wall0)
         elif opts.loop is Loop.LOOPBACK:
             flown = _fly_loopback(sc, opts, truth_path, svc_log)
+            flown.flight_wall_s = wall_monotonic_s() - wall0
         else:
             flown = _fly_udp(sc, opts, truth_path, work, svc_log)
         if flown.abort is not None:
@@ -247,6 +256,7 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         wall,
         flown.sim_cpu_s,
         gcs_cpu,
+        flown.flight_wall_s,
     )
     if opts.json_path is not None:
         opts.json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,9 @@ import numpy as np
 
 from bridge.clock import Clock, Pacer, WallClock
 from bridge.edge import (
+    CMD_SET_MESSAGE_INTERVAL,
     MODE_GUIDED,
+    UNREAD_STREAMS,
     Ack,
     Commander,
     Decoder,
@@ -40,6 +42,7 @@ from bridge.edge import (
     StatusText,
     frame_answer,
     gcs_heartbeat,
+    message_interval,
     param_request,
     release_heading,
     set_mode_guided,
@@ -50,6 +53,7 @@ from bridge.guidance.planner import Decision
 from bridge.links import Link, LinkError
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, SeparationMonitor
+from mavcodec import Frame
 from transport import Poller, Transport
 from units import G_M_S2
 
@@ -116,9 +120,14 @@ class Station:
         speedup: float = 1.0,
         clock: Clock | None = None,
         log: TextIO | None = None,
+        trim_telemetry: bool = False,
     ) -> None:
+        """``trim_telemetry``: ask each simulated vehicle, once discovered, to stop the
+        streams the station does not read (SET_MESSAGE_INTERVAL -1, ``UNREAD_STREAMS``),
+        for a run where nobody else listens; external vehicles are never touched."""
         self.sc = scenario
         self.uplink = uplink
+        self.trim_telemetry = trim_telemetry
         self.frame_s = frame_s
         self.lockstep = lockstep
         self.speedup = speedup
@@ -206,7 +215,11 @@ class Station:
                 return
             self._heartbeat(ls, value)
         elif isinstance(value, Ack):
-            self.commanders[sysid].on_ack(self.t, value)
+            if value.command == CMD_SET_MESSAGE_INTERVAL:
+                if not value.accepted:
+                    self.say(f"vehicle {sysid}: SET_MESSAGE_INTERVAL refused ({value.result})")
+            else:
+                self.commanders[sysid].on_ack(self.t, value)
         elif isinstance(value, ParamValue):
             ls.params[value.name] = value.value
         elif isinstance(value, StatusText):
@@ -218,6 +231,9 @@ class Station:
         if not ls.discovered:
             ls.discovered = True
             self.say(f"vehicle {ls.sysid} discovered")
+            if self.trim_telemetry and not ls.external:
+                for msg_id in UNREAD_STREAMS:
+                    self.uplink.send(ls.sysid, message_interval(ls.sysid, msg_id, -1.0))
             if ls.profile == "auto":
                 if not hb.is_arduplane:
                     raise ServiceAbort(
@@ -353,12 +369,14 @@ class MavlinkUplink:
         for link in self.links:
             link.send(msg)
 
-    def receive(self, deadline_s: float, on_error: Callable[[str], None]) -> list[tuple[Link, Any]]:
-        out: list[tuple[Link, Any]] = []
+    def receive(
+        self, deadline_s: float, on_error: Callable[[str], None]
+    ) -> list[tuple[Link, Frame]]:
+        out: list[tuple[Link, Frame]] = []
         for transport in self.poller.wait(deadline_s):
             link = self._link_of[id(transport)]
             try:
-                msgs = link.receive()
+                msgs = link.receive_frames()
             except LinkError as exc:
                 # A TCP vehicle hung up: stop reading it; its silence is reported as a
                 # lost link by the guidance step.
@@ -387,12 +405,15 @@ class MavlinkStation:
         speedup: float = 1.0,
         clock: Clock | None = None,
         log: TextIO | None = None,
+        trim_telemetry: bool = False,
     ) -> None:
         missing = sorted(set(transports) - {v.id for v in scenario.vehicles})
         if missing:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
         self.clock = clock or WallClock()
         self.net = MavlinkUplink(transports, self.clock)
+        self.flight_started_s: float | None = None
+        self.flight_ended_s = 0.0
         self.station = Station(
             scenario,
             self.net,
@@ -401,6 +422,7 @@ class MavlinkStation:
             speedup=speedup,
             clock=self.clock,
             log=log,
+            trim_telemetry=trim_telemetry,
         )
         self._hb_t = -math.inf
         self._marker_link: Link | None = None
@@ -413,11 +435,13 @@ class MavlinkStation:
 
     def poll(self, deadline_s: float) -> None:
         st = self.station
-        for link, msg in self.net.receive(deadline_s, st.say):
-            sid = msg.get_srcSystem()
-            if self.net.by_vehicle.get(sid) is not link:
+        by_vehicle = self.net.by_vehicle
+        decode = st.decoder.decode_frame
+        for link, frame in self.net.receive(deadline_s, st.say):
+            sid = frame.sysid
+            if by_vehicle.get(sid) is not link:
                 continue
-            value = st.decoder.decode(msg)
+            value = decode(frame, link.reader)
             if value is None:
                 continue
             if isinstance(value, FrameMarker):
@@ -445,6 +469,7 @@ class MavlinkStation:
                     continue
                 ts, st.marker = st.marker, None
                 self.drain()
+                self._flown(self.clock.monotonic_s())
                 st.step(ts / 1e9)
                 if self._marker_link is not None:
                     self._marker_link.send(frame_answer(ts))
@@ -452,10 +477,24 @@ class MavlinkStation:
                 self.poll(min(now + 0.05, st.pacer.deadline_for(next_step)))
                 t = st.pacer.scenario_time_s()
                 if t >= next_step:
+                    self._flown(self.clock.monotonic_s())
                     st.step(t)
                     next_step += st.frame_s
                     if next_step < t:  # fell behind: do not try to catch up
                         next_step = t + st.frame_s
+
+    def _flown(self, now_s: float) -> None:
+        if self.flight_started_s is None:
+            self.flight_started_s = now_s
+        self.flight_ended_s = now_s
+
+    @property
+    def flight_wall_s(self) -> float:
+        """Wall time from the first guidance step to the last (startup and discovery
+        excluded): what the loop itself costs."""
+        if self.flight_started_s is None:
+            return 0.0
+        return self.flight_ended_s - self.flight_started_s
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

@@ -1,14 +1,16 @@
 """MAVLink 2 on bytes, shared by ``sim`` and ``bridge`` (a leaf over pymavlink's codec).
 
-- ``FrameReader``: splits what a transport delivered into whole frames and decodes them
-  with pymavlink's generated codec. A datagram is parsed on its own (a stray byte in
-  one datagram, or from one sender, never swallows the next); a stream (TCP) keeps a
-  buffer per connection. Bad frames are counted, never raised.
+- ``FrameReader``: splits what a transport delivered into checked ``Frame`` values
+  (length and CRC checked, payload at full length, for a caller's own ``struct``
+  unpacking of hot messages) and decodes any frame with pymavlink's generated codec.
+  A datagram is parsed on its own (a stray byte in one datagram, or from one sender,
+  never swallows the next); a stream (TCP) keeps a buffer per connection. Bad
+  frames are counted, never raised.
 - ``Framer``: vectorised framing of one fixed-layout message for many systems at once,
   byte for byte what pymavlink's ``pack`` gives.
 """
 
 from mavcodec.framer import Framer, crc_x25
-from mavcodec.reader import FrameReader
+from mavcodec.reader import Frame, FrameReader
 
-__all__ = ["FrameReader", "Framer", "crc_x25"]
+__all__ = ["Frame", "FrameReader", "Framer", "crc_x25"]

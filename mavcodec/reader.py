@@ -1,85 +1,155 @@
-"""Splitting datagrams and streams into MAVLink frames, decoded by pymavlink."""
+"""Splitting datagrams and streams into checked MAVLink frames.
+
+``FrameReader.frames`` gives ``Frame`` values: header fields and the payload, its
+length and CRC checked (with the message's CRC_EXTRA, fastcrc) and the payload
+zero-extended to the message's full wire length, so a caller can unpack the few
+messages it reads often with one ``struct`` call. ``FrameReader.decode`` (and
+``datagram``) turn frames into pymavlink message objects for everything else.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavcodec.framer import crc_x25
+
 V1 = 0xFE
 V2 = 0xFD
 SIGNED = 0x01
+V1_HEADER = 6
+V2_HEADER = 10
 V1_OVERHEAD = 8
 V2_OVERHEAD = 12
 SIGNATURE_LEN = 13
 
+_LAYOUT: dict[int, tuple[bytes, int]] = {
+    msg_id: (bytes([cls.crc_extra]), int(cls.unpacker.size))
+    for msg_id, cls in mavlink.mavlink_map.items()
+}
+"""Message id -> (CRC_EXTRA byte, full payload length) for the dialect's messages."""
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One checked frame: its header fields, its payload at full length and its bytes."""
+
+    msg_id: int
+    sysid: int
+    compid: int
+    seq: int
+    payload: bytes
+    raw: bytes
+    signed: bool
+
 
 class FrameReader:
-    """Decodes MAVLink 1 and 2 frames; one reader per peer link."""
+    """Frames of MAVLink 1 and 2; one reader per peer link. Bad frames (short, wrong
+    CRC, unknown message) are counted, never raised."""
 
     def __init__(self) -> None:
         self._codec = mavlink.MAVLink(None)
         self._codec.robust_parsing = True
         self._streams: dict[int, bytearray] = {}
         self.bad_frames = 0
-        self.frames = 0
+        self.frames_read = 0
 
-    def datagram(self, data: bytes, stream: int = 0) -> list[Any]:
-        """Decoded messages in ``data`` (stream 0: a whole datagram, parsed alone)."""
+    def frames(self, data: bytes, stream: int = 0) -> list[Frame]:
+        """Checked frames in ``data`` (stream 0: a whole datagram, parsed alone)."""
         if stream == 0:
-            out, _ = self._split(memoryview(data), whole=True)
+            out, _ = self._split(bytes(data), whole=True)
             return out
         buf = self._streams.setdefault(stream, bytearray())
         buf += data
-        out, used = self._split(memoryview(buf), whole=False)
+        out, used = self._split(bytes(buf), whole=False)
         del buf[:used]
         if len(buf) > 1 << 20:  # a stream that never frames: drop what cannot be a frame
             buf.clear()
         return out
 
-    def _split(self, view: memoryview, whole: bool) -> tuple[list[Any], int]:
-        """(messages, bytes consumed). In a stream a partial frame at the end is left for
+    def decode(self, frame: Frame) -> Any | None:
+        """The pymavlink message for a frame (None if pymavlink refuses it)."""
+        try:
+            return self._codec.decode(bytearray(frame.raw))
+        except Exception:
+            self.bad_frames += 1
+            return None
+
+    def datagram(self, data: bytes, stream: int = 0) -> list[Any]:
+        """Decoded pymavlink messages in ``data`` (see ``frames``)."""
+        out = []
+        for frame in self.frames(data, stream):
+            msg = self.decode(frame)
+            if msg is not None:
+                out.append(msg)
+        return out
+
+    def _split(self, buf: bytes, whole: bool) -> tuple[list[Frame], int]:
+        """(frames, bytes consumed). In a stream a partial frame at the end is left for
         the next bytes; in a whole datagram it is skipped byte by byte (a corrupt length
-        must not hide the frames after it)."""
-        out: list[Any] = []
-        i, n = 0, len(view)
-        decode = self._codec.decode
+        must not hide the frames after it). A frame that fails its check is skipped by
+        one byte, so a frame start inside it is still found."""
+        out: list[Frame] = []
+        i, n = 0, len(buf)
         while i < n:
-            magic = view[i]
-            if magic == V2:
-                if n - i < 3 and not whole:
-                    break
-                if n - i < 3:
+            magic = buf[i]
+            if magic not in (V1, V2):
+                j = min(
+                    (k for k in (buf.find(b"\xfd", i), buf.find(b"\xfe", i)) if k >= 0), default=n
+                )
+                self.bad_frames += 1
+                i = j
+                continue
+            if n - i < 3:
+                if whole:
                     self.bad_frames += 1
                     break
-                size = view[i + 1] + V2_OVERHEAD + (SIGNATURE_LEN if view[i + 2] & SIGNED else 0)
-            elif magic == V1:
-                if n - i < 2:
-                    if whole:
-                        self.bad_frames += 1
-                    break
-                size = view[i + 1] + V1_OVERHEAD
+                break
+            signed = False
+            if magic == V2:
+                signed = bool(buf[i + 2] & SIGNED)
+                size = buf[i + 1] + V2_OVERHEAD + (SIGNATURE_LEN if signed else 0)
             else:
-                i += 1  # not a frame start: skip to the next marker
-                while i < n and view[i] not in (V1, V2):
-                    i += 1
-                self.bad_frames += 1
-                continue
+                size = buf[i + 1] + V1_OVERHEAD
             if n - i < size:
                 if not whole:
                     break
                 self.bad_frames += 1
                 i += 1
-                while i < n and view[i] not in (V1, V2):
-                    i += 1
                 continue
-            try:
-                msg = decode(bytearray(view[i : i + size]))
-            except Exception:
+            frame = self._check(buf, i, size, magic, signed)
+            if frame is None:
                 self.bad_frames += 1
                 i += 1
                 continue
             i += size
-            self.frames += 1
-            out.append(msg)
+            self.frames_read += 1
+            out.append(frame)
         return out, i
+
+    @staticmethod
+    def _check(buf: bytes, i: int, size: int, magic: int, signed: bool) -> Frame | None:
+        length = buf[i + 1]
+        if magic == V2:
+            seq, sysid, compid = buf[i + 4], buf[i + 5], buf[i + 6]
+            msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+            start = i + V2_HEADER
+        else:
+            seq, sysid, compid, msg_id = buf[i + 2], buf[i + 3], buf[i + 4], buf[i + 5]
+            start = i + V1_HEADER
+        layout = _LAYOUT.get(msg_id)
+        if layout is None:
+            return None
+        crc_extra, full = layout
+        if length > full:
+            return None
+        end = start + length
+        crc = buf[end] | (buf[end + 1] << 8)
+        if crc_x25(buf[i + 1 : end] + crc_extra) != crc:
+            return None
+        payload = buf[start:end]
+        if length < full:
+            payload += bytes(full - length)
+        return Frame(msg_id, sysid, compid, seq, payload, buf[i : i + size], signed)

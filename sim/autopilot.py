@@ -16,15 +16,8 @@ from enum import IntEnum
 
 import numpy as np
 
-from sim.dynamics import (
-    FleetState,
-    FloatArray,
-    Limits,
-    Setpoints,
-    circle_course,
-    step,
-    wrap_pi,
-)
+from sim.dynamics import FleetState, FloatArray, Limits
+from sim.kernels import KIND_CIRCLE, KIND_GUIDED, KIND_HOLD, fleet_tick
 from units import G_M_S2, compass_to_math_rad
 
 
@@ -53,6 +46,11 @@ class Mode(IntEnum):
 
 HOLD_MODES = (Mode.MANUAL, Mode.FBWA, Mode.CRUISE)
 """No pilot in a simulation: these hold the current course and speed."""
+
+MODE_KIND = np.full(max(Mode) + 1, KIND_CIRCLE, dtype=np.int8)
+"""How the setpoint law treats each mode (``sim.kernels``), indexed by mode number."""
+MODE_KIND[[int(m) for m in HOLD_MODES]] = KIND_HOLD
+MODE_KIND[[int(Mode.GUIDED), int(Mode.TAKEOFF)]] = KIND_GUIDED
 
 
 class Failsafe(IntEnum):
@@ -87,6 +85,11 @@ PARAMS: dict[str, ParamSpec] = {
 }
 
 CLIMB_RATE_M_S = 5.0
+
+FAILSAFE_GATE_S = 1e-6
+"""The failsafe check runs from this long before the earliest deadline it could meet
+(the check itself compares the silence with the timeout, as the deadline's sum may
+round the other way)."""
 
 
 @dataclass(frozen=True)
@@ -171,6 +174,9 @@ class Fleet:
         self.arduplane = arduplane or on_ground
         self.landed = np.zeros(n, dtype=bool)
         self.t_s = 0.0
+        self._failsafe_next_s = -math.inf
+        """No failsafe can trigger before this time (recomputed when one might)."""
+        self._taking_off = False
         if self.arduplane:
             self.hold_active[:] = False  # GUIDED with no heading hold: circle here
         if on_ground:
@@ -218,12 +224,16 @@ class Fleet:
             return True  # stored in ArduPilot until reboot; the simulator keeps its id
         self.params[i][name] = float(value)
         self._param_arrays.pop(name, None)
+        self._failsafe_next_s = -math.inf
         self._apply_limits(i)
         return True
 
     # -- commands (ArduPlane semantics) ----------------------------------------
     def _setpoint_received(self, i: int, t_s: float) -> None:
         self.last_setpoint_s[i] = t_s
+        timeout = self.params[i]["SIM_SP_TIMEOUT"]
+        if timeout > 0:
+            self._failsafe_next_s = min(self._failsafe_next_s, t_s + timeout - FAILSAFE_GATE_S)
         if self.failsafe[i] == Failsafe.HOLDING:
             self.on_event(i, "GUIDED: setpoints resumed")
         self.failsafe[i] = Failsafe.NONE
@@ -293,6 +303,8 @@ class Fleet:
             return Result.FAILED
         was = self.mode[i]
         self.mode[i] = int(mode)
+        self._failsafe_next_s = -math.inf
+        self._taking_off = bool(np.any(self.mode == Mode.TAKEOFF))
         if mode is Mode.GUIDED and was != Mode.GUIDED:
             # Entering GUIDED: circle the current position; speed commands apply again.
             self.speed_locked[i] = False
@@ -397,51 +409,36 @@ class Fleet:
                 self.set_mode(i, t_s, Mode.LOITER)
                 self.failsafe[i] = Failsafe.CIRCLING
                 self.on_event(i, f"GUIDED: no setpoint {silent:.1f} s, circling (LOITER)")
-
-    def setpoints(self) -> tuple[Setpoints, FloatArray]:
-        """Setpoints for every vehicle, and each one's course-loop time constant."""
-        st = self.state
-        n = self.count
-        radius = self.param_array("WP_LOITER_RAD")
-        tau = self.param_array("SIM_HDG_TAU")
-        holding_mode = np.isin(self.mode, [int(m) for m in HOLD_MODES])
-        guided_hold = ((self.mode == Mode.GUIDED) | (self.mode == Mode.TAKEOFF)) & self.hold_active
-        circling = ~(holding_mode | guided_hold)
-        course = np.where(holding_mode, st.course_rad, self.hold_course)
-        ff = np.zeros(n)
-        lat = np.where(guided_hold, self.hold_lat_accel, 0.0)
-        if np.any(circling):
-            # ArduPlane loiters clockwise for a positive WP_LOITER_RAD.
-            cw = np.ones(n, dtype=bool)
-            circle = circle_course(st, self.nav_east, self.nav_north, radius, cw)
-            course = np.where(circling, circle, course)
-            r = np.hypot(st.east_m - self.nav_east, st.north_m - self.nav_north)
-            near = circling & (r < 2.0 * radius)
-            ff = np.where(near, -st.speed_m_s / radius, 0.0)
-        speed = np.maximum(self.target_speed, self.min_groundspeed)
-        sp = Setpoints(
-            speed_m_s=speed,
-            speed_accel_m_s2=self.speed_accel.copy(),
-            course_rad=wrap_pi(course),
-            lat_accel_limit_m_s2=lat,
-            turn_rate_rad_s=ff,
+        watch = (timeout > 0) & (self.mode == Mode.GUIDED)
+        deadline = np.where(
+            watch & (stage == Failsafe.NONE),
+            self.last_setpoint_s + timeout,
+            np.where(
+                watch & (stage == Failsafe.HOLDING), self.last_setpoint_s + timeout + hold, math.inf
+            ),
         )
-        return sp, tau
+        self._failsafe_next_s = float(deadline.min()) - FAILSAFE_GATE_S
 
     def step(self, t_s: float, dt_s: float) -> None:
+        """One physics tick: failsafes, takeoff, then every vehicle's setpoint law and
+        dynamics (``sim.kernels.fleet_tick``). The law: a pilot mode holds its course
+        and speed; GUIDED (and TAKEOFF) flies its course hold when one is active, at
+        most its lateral-acceleration setpoint, else circles its nav point; LOITER,
+        CIRCLE and RTL circle their nav point clockwise at WP_LOITER_RAD (a vector field
+        with feed-forward turn rate within two radii); the speed setpoint is the target
+        speed, at least the minimum groundspeed."""
         self.t_s = t_s
-        self.check_failsafe(t_s)
-        self._takeoff(dt_s)
-        sp, tau = self.setpoints()
-        grounded = self.landed
-        if np.any(grounded):
-            st = self.state
-            keep = [
-                a[grounded].copy() for a in (st.east_m, st.north_m, st.speed_m_s, st.course_rad)
-            ]
-            step(st, sp, self.limits, dt_s, course_tau_s=tau)
-            st.east_m[grounded], st.north_m[grounded] = keep[0], keep[1]
-            st.speed_m_s[grounded], st.course_rad[grounded] = keep[2], keep[3]
-            st.lat_accel_m_s2[grounded] = 0.0
-        else:
-            step(self.state, sp, self.limits, dt_s, course_tau_s=tau)
+        if t_s >= self._failsafe_next_s:
+            self.check_failsafe(t_s)
+        if self._taking_off:
+            self._takeoff(dt_s)
+        st, lim = self.state, self.limits
+        fleet_tick(
+            st.east_m, st.north_m, st.speed_m_s, st.course_rad, st.lat_accel_m_s2,
+            MODE_KIND[self.mode], self.landed,
+            self.hold_active, self.hold_course, self.hold_lat_accel,
+            self.nav_east, self.nav_north,
+            self.target_speed, self.min_groundspeed, self.speed_accel,
+            lim.speed_min_m_s, lim.speed_max_m_s, lim.accel_max_m_s2, lim.lat_accel_max_m_s2,
+            self.param_array("WP_LOITER_RAD"), self.param_array("SIM_HDG_TAU"), dt_s,
+        )  # fmt: skip

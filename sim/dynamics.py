@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.kernels import unicycle_step
 from units import G_M_S2
 
 FloatArray = NDArray[np.float64]
@@ -125,67 +126,29 @@ def step(
     dt_s: float,
     course_tau_s: float | FloatArray = 1.0,
 ) -> None:
-    """Advance every vehicle by ``dt_s`` in place."""
-    v0 = state.speed_m_s
-    target = np.clip(sp.speed_m_s, limits.speed_min_m_s, limits.speed_max_m_s)
-    rate = np.where(
-        (sp.speed_accel_m_s2 > 0) & (sp.speed_accel_m_s2 < limits.accel_max_m_s2),
-        sp.speed_accel_m_s2,
-        limits.accel_max_m_s2,
-    )
-    v1 = v0 + np.clip(target - v0, -rate * dt_s, rate * dt_s)
-    v_mid = 0.5 * (v0 + v1)
+    """Advance every vehicle by ``dt_s`` in place (one compiled loop,
+    ``sim.kernels.unicycle_step``):
 
-    a_lim = np.where(
-        (sp.lat_accel_limit_m_s2 > 0) & (sp.lat_accel_limit_m_s2 < limits.lat_accel_max_m_s2),
-        sp.lat_accel_limit_m_s2,
-        limits.lat_accel_max_m_s2,
-    )
-    w_max = a_lim / np.maximum(v_mid, 1e-3)
-    err = wrap_pi(sp.course_rad - state.course_rad)
-    # Proportional turn plus feed-forward, at most the limit; a pure course hold never
-    # turns past its setpoint within a step.
-    ff = sp.turn_rate_rad_s
-    w = np.clip(ff + err / course_tau_s, -w_max, w_max)
-    w = np.where((ff == 0.0) & (np.abs(w * dt_s) > np.abs(err)), err / dt_s, w)
-
-    th0 = state.course_rad
-    dth = w * dt_s
-    small = np.abs(dth) < 1e-9
-    safe = np.where(small, 1.0, dth)
-    # Exact arc for a constant turn rate; chord factor sin(d/2)/(d/2) along the mid course.
-    factor = np.where(small, 1.0, np.sin(safe / 2.0) / (safe / 2.0))
-    dist = v_mid * dt_s * factor
-    mid = th0 + dth / 2.0
-    state.east_m += dist * np.cos(mid)
-    state.north_m += dist * np.sin(mid)
-    state.course_rad = wrap_pi(th0 + dth)
-    state.speed_m_s = v1
-    state.lat_accel_m_s2 = v_mid * w
+    - the speed slews to its setpoint, clipped to the vehicle's limits, at the setpoint's
+      rate if that is positive and below the limit, else at the limit;
+    - the turn rate is the feed-forward plus the course error / tau, clipped to the
+      lateral-acceleration limit (the setpoint's if positive and below the vehicle's);
+      a pure course hold never turns past its setpoint within a step;
+    - the position moves along the exact arc for that turn rate at the step's mean
+      speed (chord factor sin(d/2) / (d/2) along the mid course).
+    """
+    n = state.count
+    tau = np.ascontiguousarray(np.broadcast_to(np.asarray(course_tau_s, dtype=np.float64), (n,)))
+    unicycle_step(
+        state.east_m, state.north_m, state.speed_m_s, state.course_rad, state.lat_accel_m_s2,
+        sp.speed_m_s, sp.speed_accel_m_s2, sp.course_rad, sp.lat_accel_limit_m_s2,
+        sp.turn_rate_rad_s,
+        limits.speed_min_m_s, limits.speed_max_m_s, limits.accel_max_m_s2,
+        limits.lat_accel_max_m_s2, tau, dt_s,
+    )  # fmt: skip
 
 
 def bank_angle_rad(lat_accel_m_s2: FloatArray) -> FloatArray:
     """Coordinated-turn bank for a lateral acceleration, positive for a right turn."""
     out: FloatArray = np.arctan(-lat_accel_m_s2 / G_M_S2)
-    return out
-
-
-def circle_course(
-    state: FleetState,
-    center_east_m: FloatArray,
-    center_north_m: FloatArray,
-    radius_m: FloatArray,
-    clockwise: BoolArray,
-    gain: float = 2.0,
-) -> FloatArray:
-    """Course that converges onto circles about the given centres (a vector field):
-    the tangent direction, turned towards the circle by atan(gain * (r - R) / R)."""
-    de = state.east_m - center_east_m
-    dn = state.north_m - center_north_m
-    r = np.hypot(de, dn)
-    polar = np.arctan2(dn, de)
-    sign = np.where(clockwise, -1.0, 1.0)
-    tangent = polar + sign * np.pi / 2.0
-    correction = np.arctan(gain * (r - radius_m) / np.maximum(radius_m, 1.0))
-    out: FloatArray = wrap_pi(tangent + sign * correction)
     return out

@@ -20,6 +20,7 @@ from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
 from sim.geo import Origin
+from sim.kernels import fill_global_position_int
 from units import math_to_compass_deg
 
 M = mavlink
@@ -209,12 +210,6 @@ class FleetMavlink:
                 self.direct.message(i, msg)
         return int(idx.size)
 
-    def disable_streams(self, keep: tuple[int, ...]) -> None:
-        """Stop every stream but ``keep`` (message ids), for a peer that reads no more."""
-        for k, msg_id in enumerate(STREAMS):
-            if msg_id not in keep:
-                self.period[:, k] = 0
-
     def packets(self, msg_id: int, idx: np.ndarray) -> list[bytes]:
         """Packed ``msg_id`` for the vehicles ``idx`` (empty if not a known message)."""
         if msg_id in self.framers:
@@ -261,6 +256,13 @@ class FleetMavlink:
         """Fill the payloads of a fast stream for vehicles ``idx`` (MAVLink units)."""
         f = self.fleet
         st = f.state
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:  # the hot stream: one loop
+            fill_global_position_int(
+                p, idx, st.east_m, st.north_m, st.up_m, st.speed_m_s, st.course_rad,
+                self.home_geo.alt_m, self.origin.ecef_rotation, self.origin.ecef_origin,
+                self.clock.boot_ms() & 0xFFFFFFFF,
+            )  # fmt: skip
+            return p
         speed = st.speed_m_s[idx]
         course = st.course_rad[idx]
         v_n, v_e = speed * np.sin(course), speed * np.cos(course)

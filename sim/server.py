@@ -196,6 +196,8 @@ class Simulator:
 
     def drain(self) -> None:
         """Handle everything that has arrived."""
+        if not self.ports:
+            return
         while True:
             ready = self._poller.wait(-1.0)
             if not ready:

@@ -134,3 +134,21 @@ def test_fleet_rejects_bad_vehicles() -> None:
         Fleet([VehicleInit(255, 0, 0, 0, 25, 0)])
     with pytest.raises(KeyError, match="unknown parameter"):
         Fleet([v], params={"BAD": 1.0})
+
+
+def test_failsafe_deadlines_follow_resumed_setpoints_to_the_tick() -> None:
+    """The failsafe check only runs near a deadline; a setpoint that resumes a holding
+    vehicle brings its next deadline earlier than the one it was waiting for."""
+    f, events = one(SIM_SP_TIMEOUT=2.0, SIM_SP_HOLD=3.0)
+    t = fly(f, 0, 2.1)
+    assert f.failsafe[0] == Failsafe.HOLDING  # at 2.0 s
+    f.guided_change_speed(0, t, 0, 24, 0)  # resumes: the next deadline is t + 2, not 5
+    assert f.failsafe[0] == Failsafe.NONE
+    t = fly(f, t, t + 1.96)
+    assert f.failsafe[0] == Failsafe.NONE
+    t = fly(f, t, t + 0.1)  # within a few ticks of 2 s (float time)
+    assert f.failsafe[0] == Failsafe.HOLDING
+    assert [e for e in events if "holding" in e] == [
+        "GUIDED: no setpoint 2.0 s, holding course",
+        "GUIDED: no setpoint 2.0 s, holding course",
+    ]

@@ -43,3 +43,66 @@ def test_float_messages_match_pymavlink() -> None:
             payload[name] = getattr(msg, name)
         mav = M.MAVLink(None, srcSystem=3, srcComponent=1)
         assert framer.frame(payload, np.array([3]), np.array([0]))[0] == msg.pack(mav)
+
+
+def _packed(msg: object, sysid: int = 9, v1: bool = False) -> bytes:
+    mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    if v1:
+        mav.WIRE_PROTOCOL_VERSION = "1.0"
+    out: bytes = msg.pack(mav, force_mavlink1=v1)  # type: ignore[attr-defined]
+    return out
+
+
+def test_frames_are_checked_and_zero_extended_like_pymavlink_decodes_them() -> None:
+    from mavcodec import FrameReader
+
+    msgs = [
+        M.MAVLink_global_position_int_message(5, 1, 2, 3, 0, 0, 0, 0, 0),  # trailing zeros
+        M.MAVLink_command_ack_message(43000, 4),
+        M.MAVLink_timesync_message(0, 123_000_000),
+        M.MAVLink_heartbeat_message(1, 3, 0, 15, 4, 3),
+    ]
+    reader = FrameReader()
+    for msg in msgs:
+        for v1 in (False, True):
+            raw = _packed(msg, v1=v1)
+            (frame,) = reader.frames(raw)
+            cls = type(msg)
+            assert frame.msg_id == cls.id and frame.sysid == 9 and frame.raw == raw
+            assert len(frame.payload) == cls.unpacker.size
+            # The full-length payload unpacks to what pymavlink decodes (MAVLink 1
+            # carries no extensions: those read as zero).
+            fields = cls.unpacker.unpack(frame.payload)
+            decoded = reader.decode(frame)
+            assert decoded is not None
+            for name, value in zip(cls.ordered_fieldnames, fields, strict=True):
+                assert getattr(decoded, name) == value
+    bad = bytearray(_packed(msgs[0]))
+    bad[12] ^= 0xFF  # a payload byte: the CRC no longer matches
+    assert reader.frames(bytes(bad)) == []
+    assert reader.bad_frames >= 1
+    unknown = bytearray(_packed(msgs[3]))
+    unknown[7] = 0xEE  # a message id the dialect lacks
+    assert reader.frames(bytes(unknown)) == []
+
+
+def test_the_edge_decodes_frames_as_it_decodes_pymavlink_messages() -> None:
+    from bridge.corridor.frames import GeoAnchor
+    from bridge.edge import Decoder
+    from mavcodec import FrameReader
+
+    dec = Decoder(GeoAnchor(47.0, 8.0, 400.0, 30.0))
+    reader = FrameReader()
+    for msg in [
+        M.MAVLink_global_position_int_message(
+            12_300, 470_001_234, 80_004_321, 412_000, 0, -250, 1310, 0, 0
+        ),
+        M.MAVLink_heartbeat_message(1, 3, 0, 15, 4, 3),
+        M.MAVLink_command_ack_message(43002, 0),
+        M.MAVLink_timesync_message(0, 5_000_000_000),
+        M.MAVLink_timesync_message(1, 5_000_000_000),
+        M.MAVLink_statustext_message(4, b"hello", 0, 0),
+        M.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0),
+    ]:
+        (frame,) = reader.frames(_packed(msg))
+        assert dec.decode_frame(frame, reader) == dec.decode(reader.decode(frame))

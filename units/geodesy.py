@@ -62,6 +62,7 @@ class LocalFrame:
     alt_m: float
     _rot: FloatArray = field(init=False, repr=False, compare=False)
     _base: tuple[float, float, float] = field(init=False, repr=False, compare=False)
+    _base_xyz: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lat_deg) and -85.0 <= self.lat_deg <= 85.0):
@@ -75,6 +76,17 @@ class LocalFrame:
         rot = np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
         object.__setattr__(self, "_rot", rot)
         object.__setattr__(self, "_base", geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m))
+        object.__setattr__(self, "_base_xyz", np.array(self._base))
+
+    @property
+    def ecef_rotation(self) -> FloatArray:
+        """ENU row vectors in ECEF: ``ecef = ecef_origin + enu @ ecef_rotation``."""
+        return self._rot
+
+    @property
+    def ecef_origin(self) -> FloatArray:
+        """The origin in ECEF, metres."""
+        return self._base_xyz
 
     # -- scalars -------------------------------------------------------------------
     def to_geodetic(
@@ -104,19 +116,16 @@ class LocalFrame:
     def to_geodetic_array(
         self, east_m: FloatArray, north_m: FloatArray, up_m: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Arrays of local east/north/up -> arrays of (lat_deg, lon_deg, alt_m)."""
-        enu = np.stack([np.asarray(east_m), np.asarray(north_m), np.asarray(up_m)], axis=-1)
-        xyz = np.asarray(self._base) + enu @ self._rot
-        x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
-        lon = np.arctan2(y, x)
-        p = np.hypot(x, y)
-        lat = np.arctan2(z, p * (1.0 - WGS84_E2))
-        alt = np.zeros_like(p)
-        for _ in range(6):
-            n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * np.sin(lat) ** 2)
-            alt = p / np.cos(lat) - n
-            lat = np.arctan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
-        return np.degrees(lat), np.degrees(lon), alt
+        """1-D arrays of local east/north/up -> arrays of (lat_deg, lon_deg, alt_m), as
+        ``to_geodetic`` computes each (one compiled loop, ``units.compiled``)."""
+        from units.compiled import enu_to_geodetic
+
+        e, n, u = (
+            np.ascontiguousarray(a, dtype=np.float64).ravel() for a in (east_m, north_m, up_m)
+        )
+        lat, lon, alt = np.empty_like(e), np.empty_like(e), np.empty_like(e)
+        enu_to_geodetic(self._rot, self._base_xyz, e, n, u, lat, lon, alt)
+        return lat, lon, alt
 
     def to_enu_array(
         self, lat_deg: FloatArray, lon_deg: FloatArray, alt_m: FloatArray

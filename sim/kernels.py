@@ -1,0 +1,204 @@
+"""Compiled per-vehicle loops for the simulator's physics tick (numba, no I/O).
+
+Every tick runs the autopilot's setpoint law and the unicycle step for the whole
+fleet. As numpy expressions these were about a hundred small array operations per
+tick, whose call overhead, not their arithmetic, bounded a run with a few vehicles.
+Here each vehicle is one pass of scalar code, compiled once and cached on disk.
+
+The formulas are documented where they are used: the unicycle in ``sim.dynamics``,
+the setpoint law (course hold, clockwise loiter vector field) in ``sim.autopilot``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from units.compiled import enu_to_geodetic, jit
+
+TWO_PI = 2.0 * math.pi
+
+# How the setpoint law treats a vehicle's mode (see ``sim.autopilot.mode_kind``).
+KIND_HOLD = 0
+"""A pilot mode with no pilot: hold the current course and speed."""
+KIND_GUIDED = 1
+"""GUIDED or TAKEOFF: the course hold when one is active, else circle the nav point."""
+KIND_CIRCLE = 2
+"""LOITER, CIRCLE, RTL: circle the nav point."""
+
+LOITER_GAIN = 2.0
+"""Vector-field gain: the tangent turned towards the circle by atan(gain (r - R) / R)."""
+
+
+@jit
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@jit
+def _unicycle(
+    i: int,
+    east: np.ndarray,
+    north: np.ndarray,
+    speed: np.ndarray,
+    course: np.ndarray,
+    lat_accel: np.ndarray,
+    sp_speed: float,
+    sp_accel: float,
+    sp_course: float,
+    sp_lat_limit: float,
+    sp_turn_rate: float,
+    speed_min: float,
+    speed_max: float,
+    accel_max: float,
+    lat_accel_max: float,
+    tau: float,
+    dt: float,
+) -> None:
+    """Vehicle ``i`` by ``dt`` (``sim.dynamics.step`` for one vehicle)."""
+    v0 = speed[i]
+    target = min(max(sp_speed, speed_min), speed_max)
+    rate = sp_accel if (sp_accel > 0.0 and sp_accel < accel_max) else accel_max
+    v1 = v0 + min(max(target - v0, -rate * dt), rate * dt)
+    v_mid = 0.5 * (v0 + v1)
+    a_lim = sp_lat_limit if (sp_lat_limit > 0.0 and sp_lat_limit < lat_accel_max) else lat_accel_max
+    w_max = a_lim / max(v_mid, 1e-3)
+    th0 = course[i]
+    err = _wrap_pi(sp_course - th0)
+    w = min(max(sp_turn_rate + err / tau, -w_max), w_max)
+    if sp_turn_rate == 0.0 and abs(w * dt) > abs(err):
+        w = err / dt
+    dth = w * dt
+    factor = 1.0
+    if abs(dth) >= 1e-9:
+        factor = math.sin(dth / 2.0) / (dth / 2.0)
+    dist = v_mid * dt * factor
+    mid = th0 + dth / 2.0
+    east[i] += dist * math.cos(mid)
+    north[i] += dist * math.sin(mid)
+    course[i] = _wrap_pi(th0 + dth)
+    speed[i] = v1
+    lat_accel[i] = v_mid * w
+
+
+@jit
+def unicycle_step(
+    east: np.ndarray,
+    north: np.ndarray,
+    speed: np.ndarray,
+    course: np.ndarray,
+    lat_accel: np.ndarray,
+    sp_speed: np.ndarray,
+    sp_accel: np.ndarray,
+    sp_course: np.ndarray,
+    sp_lat_limit: np.ndarray,
+    sp_turn_rate: np.ndarray,
+    speed_min: np.ndarray,
+    speed_max: np.ndarray,
+    accel_max: np.ndarray,
+    lat_accel_max: np.ndarray,
+    tau: np.ndarray,
+    dt: float,
+) -> None:
+    """Every vehicle by ``dt`` under explicit setpoints, in place."""
+    for i in range(east.size):
+        _unicycle(
+            i, east, north, speed, course, lat_accel,
+            sp_speed[i], sp_accel[i], sp_course[i], sp_lat_limit[i], sp_turn_rate[i],
+            speed_min[i], speed_max[i], accel_max[i], lat_accel_max[i], tau[i], dt,
+        )  # fmt: skip
+
+
+@jit
+def fleet_tick(
+    east: np.ndarray,
+    north: np.ndarray,
+    speed: np.ndarray,
+    course: np.ndarray,
+    lat_accel: np.ndarray,
+    kind: np.ndarray,
+    landed: np.ndarray,
+    hold_active: np.ndarray,
+    hold_course: np.ndarray,
+    hold_lat_accel: np.ndarray,
+    nav_east: np.ndarray,
+    nav_north: np.ndarray,
+    target_speed: np.ndarray,
+    min_groundspeed: np.ndarray,
+    speed_accel: np.ndarray,
+    speed_min: np.ndarray,
+    speed_max: np.ndarray,
+    accel_max: np.ndarray,
+    lat_accel_max: np.ndarray,
+    loiter_radius: np.ndarray,
+    tau: np.ndarray,
+    dt: float,
+) -> None:
+    """One tick of the autopilot's setpoint law and the dynamics for every vehicle, in
+    place; a landed vehicle does not move."""
+    for i in range(east.size):
+        if landed[i]:
+            lat_accel[i] = 0.0
+            continue
+        k = kind[i]
+        turn_rate = 0.0
+        lat_limit = 0.0
+        if k == KIND_HOLD:
+            sp_course = course[i]
+        elif k == KIND_GUIDED and hold_active[i]:
+            sp_course = hold_course[i]
+            lat_limit = hold_lat_accel[i]
+        else:
+            # ArduPlane loiters clockwise for a positive WP_LOITER_RAD; feed-forward
+            # turn rate within two radii of the centre.
+            radius = loiter_radius[i]
+            de = east[i] - nav_east[i]
+            dn = north[i] - nav_north[i]
+            r = math.hypot(de, dn)
+            tangent = math.atan2(dn, de) - math.pi / 2.0
+            correction = math.atan(LOITER_GAIN * (r - radius) / max(radius, 1.0))
+            sp_course = _wrap_pi(tangent - correction)
+            if r < 2.0 * radius:
+                turn_rate = -speed[i] / radius
+        _unicycle(
+            i, east, north, speed, course, lat_accel,
+            max(target_speed[i], min_groundspeed[i]), speed_accel[i], _wrap_pi(sp_course),
+            lat_limit, turn_rate,
+            speed_min[i], speed_max[i], accel_max[i], lat_accel_max[i], tau[i], dt,
+        )  # fmt: skip
+
+
+@jit
+def fill_global_position_int(
+    p: np.ndarray,
+    idx: np.ndarray,
+    east: np.ndarray,
+    north: np.ndarray,
+    up: np.ndarray,
+    speed: np.ndarray,
+    course: np.ndarray,
+    home_alt_m: np.ndarray,
+    rot: np.ndarray,
+    base: np.ndarray,
+    boot_ms: int,
+) -> None:
+    """GLOBAL_POSITION_INT payloads (structured rows ``p``) for vehicles ``idx``, in
+    MAVLink units: degE7, mm, cm/s, centidegrees, rounded half to even."""
+    lat = np.empty(1)
+    lon = np.empty(1)
+    alt = np.empty(1)
+    for j in range(idx.size):
+        i = idx[j]
+        enu_to_geodetic(rot, base, east[i : i + 1], north[i : i + 1], up[i : i + 1], lat, lon, alt)
+        v, c = speed[i], course[i]
+        hdg_deg = (90.0 - math.degrees(c)) % 360.0
+        row = p[j]
+        row["time_boot_ms"] = boot_ms
+        row["lat"] = np.round(lat[0] * 1e7)
+        row["lon"] = np.round(lon[0] * 1e7)
+        row["alt"] = np.round(alt[0] * 1000.0)
+        row["relative_alt"] = np.round((alt[0] - home_alt_m[i]) * 1000.0)
+        row["vx"] = np.round(v * math.sin(c) * 100.0)
+        row["vy"] = np.round(v * math.cos(c) * 100.0)
+        row["hdg"] = np.round(hdg_deg * 100.0) % 36000.0
