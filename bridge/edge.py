@@ -24,6 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.corridor.frames import GeoAnchor
 from bridge.guidance.fleet import Setpoint
+from bridge.guidance.limits import wire_speed
 from mavcodec import Frame, FrameReader
 
 GCS_SYSID = 255
@@ -232,8 +233,12 @@ class Commander:
         anchor: GeoAnchor,
         send: Callable[[Any], None],
         on_refusal: Callable[[Refusal], None],
+        speed_limits_m_s: tuple[float, float] | None = None,
     ) -> None:
+        """``speed_limits_m_s``: the vehicle's accepted airspeeds; speeds are sent on
+        the 0.01 m/s grid at least 0.01 m/s inside them (``wire_speed``)."""
         self.target = target
+        self.speed_limits_m_s = speed_limits_m_s
         self.anchor = anchor
         self.send = send
         self.on_refusal = on_refusal
@@ -252,7 +257,8 @@ class Commander:
         self.sent += 1
 
     def set_speed(self, t_s: float, speed_m_s: float, accel_m_s2: float = 0.0) -> None:
-        v = round(speed_m_s, 2)
+        lim = self.speed_limits_m_s
+        v = round(speed_m_s, 2) if lim is None else wire_speed(speed_m_s, *lim)
         if (
             self.speed_m_s is None
             or abs(v - self.speed_m_s) >= 0.05
@@ -282,4 +288,9 @@ class Commander:
         self.unacked.pop(ack.command, None)
         self.acked += 1
         if not ack.accepted:
+            # Forget what was sent, so the next step sends its setpoint again.
+            if ack.command == M.MAV_CMD_GUIDED_CHANGE_SPEED:
+                self.speed_m_s = None
+            elif ack.command == M.MAV_CMD_GUIDED_CHANGE_HEADING:
+                self.heading_deg = None
             self.on_refusal(Refusal(t_s, self.target, ack.command, ack.result))

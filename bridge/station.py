@@ -154,7 +154,13 @@ class Station:
                 # The built-in simulator starts every vehicle in GUIDED.
                 mode=None if spec.external else MODE_GUIDED,
             )
-            self.commanders[sid] = Commander(sid, scenario.anchor, self._sender(sid), self._refused)
+            self.commanders[sid] = Commander(
+                sid,
+                scenario.anchor,
+                self._sender(sid),
+                self._refused,
+                (scenario.design.params.speed_min_m_s, scenario.design.params.speed_max_m_s),
+            )
             lane_phase = Phase.MAIN if spec.lane == "main" else Phase.LOITER
             plans.append(
                 VehiclePlan(
@@ -187,7 +193,9 @@ class Station:
 
     def _refused(self, r: Refusal) -> None:
         self.report.refusals.append(r)
-        self.say(str(r))
+        self._event(
+            Event(r.t_s, r.vehicle, "command_refused", {"command": r.command, "result": r.result})
+        )
 
     def _event(self, event: Event) -> None:
         self.report.events.append(event)

@@ -49,9 +49,11 @@ def test_planner_case1(corridor: Corridor) -> None:
     assert dec.v_out_m_s == pytest.approx(17.57, abs=0.005)
     assert dec.h is None
     assert dec.merge_t_s == pytest.approx(37.42)
-    assert dec.profile is not None and dec.profile.kind.value == "constant"
-    assert dec.rejected == ()
-    assert dec.predicted is not None and dec.predicted.m >= 50.0
+    # The paper's constant V_out passes vehicle 5 at 51.6 m on the transit link, under
+    # d_s + buffer = 52 m: the same t_out with a profile that blends back to V_m.
+    assert dec.profile is not None and dec.profile.kind.value == "blend"
+    assert len(dec.rejected) == 1 and "constant" in dec.rejected[0]
+    assert dec.predicted is not None and dec.predicted.m >= 52.0 - 0.05
     j = dec.to_json()
     assert {"vehicle", "t_s", "kind", "t_out_s", "v_out_m_s", "h", "insert_at_m"} <= set(j)
     assert j["kind"] == "gap" and j["t_out_s"] == 25.1 and j["v_out_m_s"] == 17.57
@@ -83,7 +85,7 @@ def test_planner_case2_with_the_default_buffer(corridor: Corridor) -> None:
     # while it accelerates to V_m: the planner blends to V_m before the merge instead.
     assert dec.profile is not None and dec.profile.kind.value == "blend"
     assert dec.profile.final_m_s == pytest.approx(25.0)
-    assert any("constant" in r and "between 99 and 5" in r for r in dec.rejected)
+    assert any("constant" in r and "between 5 and 99" in r for r in dec.rejected)
     assert dec.predicted is not None and dec.predicted.m >= 50.0
 
 
@@ -125,7 +127,7 @@ def test_neighbour_just_outside_the_patch_is_seen(corridor: Corridor) -> None:
     assert paper_choice(patch, 25.0, 52.0).kind is Kind.FRONT  # type: ignore[union-attr]
     dec = plan_reinsertion(corridor, traffic)
     assert dec.paper_kind is Kind.FRONT
-    assert any(r.startswith("front") and "between 99 and 1" in r for r in dec.rejected)
+    assert any(r.startswith("front") and "between 1 and 99" in r for r in dec.rejected)
     assert dec.kind is not Kind.FRONT or (dec.insert_at_m or 0) >= 295.0 + 50.0
 
 

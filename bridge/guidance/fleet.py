@@ -21,7 +21,14 @@ import numpy as np
 from bridge.corridor.design import CorridorDesign
 from bridge.corridor.lanes import Corridor, Lane
 from bridge.corridor.slots import LoiterSlots
+from bridge.guidance.fleet_plan import (
+    Leaver,
+    MainVehicle,
+    PlanState,
+    RunningRoom,
+)
 from bridge.guidance.insertion import Kind
+from bridge.guidance.limits import command_limits
 from bridge.guidance.making_room import RoomPlan, making_room_speeds
 from bridge.guidance.path_following import (
     CourseCommand,
@@ -29,14 +36,19 @@ from bridge.guidance.path_following import (
     follow,
     slot_keeping_speed,
 )
-from bridge.guidance.planner import Decision, PlannerConfig, plan_reinsertion
-from bridge.guidance.prediction import RouteVehicle, Traffic
-from bridge.guidance.speed_profile import ProfileKind, required_speed_m_s, solve_profile
+from bridge.guidance.planner import Decision, PlannerConfig, plan_in_fleet
+from bridge.guidance.prediction import RouteVehicle, with_merge_transition
+from bridge.guidance.speed_profile import SpeedProfile
 
 JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_AIM_UPSTREAM_M = 150.0
+PLAN_GAIN_1_S = 0.5
+PLAN_CORRECTION_M_S = 2.0
+PLAN_KEEP_S = 10.0
+"""A leaver's speed is held to its plan from D until this long after its change to V_m
+on the main lane (then it flies V_m like any main-lane vehicle)."""
 
 
 class Phase(StrEnum):
@@ -116,6 +128,11 @@ class VehiclePlan:
     request_after_s: float | None = None
     """External vehicle: the request counts from the end of its join."""
     decision: Decision | None = None
+    flown: SpeedProfile | None = None
+    """The committed plan from D (the decision's profile, then on to V_m): arc length
+    along the outgoing route ``flown.distance_at(t - decision.t_s)``."""
+    keep_until_t_s: float = -math.inf
+    """Until then its speed is held to the plan (past the merge too)."""
     last_pass_decided_t_s: float | None = None
     out_segment: int = 0
     out_s_m: float = 0.0
@@ -158,6 +175,7 @@ class FleetGuidance:
         self.gains = gains
         self.frame_s = frame_s
         self.plans: dict[int, VehiclePlan] = {p.sysid: p for p in plans}
+        self.v_lo, self.v_hi = command_limits(self.design.params)
         self.rooms: list[tuple[RoomPlan, float]] = []
         self.last_main_cmd: dict[int, float] = {}
         self._events: list[Event] = []
@@ -255,8 +273,8 @@ class FleetGuidance:
                 course, self.gains.line_accel_m_s2 * 2.0, cross_track_m=y - y_m, along_m=along
             )
             behind = along < 0.0  # the point is ahead: catch up
-            speed = p.speed_max_m_s if behind else p.main_lane_speed_m_s
-        return cmd, min(max(speed, p.speed_min_m_s), p.speed_max_m_s), along
+            speed = self.v_hi if behind else p.main_lane_speed_m_s
+        return cmd, min(max(speed, self.v_lo), self.v_hi), along
 
     # -- loiter and the decision -----------------------------------------------------
     def _loiter(
@@ -266,7 +284,7 @@ class FleetGuidance:
         cmd = self._follow(Lane.LOITER, x, y, est)
         assert plan.slot is not None
         err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
-        speed = slot_keeping_speed(err, p.slot_speed_m_s, p.speed_min_m_s, p.speed_max_m_s)
+        speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, self.v_hi)
         return cmd, speed
 
     def _maybe_decide(self, plan: VehiclePlan, t_s: float, fleet: dict[int, Estimate]) -> None:
@@ -282,12 +300,23 @@ class FleetGuidance:
         ):
             return
         plan.last_pass_decided_t_s = t_pass
-        decision = plan_reinsertion(self.corridor, self._traffic(plan, fleet, t_pass), self.planner)
+        decision = plan_in_fleet(
+            self.corridor,
+            self._plan_state(plan, fleet, t_pass),
+            plan.sysid,
+            fleet[plan.sysid].speed_m_s,
+            self.planner,
+        )
         self._decisions.append(decision)
         if decision.kind is Kind.DEFER:
             self._event(t_pass, plan.sysid, "deferred", reason=decision.reason)
             return
         plan.decision = decision
+        assert decision.profile is not None
+        plan.flown = with_merge_transition(
+            decision.profile, self.design.params.main_lane_speed_m_s, self.planner.accel_m_s2
+        )
+        plan.keep_until_t_s = t_pass + plan.flown.duration_s + PLAN_KEEP_S
         plan.phase = Phase.OUTGOING
         plan.out_segment, plan.out_s_m, plan.out_s_t_s = 0, 0.0, t_pass
         plan.request_t_s = None
@@ -295,11 +324,14 @@ class FleetGuidance:
         if decision.room is not None and decision.merge_t_s is not None:
             self.rooms.append((decision.room, decision.merge_t_s))
 
-    def _traffic(self, out: VehiclePlan, fleet: dict[int, Estimate], t_pass: float) -> Traffic:
+    def _plan_state(self, out: VehiclePlan, fleet: dict[int, Estimate], t_pass: float) -> PlanState:
+        """The fleet plan at ``t_pass`` without ``out``: the main lane with its last
+        commands and the running rooms, the leavers on their committed profiles, the
+        loiter UAVs in their slots."""
         p = self.design.params
-        ids: list[int] = []
-        ups: list[float] = []
-        speeds: list[float] = []
+        v_m = p.main_lane_speed_m_s
+        main: list[MainVehicle] = []
+        leavers: list[Leaver] = []
         others: list[RouteVehicle] = []
         loiter = self.corridor.loiter_route()
         for sid, est in fleet.items():
@@ -308,37 +340,25 @@ class FleetGuidance:
                 continue
             x, y = est.at(t_pass)
             if plan.phase is Phase.MAIN:
-                ids.append(sid)
-                ups.append(self.corridor.upstream_of_q_m(x))
-                speeds.append(est.speed_m_s)
+                cmd = self.last_main_cmd.get(sid, v_m)
+                main.append(MainVehicle(sid, self.corridor.upstream_of_q_m(x), est.speed_m_s, cmd))
             elif plan.phase is Phase.JOIN:
                 continue  # not on a lane yet; nothing to predict it by
             elif plan.phase is Phase.OUTGOING and plan.decision is not None:
                 merge = plan.decision.merge_t_s
-                assert merge is not None
-                # It will merge at its planned time: a main-lane vehicle from then on.
-                ids.append(sid)
-                ups.append(p.main_lane_speed_m_s * (merge - t_pass))
-                speeds.append(p.main_lane_speed_m_s)
+                assert merge is not None and plan.flown is not None
+                leavers.append(Leaver(sid, plan.flown, plan.decision.t_s, merge))
             else:
                 s = (math.atan2(y, x) % (2 * math.pi)) * self.design.loiter_radius_m
                 others.append(RouteVehicle(sid, loiter, s, p.slot_speed_m_s))
-        return Traffic(
-            t_s=t_pass,
-            main_ids=tuple(ids),
-            main_upstream_m=tuple(ups),
-            main_speed_m_s=tuple(speeds),
-            outgoing_id=out.sysid,
-            outgoing_speed_m_s=fleet[out.sysid].speed_m_s,
-            others=tuple(others),
-        )
+        rooms = tuple(RunningRoom(room, until) for room, until in self.rooms if until > t_pass)
+        return PlanState(t_pass, tuple(main), tuple(leavers), tuple(others), rooms)
 
     # -- outgoing branch ---------------------------------------------------------------
     def _outgoing(
         self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
     ) -> tuple[CourseCommand, float, float]:
         """(course, speed, acceleration for the speed change)."""
-        p = self.design.params
         route = self.corridor.outgoing_route()
         offsets = route.offsets_m
         seg = route.segments[plan.out_segment]
@@ -358,34 +378,22 @@ class FleetGuidance:
             plan.out_segment += 1
         if s >= self.corridor.outgoing_path_m:
             plan.phase = Phase.MAIN
-            return self._follow(Lane.MAIN, x, y, est), p.main_lane_speed_m_s, 0.0
+            return self._follow(Lane.MAIN, x, y, est), self._keep_to_plan(plan, t_s, s), 0.0
         cmd = follow(
             route.segments[plan.out_segment], x, y, est.course_rad, est.speed_m_s, self.gains
         )
-        assert plan.decision is not None and plan.decision.merge_t_s is not None
-        remaining = self.corridor.outgoing_path_m - s
-        left = plan.decision.merge_t_s - t_s
-        speed = required_speed_m_s(remaining, left, p.speed_min_m_s, p.speed_max_m_s)
-        accel = 0.0
-        prof = plan.decision.profile
-        if prof is not None and prof.kind is ProfileKind.BLEND:
-            # Re-solved every step: cruise, then hand the autopilot the final speed and
-            # the acceleration to reach it with (43000's p3) once the change is due.
-            a = self.planner.accel_m_s2
-            live = solve_profile(
-                remaining,
-                max(left, 1e-3),
-                v_start_m_s=est.speed_m_s,
-                v_end_m_s=p.main_lane_speed_m_s,
-                accel_m_s2=a,
-                v_min_m_s=p.speed_min_m_s,
-                v_max_m_s=p.speed_max_m_s,
-            )
-            if live is None or live.times_s[2] <= self.frame_s:
-                speed, accel = p.main_lane_speed_m_s, (0.0 if live is None else a)
-            else:
-                speed = live.cruise_m_s
-        return cmd, speed, accel
+        return cmd, self._keep_to_plan(plan, t_s, s), 0.0
+
+    def _keep_to_plan(self, plan: VehiclePlan, t_s: float, s_m: float) -> float:
+        """Plan keeping: the plan's speed half a frame ahead (the command holds for the
+        frame), plus ``PLAN_GAIN_1_S`` times the along-track error to the plan's
+        position, at most ``PLAN_CORRECTION_M_S``, within the limits."""
+        assert plan.flown is not None and plan.decision is not None
+        tau = t_s - plan.decision.t_s
+        s_plan = float(plan.flown.distance_at(np.array(tau)))
+        v_plan = float(plan.flown.speed_at(np.array(tau + self.frame_s / 2.0)))
+        fix = min(max(PLAN_GAIN_1_S * (s_plan - s_m), -PLAN_CORRECTION_M_S), PLAN_CORRECTION_M_S)
+        return min(max(v_plan + fix, self.v_lo), self.v_hi)
 
     # -- making room -------------------------------------------------------------------
     def _main_lane_speeds(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, float]:
@@ -404,10 +412,19 @@ class FleetGuidance:
                 for k, sid in enumerate(main):
                     if sid in room.ahead_ids or sid in room.behind_ids:
                         out[sid] = float(cmds[k])
+        length, q_x = self.corridor.outgoing_path_m, self.corridor.Q[0]
+        kept = set()
+        for sid in main:
+            plan = self.plans[sid]
+            if t_s < plan.keep_until_t_s and plan.flown is not None:
+                kept.add(sid)
+                out[sid] = self._keep_to_plan(plan, t_s, length + fleet[sid].at(t_s)[0] - q_x)
         for sid, v in out.items():
-            band = _band(v, p.speed_min_m_s, v_m, p.speed_max_m_s)
+            if sid in kept:
+                continue
+            band = _band(v, self.v_lo, v_m, self.v_hi)
             before = self.last_main_cmd.get(sid, v_m)
-            if band != _band(before, p.speed_min_m_s, v_m, p.speed_max_m_s):
+            if band != _band(before, self.v_lo, v_m, self.v_hi):
                 self._event(t_s, sid, "speed_command", speed_m_s=round(v, 2), to=band)
             self.last_main_cmd[sid] = v
         return out

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from units.compiled import jit
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -54,35 +56,111 @@ class RoomPlan:
     """The hardest a vehicle ahead in the same group can brake back to V_m: the room it
     is sure to add while it does is counted (the vehicles' acceleration limit)."""
 
+    def params(self) -> FloatArray:
+        """The plan's numbers in the order the compiled law reads them (``P_*``)."""
+        return np.array(
+            [
+                self.t_decision_s,
+                self.patch_front_m,
+                self.patch_end_m,
+                self.main_speed_m_s,
+                self.speed_min_m_s,
+                self.speed_max_m_s,
+                self.spacing_m,
+                self.approach_accel_m_s2,
+                self.restart_m,
+                self.reaction_s,
+                self.leader_brake_m_s2,
+            ]
+        )
 
+    def members(self, ids: IntArray) -> tuple[IntArray, IntArray]:
+        """Indices into ``ids`` of the ahead and the behind vehicles, in the plan's
+        order; -1 for a vehicle not among ``ids``."""
+        index_of = {int(i): k for k, i in enumerate(ids)}
+        ahead = np.array([index_of.get(v, -1) for v in self.ahead_ids], dtype=np.int64)
+        behind = np.array([index_of.get(v, -1) for v in self.behind_ids], dtype=np.int64)
+        return ahead, behind
+
+
+(P_T_DECISION, P_FRONT, P_END, P_VM, P_VMIN, P_VMAX, P_SPACING, P_APPROACH, P_RESTART,
+ P_REACTION, P_LEADER_BRAKE) = range(11)  # fmt: skip
+
+
+@jit
 def _command(
-    room_m: float, speed_m_s: float, previous_m_s: float, plan: RoomPlan, target_m_s: float
+    room_m: float, speed_m_s: float, previous_m_s: float, prm: FloatArray, target_m_s: float
 ) -> float:
     """The paper's V_max / V_min (``target_m_s``) while there is room to get back to V_m;
     then down the braking curve to V_m, so the vehicle arrives at the spacing."""
-    v_m = plan.main_speed_m_s
+    v_m = float(prm[P_VM])
     if room_m <= 0.0:
         return v_m
+    a, tr = float(prm[P_APPROACH]), float(prm[P_REACTION])
     rel = abs(speed_m_s - v_m)
-    stopping = rel * rel / (2.0 * plan.approach_accel_m_s2) + rel * plan.reaction_s
+    stopping = rel * rel / (2.0 * a) + rel * tr
     if previous_m_s == target_m_s and room_m > stopping:
         return target_m_s
-    if previous_m_s == v_m and rel < 0.5 and room_m > stopping + plan.restart_m:
+    if previous_m_s == v_m and rel < 0.5 and room_m > stopping + prm[P_RESTART]:
         return target_m_s
     # The speed offset from which braking at approach_accel_m_s2 (after the reaction
     # time) ends at V_m just as the room runs out.
-    a, tr = plan.approach_accel_m_s2, plan.reaction_s
     offset = -a * tr + math.sqrt((a * tr) ** 2 + 2.0 * a * room_m)
     offset = min(offset, abs(target_m_s - v_m))
     return v_m + math.copysign(offset, target_m_s - v_m)
 
 
-def _runout(rel_m_s: float, plan: RoomPlan) -> float:
+@jit
+def _runout(rel_m_s: float, prm: FloatArray) -> float:
     """How far a vehicle moving away at ``rel_m_s`` relative to V_m still goes while it
     brakes back to V_m as hard as it can (0 when it is not moving away)."""
     if rel_m_s <= 0.0:
         return 0.0
-    return rel_m_s * rel_m_s / (2.0 * plan.leader_brake_m_s2)
+    return rel_m_s * rel_m_s / (2.0 * float(prm[P_LEADER_BRAKE]))
+
+
+@jit
+def room_commands(
+    out: FloatArray,
+    prm: FloatArray,
+    ahead: IntArray,
+    behind: IntArray,
+    t_s: float,
+    order: IntArray,
+    rank: IntArray,
+    d: FloatArray,
+    v: FloatArray,
+    prev: FloatArray,
+) -> None:
+    """Algorithm 2 for one plan: write the command of each of its vehicles into ``out``
+    (others untouched). ``order`` lists the main-lane vehicles nearest Q first (the
+    ones that count as neighbours), ``rank`` each one's place in it (-1: not there)."""
+    v_m = prm[P_VM]
+    elapsed = t_s - prm[P_T_DECISION]
+    front = prm[P_FRONT] - v_m * elapsed
+    end = prm[P_END] - v_m * elapsed
+    spacing = prm[P_SPACING]
+    for n in range(ahead.size):
+        k = ahead[n]
+        if k < 0 or rank[k] < 0:
+            continue
+        room = d[k] - front if n == 0 else math.inf
+        r = rank[k]
+        if r > 0:
+            lead = order[r - 1]
+            room = min(room, d[k] - d[lead] - spacing + _runout(v[lead] - v_m, prm))
+        out[k] = _command(room, v[k], prev[k], prm, prm[P_VMAX])
+    last = behind.size - 1
+    for n in range(behind.size):
+        k = behind[n]
+        if k < 0 or rank[k] < 0:
+            continue
+        room = end - d[k] if n == last else math.inf
+        r = rank[k]
+        if r + 1 < order.size:
+            lead = order[r + 1]
+            room = min(room, d[lead] - d[k] - spacing + _runout(v_m - v[lead], prm))
+        out[k] = _command(room, v[k], prev[k], prm, prm[P_VMIN])
 
 
 def making_room_speeds(
@@ -96,41 +174,22 @@ def making_room_speeds(
     """Speed command for every main-lane vehicle (``ids`` with distances upstream of Q,
     current speeds, and the commands of the previous step, V_m if None). Vehicles
     outside the plan fly V_m."""
-    d = np.asarray(upstream_m, dtype=np.float64)
-    v = np.asarray(speed_m_s, dtype=np.float64)
+    d = np.ascontiguousarray(upstream_m, dtype=np.float64)
+    v = np.ascontiguousarray(speed_m_s, dtype=np.float64)
     v_m = plan.main_speed_m_s
-    prev = np.full(d.shape, v_m) if previous_m_s is None else np.asarray(previous_m_s)
+    prev = (
+        np.full(d.shape, v_m)
+        if previous_m_s is None
+        else np.ascontiguousarray(previous_m_s, dtype=np.float64)
+    )
     out = np.full(d.shape, v_m)
     if d.size == 0:
         return out
     order = np.argsort(d, kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
-    index_of = {int(i): k for k, i in enumerate(ids)}
-    elapsed = t_s - plan.t_decision_s
-    front = plan.patch_front_m - v_m * elapsed
-    end = plan.patch_end_m - v_m * elapsed
-    for n, vid in enumerate(plan.ahead_ids):
-        k = index_of.get(vid)
-        if k is None:
-            continue
-        room = d[k] - front if n == 0 else math.inf
-        r = rank[k]
-        if r > 0:
-            lead = order[r - 1]
-            room = min(room, d[k] - d[lead] - plan.spacing_m + _runout(float(v[lead]) - v_m, plan))
-        out[k] = _command(room, float(v[k]), float(prev[k]), plan, plan.speed_max_m_s)
-    last = len(plan.behind_ids) - 1
-    for n, vid in enumerate(plan.behind_ids):
-        k = index_of.get(vid)
-        if k is None:
-            continue
-        room = end - d[k] if n == last else math.inf
-        r = rank[k]
-        if r + 1 < order.size:
-            lead = order[r + 1]
-            room = min(room, d[lead] - d[k] - plan.spacing_m + _runout(v_m - float(v[lead]), plan))
-        out[k] = _command(room, float(v[k]), float(prev[k]), plan, plan.speed_min_m_s)
+    ahead, behind = plan.members(np.asarray(ids, dtype=np.int64))
+    room_commands(out, plan.params(), ahead, behind, t_s, order, rank, d, v, prev)
     return out
 
 

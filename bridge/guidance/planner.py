@@ -1,13 +1,15 @@
-"""The reinsertion decision: Algorithm 1's candidates, each verified by prediction.
+"""The reinsertion decision: Algorithm 1's candidates, each verified against the fleet plan.
 
-A plan is accepted only when the prediction of every vehicle's 2-D motion to the merge
-plus a margin keeps every pair involving the outgoing vehicle at least d_s apart, and
-does not bring any other pair closer than d_s (or closer than it already was, for
-traffic that starts in conflict). Candidates are tried in order: the paper's choice,
-then the next fitting gaps, then compression into the gaps from the largest down; each
+``plan_in_fleet`` takes the fleet plan at the instant the leaver's slot passes D
+(``bridge.guidance.fleet_plan.PlanState``: the main lane with its running room-making,
+the leavers already on the branch with their committed profiles, the loiter UAVs).
+Algorithm 1 runs on the main lane as it will be once those are done. Each candidate,
 with the paper's constant-speed profile first and a profile that blends to V_m before
-the merge second. The record says what was chosen, what the paper would have chosen,
-and why every earlier attempt was turned down.
+the merge second, is added to the plan and the whole plan predicted in 2-D: it is
+accepted only when every pair that can meet stays at least d_s + buffer apart, or, for
+a pair already closer in the plan without it, no closer than that. A compression waits
+while another is still making room. The record says what was chosen, what the paper
+would have chosen, and why every earlier attempt was turned down.
 """
 
 from __future__ import annotations
@@ -17,6 +19,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from bridge.corridor.lanes import Corridor
+from bridge.guidance.fleet_plan import (
+    Leaver,
+    MainVehicle,
+    PlanState,
+    Prediction,
+    RunningRoom,
+    check,
+    pair_minima,
+    predict,
+    time_grid,
+)
 from bridge.guidance.insertion import (
     Candidate,
     Kind,
@@ -26,24 +39,10 @@ from bridge.guidance.insertion import (
     paper_choice,
     patch_is_full,
 )
+from bridge.guidance.limits import command_limits
 from bridge.guidance.making_room import RoomPlan
-from bridge.guidance.prediction import (
-    Separation,
-    Traffic,
-    closest,
-    main_lane_points,
-    min_against,
-    min_along_lane,
-    min_pairwise,
-    predict_main_lane,
-    route_points,
-    time_grid,
-    with_merge_transition,
-)
+from bridge.guidance.prediction import Separation, Traffic, closest, with_merge_transition
 from bridge.guidance.speed_profile import ProfileKind, SpeedProfile, solve_profile
-
-TOLERANCE_M = 0.05
-"""Integration error allowed in a 0.1 s prediction (the truth allowance is 0.5 m)."""
 
 
 @dataclass(frozen=True)
@@ -168,6 +167,7 @@ def _profiles_for(
     """Profiles of ``kind`` to try: for the t_out in the window nearest the paper's that
     the limits allow, and for the middle of the window (the most room on both sides)."""
     p = corridor.design.params
+    v_lo, v_hi = command_limits(p)
     length = corridor.outgoing_path_m
     v_end = None if kind is ProfileKind.CONSTANT else p.main_lane_speed_m_s
     lo, hi = window_s
@@ -184,8 +184,8 @@ def _profiles_for(
                 v_start_m_s=traffic.outgoing_speed_m_s,
                 v_end_m_s=v_end,
                 accel_m_s2=cfg.accel_m_s2,
-                v_min_m_s=p.speed_min_m_s,
-                v_max_m_s=p.speed_max_m_s,
+                v_min_m_s=v_lo,
+                v_max_m_s=v_hi,
             )
             if prof is not None:
                 out.append((prof, float(t)))
@@ -196,26 +196,73 @@ def _profiles_for(
 def plan_reinsertion(
     corridor: Corridor, traffic: Traffic, cfg: PlannerConfig | None = None
 ) -> Decision:
-    """Decide the reinsertion of ``traffic.outgoing_id``, which is at D at ``traffic.t_s``."""
+    """Decide the reinsertion of ``traffic.outgoing_id``, which is at D at ``traffic.t_s``
+    (every main-lane vehicle under V_m, the others on their routes)."""
+    cfg = cfg or PlannerConfig()
+    v_m = corridor.design.params.main_lane_speed_m_s
+    state = PlanState(
+        t_s=traffic.t_s,
+        main=tuple(
+            MainVehicle(i, d, v, v_m)
+            for i, d, v in zip(
+                traffic.main_ids, traffic.main_upstream_m, traffic.main_speed_m_s, strict=True
+            )
+        ),
+        others=traffic.others,
+    )
+    return plan_in_fleet(corridor, state, traffic.outgoing_id, traffic.outgoing_speed_m_s, cfg)
+
+
+def plan_in_fleet(
+    corridor: Corridor,
+    state: PlanState,
+    outgoing_id: int,
+    outgoing_speed_m_s: float,
+    cfg: PlannerConfig | None = None,
+) -> Decision:
+    """Decide the reinsertion of ``outgoing_id`` (at D at ``state.t_s``, not in
+    ``state``) against the fleet plan ``state``: the candidates from Algorithm 1 on the
+    main lane as it will be once every running plan is done, each verified in 2-D
+    against the whole plan (``bridge.guidance.fleet_plan``)."""
     cfg = cfg or PlannerConfig()
     design = corridor.design
     p = design.params
     v_m = p.main_lane_speed_m_s
     spacing = p.safety_distance_m + cfg.buffer_m
-    d_s = p.safety_distance_m
-    upstream = np.asarray(traffic.main_upstream_m, dtype=np.float64)
+    v_lo, v_hi = command_limits(p)
+    t0 = state.t_s
+    # Algorithm 1 is time-based: a point d upstream of Q reaches Q d / V_m later. Each
+    # main-lane vehicle (and each earlier leaver) is placed where, flying V_m from now,
+    # it would be where the plan puts it once every running room and leaver is done.
+    settle = state.settle_s
+    if settle > 0.0:
+        grid = time_grid(settle, cfg.dt_s)
+        ahead = predict(corridor, state, grid, accel_m_s2=cfg.accel_m_s2)
+        lane_now = ahead.upstream_m[-1] + v_m * grid[-1]
+    else:
+        ahead = None
+        lane_now = np.array(
+            [v.upstream_m for v in state.main]
+            + [
+                corridor.outgoing_path_m
+                - float(lv.profile.distance_at(np.array(t0 - lv.start_t_s)))
+                for lv in state.leavers
+            ]
+        )
+    lane_ids = [v.id for v in state.main] + [v.id for v in state.leavers]
+    upstream = np.asarray(lane_now, dtype=np.float64)
     patch = find_patch(design, upstream)
-    patch_ids = tuple(traffic.main_ids[i] for i in patch.indices)
+    patch_ids = tuple(lane_ids[i] for i in patch.indices)
     paper = paper_choice(patch, v_m, spacing)
     template = Decision(
-        vehicle=traffic.outgoing_id,
-        t_s=traffic.t_s,
+        vehicle=outgoing_id,
+        t_s=t0,
         kind=Kind.DEFER,
         paper_kind=paper.kind if paper else Kind.DEFER,
         paper_t_out_s=paper.t_out_s if paper else None,
         patch_ids=patch_ids,
     )
-    next_lap = traffic.t_s + design.lap_time_s
+    next_lap = t0 + design.lap_time_s
     if patch_is_full(patch, spacing):
         return replace(
             template,
@@ -226,65 +273,44 @@ def plan_reinsertion(
             next_attempt_s=next_lap,
         )
 
-    # Everything but the outgoing vehicle, without a plan: shared by the gap candidates.
     cands = candidates(patch, v_m, spacing)
-    horizon = max(c.t_out_s for c in cands) + cfg.margin_s
+    horizon = max([settle, *(c.t_out_s for c in cands)]) + cfg.margin_s
     t_rel = time_grid(horizon, cfg.dt_s)
-    main_ids = list(traffic.main_ids)
-    other_ids = [v.id for v in traffic.others]
-    others_pts = route_points(traffic.others, t_rel)
-
-    def everyone_else(
-        plan: RoomPlan | None, until_s: float
-    ) -> tuple[np.ndarray, Separation | None]:
-        d = predict_main_lane(
-            traffic,
-            t_rel,
-            main_speed_m_s=v_m,
-            accel_m_s2=cfg.accel_m_s2,
-            plan=plan,
-            plan_until_s=until_s,
-        )
-        main_pts = main_lane_points(corridor, d)
-        pts = np.concatenate([main_pts, others_pts], axis=1)
-        seps = [min_along_lane(d, main_ids, t_rel), min_pairwise(others_pts, other_ids, t_rel)]
-        for k, vid in enumerate(other_ids):
-            seps.append(min_against(others_pts[:, k], vid, main_pts, main_ids, t_rel))
-        return pts, closest(*seps)
-
-    cruise_pts, cruise_sep = everyone_else(None, 0.0)
-    floor_m = d_s if cruise_sep is None else min(d_s, cruise_sep.m)
-    route = corridor.outgoing_route()
+    base = predict(corridor, state, t_rel, accel_m_s2=cfg.accel_m_s2)
+    base_pairs = pair_minima(base)
+    floors = base_pairs.as_dict()
+    running = [r for r in state.rooms if r.until_s > t0 + 1e-9]
     rejected: list[str] = []
+    fake = _traffic_for_profiles(outgoing_id, outgoing_speed_m_s, t0)
 
     for cand in cands:
         label = cand.kind.value if cand.kind is not Kind.GAP else f"gap g_{cand.gap_index}"
+        room: RoomPlan | None = None
         if cand.kind is Kind.COMPRESS:
             label = f"compress h={cand.h}"
+            if running:
+                until = max(r.until_s for r in running)
+                rejected.append(
+                    f"{label}: a compression is still making room (until t = {until:.1f} s)"
+                )
+                continue
             h = cand.gap_index + 1
+            # Earlier leavers still on the branch keep their own profiles: Algorithm 2
+            # moves main-lane vehicles only (a leaver counts as a neighbour once merged).
+            movable = {v.id for v in state.main}
             room = RoomPlan(
-                t_decision_s=traffic.t_s,
-                ahead_ids=patch_ids[: h - 1],
-                behind_ids=patch_ids[h - 1 :],
+                t_decision_s=t0,
+                ahead_ids=tuple(i for i in patch_ids[: h - 1] if i in movable),
+                behind_ids=tuple(i for i in patch_ids[h - 1 :] if i in movable),
                 patch_front_m=patch.front_m,
                 patch_end_m=patch.end_m,
                 main_speed_m_s=v_m,
-                speed_min_m_s=p.speed_min_m_s,
-                speed_max_m_s=p.speed_max_m_s,
+                speed_min_m_s=v_lo,
+                speed_max_m_s=v_hi,
                 spacing_m=spacing,
                 approach_accel_m_s2=cfg.approach_accel_m_s2,
                 leader_brake_m_s2=cfg.accel_m_s2,
             )
-            pts, sep_rest = everyone_else(room, cand.t_out_s)
-        else:
-            room = None
-            pts, sep_rest = cruise_pts, cruise_sep
-        if sep_rest is not None and sep_rest.m < floor_m - TOLERANCE_M:
-            rejected.append(
-                f"{label}: making room brings {sep_rest.pair[0]} and {sep_rest.pair[1]} "
-                f"to {sep_rest.m:.1f} m at t = {traffic.t_s + sep_rest.t_s:.1f} s"
-            )
-            continue
         lo_m, hi_m = _window_m(patch, cand, spacing, upstream)
         if hi_m < lo_m:
             rejected.append(
@@ -296,7 +322,7 @@ def plan_reinsertion(
         tries = [
             (kind, found)
             for kind in (ProfileKind.CONSTANT, ProfileKind.BLEND)
-            for found in _profiles_for(kind, cand.t_out_s, window_s, corridor, traffic, cfg)
+            for found in _profiles_for(kind, cand.t_out_s, window_s, corridor, fake, cfg)
         ]
         if not tries:
             rejected.append(
@@ -304,18 +330,23 @@ def plan_reinsertion(
                 f"{window_s[0]:.2f}-{window_s[1]:.2f} s within the speed and acceleration limits"
             )
         for kind, (prof, t_out) in tries:
-            flown = with_merge_transition(prof, v_m, cfg.accel_m_s2)
-            n = min(t_rel.size, int(np.ceil((t_out + cfg.margin_s) / cfg.dt_s)) + 1)
-            track = route.points(flown.distance_at(t_rel[:n]))
-            sep_out = min_against(
-                track, traffic.outgoing_id, pts[:n], main_ids + other_ids, t_rel[:n]
+            leaver = Leaver(
+                outgoing_id, with_merge_transition(prof, v_m, cfg.accel_m_s2), t0, t0 + t_out
             )
-            if sep_out is not None and sep_out.m < d_s - TOLERANCE_M:
+            extra = [] if room is None else [RunningRoom(room, t0 + t_out)]
+            trial = replace(state, leavers=(*state.leavers, leaver))
+            pred = predict(corridor, trial, t_rel, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra)
+            # With no room-making anywhere nothing else reacts to the leaver: only its
+            # own pairs change.
+            only = [outgoing_id] if room is None and not running else None
+            pairs = pair_minima(pred, only=only)
+            start = _start_distances(pred, outgoing_id)
+            viol = check(pairs, {**floors, **start}, spacing)
+            if viol is not None:
                 rejected.append(
                     f"{label} ({kind.value}, t_out {t_out:.2f} s): predicted "
-                    f"{sep_out.m:.1f} m between "
-                    f"{sep_out.pair[0]} and {sep_out.pair[1]} at "
-                    f"t = {traffic.t_s + sep_out.t_s:.1f} s < d_s = {d_s:g} m"
+                    f"{viol.m:.1f} m between {viol.pair[0]} and {viol.pair[1]} at "
+                    f"t = {t0 + viol.t_rel_s:.1f} s < {viol.floor_m:.1f} m"
                 )
                 continue
             moved = ""
@@ -333,6 +364,9 @@ def plan_reinsertion(
                 if paper is not None and cand == paper
                 else f"the paper's choice was {paper.kind.value if paper else 'defer'}"
             )
+            predicted = (
+                pairs.closest() if only is None else closest(pairs.closest(), base_pairs.closest())
+            )
             return replace(
                 template,
                 kind=cand.kind,
@@ -344,11 +378,30 @@ def plan_reinsertion(
                 room=room,
                 reason=f"{label}, {kind.value} profile: {paper_note}{moved}",
                 rejected=tuple(rejected),
-                predicted=closest(sep_out, sep_rest),
+                predicted=predicted,
             )
+    del ahead
     return replace(
         template,
-        reason="no candidate keeps d_s in prediction" if rejected else "no candidate",
+        reason="no candidate keeps d_s + buffer in prediction" if rejected else "no candidate",
         rejected=tuple(rejected),
         next_attempt_s=next_lap,
     )
+
+
+def _traffic_for_profiles(outgoing_id: int, speed_m_s: float, t_s: float) -> Traffic:
+    """The outgoing vehicle's start, in the form ``_profiles_for`` reads."""
+    return Traffic(t_s, (), (), (), outgoing_id, speed_m_s)
+
+
+def _start_distances(pred: Prediction, vehicle: int) -> dict[tuple[int, int], float]:
+    """Distances at the start between ``vehicle`` and every other (a pair that starts
+    closer than d_s + buffer is held to not closing in)."""
+    k = pred.ids.index(vehicle)
+    diff = pred.points[0] - pred.points[0, k]
+    dist = np.hypot(diff[:, 0], diff[:, 1])
+    return {
+        (min(vehicle, other), max(vehicle, other)): float(dist[j])
+        for j, other in enumerate(pred.ids)
+        if other != vehicle
+    }

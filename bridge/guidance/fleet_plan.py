@@ -1,0 +1,340 @@
+"""The fleet plan: every vehicle's committed future, predicted in 2-D and checked pair by
+pair (pure; numba for the closed-loop main lane).
+
+What the plan holds at an instant ``t_s``:
+
+- main-lane vehicles, under Algorithm 2 for every room-making plan still running
+  (``RunningRoom``) and V_m otherwise, each speed following its command within the
+  acceleration limit;
+- leavers on the outgoing branch, each on its own speed profile to its planned merge
+  at Q and then changing to V_m on the main lane, where from the merge on they count
+  as neighbours for Algorithm 2;
+- everything else on a route at constant speed (loiter UAVs in their slots).
+
+``predict`` gives every vehicle's corridor points over a time grid; ``pair_minima``
+the closest approach of every pair that can meet: neighbours along the main lane,
+and every leaver against every vehicle (the loiter circle and the main lane are
+apart by the corridor's design, d_L + R_T > d_s, so their own vehicles never meet).
+``check`` holds a new plan to the floors of the current one: every pair at least
+d_s + buffer, or, for a pair already closer in the current plan, no closer than that.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bridge.corridor.geometry import FloatArray
+from bridge.corridor.lanes import Corridor
+from bridge.guidance.making_room import IntArray, RoomPlan, room_commands
+from bridge.guidance.prediction import RouteVehicle
+from bridge.guidance.speed_profile import SpeedProfile
+from bridge.separation import MinSeparation
+from units.compiled import jit
+
+TOLERANCE_M = 0.05
+"""Numerical slack of a floor (the prediction's own error is in the buffer)."""
+
+
+@dataclass(frozen=True)
+class MainVehicle:
+    id: int
+    upstream_m: float
+    """Distance upstream of Q."""
+    speed_m_s: float
+    command_m_s: float
+    """Its speed command of the last step (Algorithm 2 remembers it)."""
+
+
+@dataclass(frozen=True)
+class Leaver:
+    """A vehicle on the outgoing branch (or leaving D now) on its committed plan: the
+    arc length along D -> F -> Q -> main lane ``profile.distance_at(t - start_t_s)``
+    (the guidance holds it to that, ``FleetGuidance``'s plan keeping)."""
+
+    id: int
+    profile: SpeedProfile
+    """From D at ``start_t_s``, to the merge and on to V_m."""
+    start_t_s: float
+    merge_t_s: float
+
+
+@dataclass(frozen=True)
+class RunningRoom:
+    plan: RoomPlan
+    until_s: float
+    """Algorithm 2 runs until this time (the merge of the leaver it made room for)."""
+
+
+@dataclass(frozen=True)
+class PlanState:
+    """The fleet at the plan's instant ``t_s``."""
+
+    t_s: float
+    main: tuple[MainVehicle, ...] = ()
+    leavers: tuple[Leaver, ...] = ()
+    others: tuple[RouteVehicle, ...] = ()
+    rooms: tuple[RunningRoom, ...] = ()
+
+    def __post_init__(self) -> None:
+        ids = [v.id for v in self.main] + [v.id for v in self.leavers]
+        ids += [v.id for v in self.others]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"vehicle ids must be unique, got {sorted(ids)}")
+
+    @property
+    def settle_s(self) -> float:
+        """Time after ``t_s`` when every running room and every leaver is done."""
+        ends = [r.until_s for r in self.rooms] + [lv.merge_t_s for lv in self.leavers]
+        return max([0.0, *(e - self.t_s for e in ends)])
+
+
+@dataclass
+class Prediction:
+    t_rel_s: FloatArray
+    ids: list[int]
+    """main, then leavers, then others."""
+    n_main: int
+    n_leavers: int
+    upstream_m: FloatArray
+    """(T, main + leavers): distance upstream of Q (leavers: L - s, along their path)."""
+    points: FloatArray
+    """(T, n, 2) corridor points."""
+    commands_m_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """(T, main) the speed commands the main lane flies."""
+
+
+@jit
+def _predict_lane(
+    d0: FloatArray,
+    v0: FloatArray,
+    cmd0: FloatArray,
+    forced_d: FloatArray,
+    forced_v: FloatArray,
+    prms: FloatArray,
+    untils: FloatArray,
+    aheads: IntArray,
+    behinds: IntArray,
+    t0: float,
+    t_rel: FloatArray,
+    v_m: float,
+    accel: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Main lane in closed loop: (T, m + l) distances upstream of Q and (T, m) commands.
+    The first m vehicles are free; the last l follow ``forced_*`` and count as
+    neighbours once at or past Q. Room r runs while t < ``untils[r]`` (relative)."""
+    m = d0.size
+    l_ = forced_d.shape[1]
+    n = m + l_
+    steps = t_rel.size
+    out = np.empty((steps, n))
+    cmds = np.empty((steps, m))
+    d = np.empty(n)
+    v = np.empty(n)
+    prev = np.empty(n)
+    cmd = np.empty(n)
+    for i in range(m):
+        d[i], v[i], prev[i] = d0[i], v0[i], cmd0[i]
+    for j in range(l_):
+        d[m + j], v[m + j], prev[m + j] = forced_d[0, j], forced_v[0, j], forced_v[0, j]
+    out[0] = d
+    for i in range(m):
+        cmds[0, i] = cmd0[i]
+    present = np.empty(n, dtype=np.bool_)
+    rank = np.empty(n, dtype=np.int64)
+    for k in range(1, steps):
+        dt = t_rel[k] - t_rel[k - 1]
+        t_prev = t_rel[k - 1]
+        for i in range(n):
+            cmd[i] = v_m
+            present[i] = i < m or d[i] <= 0.0
+        active = False
+        for r in range(untils.size):
+            if t_prev < untils[r]:
+                active = True
+        if active:
+            idx = np.flatnonzero(present)
+            order = idx[np.argsort(d[idx], kind="mergesort")]
+            for i in range(n):
+                rank[i] = -1
+            for p in range(order.size):
+                rank[order[p]] = p
+            for r in range(untils.size):
+                if t_prev < untils[r]:
+                    room_commands(
+                        cmd, prms[r], aheads[r], behinds[r], t0 + t_prev, order, rank, d, v, prev
+                    )
+        for i in range(m):
+            dv = min(max(cmd[i] - v[i], -accel * dt), accel * dt)
+            v_new = v[i] + dv
+            d[i] -= 0.5 * (v[i] + v_new) * dt
+            v[i] = v_new
+            prev[i] = cmd[i]
+            cmds[k, i] = cmd[i]
+        for j in range(l_):
+            d[m + j] = forced_d[k, j]
+            v[m + j] = forced_v[k, j]
+        out[k] = d
+    return out, cmds
+
+
+def time_grid(horizon_s: float, dt_s: float) -> FloatArray:
+    n = max(2, int(np.ceil(horizon_s / dt_s)) + 1)
+    return np.linspace(0.0, (n - 1) * dt_s, n)
+
+
+def predict(
+    corridor: Corridor,
+    state: PlanState,
+    t_rel_s: FloatArray,
+    *,
+    accel_m_s2: float,
+    extra_rooms: Sequence[RunningRoom] = (),
+) -> Prediction:
+    """Every vehicle of ``state`` over ``t_rel_s`` (from ``state.t_s``)."""
+    v_m = corridor.design.params.main_lane_speed_m_s
+    length = corridor.outgoing_path_m
+    route = corridor.outgoing_route()
+    main, leavers, others = state.main, state.leavers, state.others
+    ids = [v.id for v in main] + [v.id for v in leavers] + [v.id for v in others]
+    steps = t_rel_s.size
+    s_lv = np.empty((steps, len(leavers)))
+    v_lv = np.empty((steps, len(leavers)))
+    for j, lv in enumerate(leavers):
+        tau = t_rel_s + (state.t_s - lv.start_t_s)
+        s_lv[:, j] = lv.profile.distance_at(tau)
+        v_lv[:, j] = lv.profile.speed_at(tau)
+    rooms = [*state.rooms, *extra_rooms]
+    lane_ids = np.array([v.id for v in main] + [v.id for v in leavers], dtype=np.int64)
+    width_a = max([1, *(len(r.plan.ahead_ids) for r in rooms)])
+    width_b = max([1, *(len(r.plan.behind_ids) for r in rooms)])
+    prms = np.zeros((len(rooms), 11))
+    untils = np.zeros(len(rooms))
+    aheads = np.full((len(rooms), width_a), -1, dtype=np.int64)
+    behinds = np.full((len(rooms), width_b), -1, dtype=np.int64)
+    for r, room in enumerate(rooms):
+        prms[r] = room.plan.params()
+        untils[r] = room.until_s - state.t_s
+        a, b = room.plan.members(lane_ids)
+        aheads[r, : a.size] = a
+        behinds[r, : b.size] = b
+    upstream, commands = _predict_lane(
+        np.array([v.upstream_m for v in main], dtype=np.float64),
+        np.array([v.speed_m_s for v in main], dtype=np.float64),
+        np.array([v.command_m_s for v in main], dtype=np.float64),
+        np.ascontiguousarray(length - s_lv),
+        np.ascontiguousarray(v_lv),
+        prms,
+        untils,
+        aheads,
+        behinds,
+        state.t_s,
+        np.ascontiguousarray(t_rel_s, dtype=np.float64),
+        v_m,
+        accel_m_s2,
+    )
+    points = np.empty((steps, len(ids), 2))
+    m = len(main)
+    points[:, :m, 0] = corridor.Q[0] - upstream[:, :m]
+    points[:, :m, 1] = corridor.main_lane_y_m
+    if leavers:
+        points[:, m : m + len(leavers)] = route.points(s_lv)
+    for k, veh in enumerate(others):
+        points[:, m + len(leavers) + k] = veh.route.points(veh.s_m + veh.speed_m_s * t_rel_s)
+    return Prediction(t_rel_s, ids, m, len(leavers), upstream, points, commands)
+
+
+@dataclass(frozen=True)
+class PairMinima:
+    """Closest approach of each pair that can meet: ids (P, 2), metres (P,), when (P,)."""
+
+    pairs: IntArray
+    min_m: FloatArray
+    t_rel_s: FloatArray
+
+    def as_dict(self) -> dict[tuple[int, int], float]:
+        return {
+            (int(a), int(b)): float(m) for (a, b), m in zip(self.pairs, self.min_m, strict=True)
+        }
+
+    def closest(self) -> MinSeparation | None:
+        if self.min_m.size == 0:
+            return None
+        k = int(np.argmin(self.min_m))
+        a, b = self.pairs[k]
+        return MinSeparation(float(self.min_m[k]), float(self.t_rel_s[k]), (int(a), int(b)))
+
+
+def _key(a: int, b: int) -> tuple[int, int]:
+    return (a, b) if a < b else (b, a)
+
+
+def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMinima:
+    """Every main-lane neighbour pair (in their order at the start) and every leaver
+    against every other vehicle; ``only``: just the pairs involving these ids."""
+    ids = pred.ids
+    m, nl = pred.n_main, pred.n_leavers
+    rows: list[tuple[int, int]] = []
+    mins: list[FloatArray] = []
+    whens: list[FloatArray] = []
+    t = pred.t_rel_s
+    wanted = None if only is None else set(only)
+    if m >= 2:
+        d = pred.upstream_m[:, :m]
+        order = np.argsort(d[0], kind="stable")
+        gaps = np.diff(d[:, order], axis=1)  # (T, m - 1), negative if they swap places
+        keep = [
+            j
+            for j in range(m - 1)
+            if wanted is None or ids[order[j]] in wanted or ids[order[j + 1]] in wanted
+        ]
+        if keep:
+            g = gaps[:, keep]
+            k = np.argmin(g, axis=0)
+            mins.append(g[k, np.arange(len(keep))])
+            whens.append(t[k])
+            rows += [_key(ids[order[j]], ids[order[j + 1]]) for j in keep]
+    for j in range(nl):
+        a = m + j
+        others = [
+            b
+            for b in range(len(ids))
+            if b != a and not (m <= b < a)  # each leaver pair once
+        ]
+        if wanted is not None and ids[a] not in wanted:
+            others = [b for b in others if ids[b] in wanted]
+        if not others:
+            continue
+        diff = pred.points[:, others] - pred.points[:, a : a + 1]
+        dist = np.sqrt(np.einsum("tik,tik->ti", diff, diff))
+        k = np.argmin(dist, axis=0)
+        mins.append(dist[k, np.arange(len(others))])
+        whens.append(t[k])
+        rows += [_key(ids[a], ids[b]) for b in others]
+    if not rows:
+        return PairMinima(np.zeros((0, 2), dtype=np.int64), np.zeros(0), np.zeros(0))
+    return PairMinima(np.array(rows, dtype=np.int64), np.concatenate(mins), np.concatenate(whens))
+
+
+@dataclass(frozen=True)
+class Violation:
+    pair: tuple[int, int]
+    m: float
+    t_rel_s: float
+    floor_m: float
+
+
+def check(
+    new: PairMinima, floors: dict[tuple[int, int], float], required_m: float
+) -> Violation | None:
+    """The worst pair of ``new`` under its floor: ``required_m`` (d_s + buffer), or the
+    pair's minimum in the current plan when that is lower (it is not made worse)."""
+    worst: Violation | None = None
+    for (a, b), m, t in zip(new.pairs, new.min_m, new.t_rel_s, strict=True):
+        key = (int(a), int(b))
+        floor = min(required_m, floors.get(key, required_m)) - TOLERANCE_M
+        if m < floor and (worst is None or m - floor < worst.m - worst.floor_m):
+            worst = Violation(key, float(m), float(t), floor + TOLERANCE_M)
+    return worst

@@ -1,0 +1,336 @@
+"""Traffic families for Monte Carlo campaigns, and seeded draws of scenarios from them.
+
+A sweep spec (YAML) names families of random scenarios and how many draws to make:
+
+    name: dense-traffic
+    seed: 7
+    draws: 200
+    families:
+      - name: two-leavers-dense
+        weight: 1                  # share of the draws
+        slots: [4, 10]             # integers: inclusive range
+        safety_distance_m: [30, 80]
+        speed_min_m_s: [12, 20]
+        speed_span_m_s: [12, 22]   # V_max - V_min
+        main_speed_at: [0.3, 0.7]  # where V_m sits between V_min and V_max
+        transit_link_radius_m: [40, 90]
+        patch_length_m: [300, 700]
+        traffic: [dense, packed, gap]  # spacing modes, one drawn per draw
+        leavers: [2, 2]
+        leaver_spacing_s: [0, 6]   # between one leaver's request and the next
+        off_speed_share: 0.2       # main-lane UAVs starting off V_m ...
+        off_speed_m_s: 1.5         # ... by up to this much
+
+Every number is drawn off any grid (three decimals or more); origins and main-lane
+bearings are drawn anywhere. Draw ``k`` of a spec uses the generator seeded with
+``(seed, k)``, so any draw can be made again alone. A draw that gives an impossible
+corridor (Proposition 2's d_L not positive) is drawn again from the next sub-seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from bridge.corridor import CorridorParams, design_corridor
+from bridge.corridor.design import DesignError
+
+TRAFFIC_MODES = ("sparse", "dense", "packed", "gap")
+"""Main-lane spacing: 1.6-3 d_s; d_s + 0.5 m to 1.6 d_s; d_s + 0.5 to 4 m; dense with
+one gap of 3-6 d_s."""
+
+RANGE_KEYS = (
+    "slots",
+    "safety_distance_m",
+    "speed_min_m_s",
+    "speed_span_m_s",
+    "main_speed_at",
+    "transit_link_radius_m",
+    "patch_length_m",
+    "leavers",
+    "leaver_spacing_s",
+)
+DEFAULTS: dict[str, Any] = {
+    "weight": 1.0,
+    "slots": [4, 10],
+    "safety_distance_m": [30.0, 80.0],
+    "speed_min_m_s": [12.0, 20.0],
+    "speed_span_m_s": [12.0, 22.0],
+    "main_speed_at": [0.3, 0.7],
+    "transit_link_radius_m": [40.0, 90.0],
+    "patch_length_m": [300.0, 700.0],
+    "traffic": list(TRAFFIC_MODES),
+    "leavers": [1, 1],
+    "leaver_spacing_s": [0.0, 6.0],
+    "off_speed_share": 0.2,
+    "off_speed_m_s": 1.5,
+    "ahead_m": 400.0,
+    "behind_m": 500.0,
+}
+
+
+class SweepSpecError(ValueError):
+    """A sweep spec that cannot be used: names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Family:
+    name: str
+    weight: float
+    ranges: dict[str, tuple[float, float]]
+    traffic: tuple[str, ...]
+    off_speed_share: float
+    off_speed_m_s: float
+    ahead_m: float
+    behind_m: float
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    name: str
+    seed: int
+    draws: int
+    families: tuple[Family, ...]
+    path: Path | None = None
+
+
+def _range(file: str, where: str, value: Any, integer: bool) -> tuple[float, float]:
+    if (
+        not isinstance(value, list)
+        or len(value) != 2
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        or not all(math.isfinite(v) for v in value)
+        or value[0] > value[1]
+    ):
+        raise SweepSpecError(f"{file}: {where}: expected [low, high] numbers, got {value!r}")
+    if integer and not all(float(v).is_integer() for v in value):
+        raise SweepSpecError(f"{file}: {where}: expected whole numbers, got {value!r}")
+    return float(value[0]), float(value[1])
+
+
+def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> SweepSpec:
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise SweepSpecError(f"{file}: not YAML: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise SweepSpecError(f"{file}: expected a mapping with name, seed, draws, families")
+    unknown = set(doc) - {"name", "seed", "draws", "families"}
+    if unknown:
+        raise SweepSpecError(f"{file}: unknown key(s) {sorted(unknown)}")
+    name = doc.get("name")
+    if not isinstance(name, str) or not name:
+        raise SweepSpecError(f"{file}: name: expected a non-empty string")
+    seed, draws = doc.get("seed", 0), doc.get("draws")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise SweepSpecError(f"{file}: seed: expected a whole number >= 0, got {seed!r}")
+    if not isinstance(draws, int) or isinstance(draws, bool) or not 1 <= draws <= 10_000_000:
+        raise SweepSpecError(f"{file}: draws: expected a whole number >= 1, got {draws!r}")
+    fams = doc.get("families")
+    if not isinstance(fams, list) or not fams:
+        raise SweepSpecError(f"{file}: families: expected a non-empty list")
+    out: list[Family] = []
+    for k, f in enumerate(fams):
+        where = f"families[{k}]"
+        if not isinstance(f, dict) or not isinstance(f.get("name"), str):
+            raise SweepSpecError(f"{file}: {where}: expected a mapping with a name")
+        bad = set(f) - set(DEFAULTS) - {"name"}
+        if bad:
+            raise SweepSpecError(f"{file}: {where}: unknown key(s) {sorted(bad)}")
+        merged = {**DEFAULTS, **f}
+        ranges = {
+            key: _range(file, f"{where}.{key}", merged[key], key in ("slots", "leavers"))
+            for key in RANGE_KEYS
+        }
+        traffic = merged["traffic"]
+        if not isinstance(traffic, list) or not traffic or not set(traffic) <= set(TRAFFIC_MODES):
+            raise SweepSpecError(
+                f"{file}: {where}.traffic: expected a list of {', '.join(TRAFFIC_MODES)}"
+            )
+        nums = {}
+        for key in ("weight", "off_speed_share", "off_speed_m_s", "ahead_m", "behind_m"):
+            v = merged[key]
+            if not isinstance(v, int | float) or isinstance(v, bool) or not v >= 0:
+                raise SweepSpecError(f"{file}: {where}.{key}: expected a number >= 0")
+            nums[key] = float(v)
+        if ranges["slots"][0] < 3 or ranges["leavers"][0] < 1:
+            raise SweepSpecError(f"{file}: {where}: needs slots >= 3 and leavers >= 1")
+        if ranges["leavers"][1] > ranges["slots"][0]:
+            raise SweepSpecError(f"{file}: {where}.leavers: more leavers than slots")
+        out.append(
+            Family(
+                f["name"],
+                nums["weight"],
+                ranges,
+                tuple(traffic),
+                nums["off_speed_share"],
+                nums["off_speed_m_s"],
+                nums["ahead_m"],
+                nums["behind_m"],
+            )
+        )
+    if sum(f.weight for f in out) <= 0:
+        raise SweepSpecError(f"{file}: families: the weights sum to 0")
+    return SweepSpec(name, seed, draws, tuple(out), path)
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepSpecError(f"{p}: cannot read: {exc}") from exc
+    return parse_sweep(text, str(p), p)
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One scenario of a sweep: its YAML text and what it was drawn with."""
+
+    index: int
+    family: str
+    traffic: str
+    leavers: int
+    text: str
+    params: dict[str, float]
+
+
+def _u(rng: np.random.Generator, lo_hi: tuple[float, float], nd: int = 3) -> float:
+    return round(float(rng.uniform(*lo_hi)), nd)
+
+
+def _i(rng: np.random.Generator, lo_hi: tuple[float, float]) -> int:
+    return int(rng.integers(int(lo_hi[0]), int(lo_hi[1]) + 1))
+
+
+def draw(spec: SweepSpec, index: int) -> Draw:
+    """Draw ``index`` of ``spec`` (the same every time)."""
+    for attempt in range(1000):
+        rng = np.random.default_rng([spec.seed, index, attempt])
+        weights = np.array([f.weight for f in spec.families])
+        fam = spec.families[int(rng.choice(len(weights), p=weights / weights.sum()))]
+        made = _try(rng, spec, fam, index)
+        if made is not None:
+            return made
+    raise RuntimeError(f"draw {index}: no feasible corridor in 1000 attempts")
+
+
+def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> Draw | None:
+    r = fam.ranges
+    slots = _i(rng, r["slots"])
+    d_s = _u(rng, r["safety_distance_m"])
+    v_min = _u(rng, r["speed_min_m_s"], 2)
+    v_max = round(v_min + _u(rng, r["speed_span_m_s"], 2), 2)
+    v_m = round(v_min + _u(rng, r["main_speed_at"]) * (v_max - v_min), 2)
+    slot_v = round(min(max(v_m + float(rng.uniform(-1.0, 1.0)), v_min + 1.0), v_max - 1.0), 2)
+    r_t = _u(rng, r["transit_link_radius_m"])
+    patch = _u(rng, r["patch_length_m"])
+    params = CorridorParams(
+        slots=slots,
+        safety_distance_m=d_s,
+        speed_min_m_s=v_min,
+        speed_max_m_s=v_max,
+        main_lane_speed_m_s=v_m,
+        slot_speed_m_s=slot_v,
+        transit_link_radius_m=r_t,
+        patch_length_m=patch,
+    )
+    try:
+        design = design_corridor(params)
+    except (DesignError, ValueError):
+        return None
+    if design.loiter_separation_m < d_s:
+        return None
+    q_x = design.loiter_radius_m + r_t
+    lap = design.lap_time_s
+    # Leavers and their requests.
+    n_leave = min(_i(rng, r["leavers"]), slots)
+    leave_slots = [int(s) for s in rng.choice(slots, size=n_leave, replace=False)]
+    first = _u(rng, (0.0, lap))
+    times = [first]
+    for _ in range(n_leave - 1):
+        times.append(round(times[-1] + _u(rng, r["leaver_spacing_s"]), 3))
+    last_decision = times[-1] + lap
+    duration = math.ceil(last_decision + 2 * lap + design.patch_max_m / v_m + 30.0)
+    # Main-lane traffic, upstream of Q at t = 0, covering the patch at every decision.
+    mode = str(rng.choice(fam.traffic))
+    lo = design.patch_min_m - fam.ahead_m + v_m * first
+    hi = design.patch_max_m + fam.behind_m + v_m * (last_decision + lap)
+    gap_at = float(rng.uniform(lo, hi))
+    ups: list[float] = []
+    d = lo + float(rng.uniform(0.0, d_s))
+    gap_done = mode != "gap"
+    while d < hi:
+        ups.append(d)
+        if mode == "sparse":
+            step = float(rng.uniform(1.6, 3.0)) * d_s
+        elif mode == "packed":
+            step = d_s + float(rng.uniform(0.5, 4.0))
+        else:
+            step = float(rng.uniform(d_s + 0.5, 1.6 * d_s))
+        if not gap_done and d >= gap_at:
+            step = float(rng.uniform(3.0, 6.0)) * d_s
+            gap_done = True
+        d += step
+    vehicles: list[dict[str, Any]] = []
+    vid = 1
+    for up in ups:
+        v: dict[str, Any] = {"id": vid, "lane": "main", "x_m": round(q_x - up, 3)}
+        if rng.uniform() < fam.off_speed_share:
+            off = float(rng.uniform(-fam.off_speed_m_s, fam.off_speed_m_s))
+            v["speed_m_s"] = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
+        vehicles.append(v)
+        vid += 1
+    # Loiter UAVs: every leaver, and the other slots filled at random.
+    requests = []
+    for s in range(slots):
+        if s in leave_slots or rng.uniform() < 0.5:
+            vehicles.append({"id": vid, "lane": "loiter", "slot": s})
+            if s in leave_slots:
+                requests.append({"vehicle": vid, "reinsert_after_s": times[leave_slots.index(s)]})
+            vid += 1
+    if vid > 255:
+        return None
+    doc = {
+        "name": f"{spec.name}-{index}",
+        "duration_s": duration,
+        "corridor": {
+            "origin": {
+                "lat_deg": round(float(rng.uniform(-60.0, 60.0)), 5),
+                "lon_deg": round(float(rng.uniform(-179.0, 179.0)), 5),
+                "alt_m": round(float(rng.uniform(0.0, 1500.0)), 1),
+            },
+            "main_lane_bearing_deg": round(float(rng.uniform(0.0, 360.0)), 3),
+            "slots": slots,
+            "safety_distance_m": d_s,
+            "speed_min_m_s": v_min,
+            "speed_max_m_s": v_max,
+            "main_lane_speed_m_s": v_m,
+            "slot_speed_m_s": slot_v,
+            "transit_link_radius_m": r_t,
+            "patch_length_m": patch,
+            "slot_phase_deg": round(float(rng.uniform(0.0, 360.0)), 4),
+        },
+        "vehicles": vehicles,
+        "requests": requests,
+    }
+    header = (
+        f"# sweep {spec.name}, draw {index}: family {fam.name}, {mode} traffic, "
+        f"{n_leave} leaver(s)\n"
+    )
+    text = header + yaml.safe_dump(doc, sort_keys=False)
+    numbers = {
+        "slots": float(slots),
+        "safety_distance_m": d_s,
+        "speed_min_m_s": v_min,
+        "speed_max_m_s": v_max,
+        "main_lane_speed_m_s": v_m,
+        "patch_length_m": patch,
+        "main_lane_vehicles": float(len(ups)),
+    }
+    return Draw(index, fam.name, mode, n_leave, text, numbers)
