@@ -1,7 +1,8 @@
 """The ``loiter-sitl`` command line.
 
 Subcommands: ``design`` prints the derived corridor; ``sim`` starts the simulator (it
-lives in the ``sim`` package, imported only when asked for); ``run`` flies a scenario.
+lives in the ``sim`` package, imported only when asked for); ``run`` flies a scenario;
+``sweep`` flies a Monte Carlo campaign of them.
 Exit codes: 0 success, 1 a run that failed its checks, 2 bad input.
 """
 
@@ -242,6 +243,61 @@ def cmd_run(ns: argparse.Namespace) -> int:
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
+def cmd_sweep(ns: argparse.Namespace) -> int:
+    from bridge.sweep.campaign import run_campaign, summarize
+    from bridge.sweep.families import SweepSpecError, load_sweep
+
+    try:
+        spec = load_sweep(ns.spec)
+    except SweepSpecError as exc:
+        print(f"loiter-sitl sweep: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if ns.scheduler is not None and not ns.scheduler.startswith(("tcp://", "tls://")):
+        print(
+            f"loiter-sitl sweep: --scheduler: expected tcp://HOST:PORT, got {ns.scheduler!r}",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    out = ns.out or Path("sweeps") / spec.name
+    draws = ns.draws or spec.draws
+    where = ns.scheduler or f"a local cluster of {ns.workers} worker process(es)"
+    loop = "full MAVLink lockstep" if ns.mavlink else "in process"
+    print(f"sweep {spec.name}: {draws} draws {loop} on {where}; results in {out}/")
+    try:
+        rows = run_campaign(
+            spec,
+            out,
+            draws=draws,
+            mavlink=ns.mavlink,
+            paper=not ns.no_paper,
+            scheduler=ns.scheduler,
+            workers=ns.workers,
+        )
+    except KeyboardInterrupt:
+        print("loiter-sitl sweep: interrupted", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:
+        print(f"loiter-sitl sweep: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    s = summarize(rows)
+    print(json.dumps(s, indent=2))
+    print(f"  table: {out / 'results.parquet'}, plot: {out / 'summary.png'}")
+    bad = s["lost"] + s["errors"] + (1 if s["refusals"] else 0)
+    if bad:
+        print(f"  failing draws: {out / 'failures'}/ (replay: loiter-sitl run FILE --in-process)")
+    return EXIT_OK if not bad else EXIT_FAILED
+
+
 def cmd_takeoff(ns: argparse.Namespace) -> int:
     from bridge.links import Link, LinkError
     from bridge.takeoff import Takeoff, TakeoffError
@@ -324,6 +380,31 @@ def build_parser() -> argparse.ArgumentParser:
         help="print the service's log (discoveries, events, refusals)",
     )
     p_run.set_defaults(func=cmd_run)
+    p_sw = sub.add_parser(
+        "sweep", help="a seeded Monte Carlo campaign of closed-loop draws on dask.distributed"
+    )
+    p_sw.add_argument("spec", type=Path, help="sweep spec (YAML: families and draws)")
+    p_sw.add_argument("--out", type=Path, metavar="DIR", help="default sweeps/NAME")
+    p_sw.add_argument("--draws", type=_positive_int, metavar="N", help="override the spec's")
+    p_sw.add_argument(
+        "--mavlink",
+        action="store_true",
+        help="fly each draw over full MAVLink lockstep (a simulator process each)",
+    )
+    p_sw.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="an existing dask scheduler to use"
+    )
+    p_sw.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=2,
+        metavar="N",
+        help="local cluster worker processes (default 2)",
+    )
+    p_sw.add_argument(
+        "--no-paper", action="store_true", help="skip the paper-rule comparison flight"
+    )
+    p_sw.set_defaults(func=cmd_sweep)
     p_to = sub.add_parser(
         "takeoff", help="take an ArduPlane (SITL) vehicle from boot to GUIDED flight"
     )

@@ -92,12 +92,19 @@ class Scenario:
         return tuple(v for v in self.vehicles if v.external)
 
     @property
-    def bank_limit_deg(self) -> float:
-        """Bank the vehicles need: the transit links flown at V_max, 5 degrees to spare
-        (at least 45, ArduPlane's default ROLL_LIMIT_DEG; at most 80)."""
+    def bank_needed_deg(self) -> float:
+        """Bank the lanes need: the transit links flown at V_max, and the loiter circle at
+        the slot speed plus the slot keeping's ``SLOT_HEADROOM_M_S``."""
         p = self.design.params
-        need = math.degrees(math.atan(p.speed_max_m_s**2 / p.transit_link_radius_m / G_M_S2))
-        return min(80.0, max(45.0, math.ceil(need + 5.0)))
+        link = p.speed_max_m_s**2 / p.transit_link_radius_m
+        loiter = (p.slot_speed_m_s + SLOT_HEADROOM_M_S) ** 2 / self.design.loiter_radius_m
+        return math.degrees(math.atan(max(link, loiter) / G_M_S2))
+
+    @property
+    def bank_limit_deg(self) -> float:
+        """The vehicles' bank limit: what the lanes need, 5 degrees to spare (at least 45,
+        ArduPlane's default ROLL_LIMIT_DEG; at most 80)."""
+        return min(80.0, max(45.0, math.ceil(self.bank_needed_deg + 5.0)))
 
     def initial_pose(self, v: VehicleSpec) -> tuple[float, float, float, float]:
         """Corridor (x, y, course, speed) at t = 0."""
@@ -232,6 +239,11 @@ CORRIDOR_NUMBERS = {
     "loiter_radius_m": "loiter_radius_m",
     "loiter_separation_m": "loiter_separation_m",
 }
+SLOT_HEADROOM_M_S = 2.0
+"""Speed above V_s the slot keeping may need on the loiter circle."""
+MAX_BANK_NEEDED_DEG = 75.0
+"""A corridor whose lanes need more bank than this is refused (the limit is 80)."""
+
 PLANNER_KEYS = {"buffer_m", "accel_m_s2", "approach_accel_m_s2", "margin_s"}
 
 
@@ -304,6 +316,17 @@ def parse_scenario(text: str, file: str = "<scenario>", path: Path | None = None
         planner=planner,
         path=path,
     )
+    if scenario.bank_needed_deg > MAX_BANK_NEEDED_DEG:
+        p = design.params
+        raise doc.error(
+            "corridor",
+            f"impossible corridor: flying it needs a bank of {scenario.bank_needed_deg:.1f} "
+            f"degrees (transit link R_T = {p.transit_link_radius_m:g} m at V_max = "
+            f"{p.speed_max_m_s:g} m/s, loiter circle R_L = {design.loiter_radius_m:.1f} m at "
+            f"V_s + {SLOT_HEADROOM_M_S:g} = {p.slot_speed_m_s + SLOT_HEADROOM_M_S:g} m/s); at "
+            f"most {MAX_BANK_NEEDED_DEG:g} is flown: a larger transit_link_radius_m, more "
+            f"slots or a lower slot_speed_m_s",
+        )
     _check_separation(doc, scenario)
     return scenario
 
@@ -414,7 +437,9 @@ def _requests(doc: _Doc, value: Any, vehicles: tuple[VehicleSpec, ...]) -> tuple
 
 def _planner(doc: _Doc, value: Any) -> PlannerConfig:
     m = _mapping(doc, value, "guidance", set(), PLANNER_KEYS)
-    kwargs = {k: _number(doc, v, f"guidance.{k}", non_negative=True) for k, v in m.items()}
+    kwargs: dict[str, Any] = {
+        k: _number(doc, v, f"guidance.{k}", non_negative=True) for k, v in m.items()
+    }
     try:
         return PlannerConfig(**kwargs)
     except ValueError as exc:

@@ -63,6 +63,8 @@ class LocalFrame:
     _rot: FloatArray = field(init=False, repr=False, compare=False)
     _base: tuple[float, float, float] = field(init=False, repr=False, compare=False)
     _base_xyz: FloatArray = field(init=False, repr=False, compare=False)
+    _r: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    """The rotation as nine Python floats, row by row, for the scalar conversions."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lat_deg) and -85.0 <= self.lat_deg <= 85.0):
@@ -77,6 +79,7 @@ class LocalFrame:
         object.__setattr__(self, "_rot", rot)
         object.__setattr__(self, "_base", geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m))
         object.__setattr__(self, "_base_xyz", np.array(self._base))
+        object.__setattr__(self, "_r", tuple(float(v) for v in rot.ravel()))
 
     @property
     def ecef_rotation(self) -> FloatArray:
@@ -93,23 +96,29 @@ class LocalFrame:
         self, east_m: float, north_m: float, up_m: float = 0.0
     ) -> tuple[float, float, float]:
         """Local east/north/up -> (lat_deg, lon_deg, alt_m)."""
-        r = self._rot
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = self._r
         x0, y0, z0 = self._base
-        dx = r[0, 0] * east_m + r[1, 0] * north_m + r[2, 0] * up_m
-        dy = r[0, 1] * east_m + r[1, 1] * north_m + r[2, 1] * up_m
-        dz = r[1, 2] * north_m + r[2, 2] * up_m
+        dx = r00 * east_m + r10 * north_m + r20 * up_m
+        dy = r01 * east_m + r11 * north_m + r21 * up_m
+        dz = r12 * north_m + r22 * up_m
         return ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
 
     def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-        """(lat_deg, lon_deg, alt_m) -> local east/north/up."""
-        r = self._rot
+        """(lat_deg, lon_deg, alt_m) -> local east/north/up (``geodetic_to_ecef``, then
+        the frame's rotation, inlined: this runs for every fix)."""
+        lat = math.radians(lat_deg)
+        lon = math.radians(lon_deg)
+        sl, cl = math.sin(lat), math.cos(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl * sl)
         x0, y0, z0 = self._base
-        x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
-        dx, dy, dz = x - x0, y - y0, z - z0
+        dx = (n + alt_m) * cl * math.cos(lon) - x0
+        dy = (n + alt_m) * cl * math.sin(lon) - y0
+        dz = (n * (1.0 - WGS84_E2) + alt_m) * sl - z0
+        r00, r01, _r02, r10, r11, r12, r20, r21, r22 = self._r
         return (
-            r[0, 0] * dx + r[0, 1] * dy,
-            r[1, 0] * dx + r[1, 1] * dy + r[1, 2] * dz,
-            r[2, 0] * dx + r[2, 1] * dy + r[2, 2] * dz,
+            r00 * dx + r01 * dy,
+            r10 * dx + r11 * dy + r12 * dz,
+            r20 * dx + r21 * dy + r22 * dz,
         )
 
     # -- arrays --------------------------------------------------------------------

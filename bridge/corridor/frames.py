@@ -26,19 +26,22 @@ class GeoAnchor:
     bearing_deg: float
 
     _frame: LocalFrame = field(init=False, repr=False, compare=False)
+    _sb: float = field(init=False, repr=False, compare=False)
+    _cb: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_frame", LocalFrame(self.lat_deg, self.lon_deg, self.alt_m))
+        b = math.radians(self.bearing_deg)
+        object.__setattr__(self, "_sb", math.sin(b))
+        object.__setattr__(self, "_cb", math.cos(b))
 
     # -- corridor <-> east/north ------------------------------------------------
     def corridor_to_en(self, x_m: float, y_m: float) -> tuple[float, float]:
-        b = math.radians(self.bearing_deg)
-        sb, cb = math.sin(b), math.cos(b)
+        sb, cb = self._sb, self._cb
         return x_m * sb - y_m * cb, x_m * cb + y_m * sb
 
     def en_to_corridor(self, east_m: float, north_m: float) -> tuple[float, float]:
-        b = math.radians(self.bearing_deg)
-        sb, cb = math.sin(b), math.cos(b)
+        sb, cb = self._sb, self._cb
         return east_m * sb + north_m * cb, -east_m * cb + north_m * sb
 
     # -- east/north/up <-> geodetic ---------------------------------------------

@@ -44,6 +44,8 @@ JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_AIM_UPSTREAM_M = 150.0
+DECIDE_SLOT_TOL_M = 5.0
+"""A leaver is planned from D only when it is this close to its slot there."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
 PLAN_KEEP_S = 10.0
@@ -284,7 +286,9 @@ class FleetGuidance:
         cmd = self._follow(Lane.LOITER, x, y, est)
         assert plan.slot is not None
         err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
-        speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, self.v_hi)
+        # No faster than the circle can be held (90 % of the lateral-acceleration limit).
+        v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
+        speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn))
         return cmd, speed
 
     def _maybe_decide(self, plan: VehiclePlan, t_s: float, fleet: dict[int, Estimate]) -> None:
@@ -300,6 +304,26 @@ class FleetGuidance:
         ):
             return
         plan.last_pass_decided_t_s = t_pass
+        est = fleet[plan.sysid]
+        x, y = est.at(t_pass)
+        along = self.slots.along_track_error_m(plan.slot, t_pass, x, y)
+        across = math.hypot(x, y) - self.design.loiter_radius_m
+        if abs(along) > DECIDE_SLOT_TOL_M or abs(across) > DECIDE_SLOT_TOL_M:
+            reason = (
+                f"off its slot at D by {along:+.1f} m along and {across:+.1f} m across "
+                f"(more than {DECIDE_SLOT_TOL_M:g} m): a plan from D would not be true"
+            )
+            self._decisions.append(
+                Decision(
+                    plan.sysid,
+                    t_pass,
+                    Kind.DEFER,
+                    reason=reason,
+                    next_attempt_s=t_pass + self.design.lap_time_s,
+                )
+            )
+            self._event(t_pass, plan.sysid, "deferred", reason=reason)
+            return
         decision = plan_in_fleet(
             self.corridor,
             self._plan_state(plan, fleet, t_pass),

@@ -56,6 +56,9 @@ class PlannerConfig:
     margin_s: float = 10.0
     """Prediction horizon past the planned merge."""
     dt_s: float = 0.1
+    paper_rule: bool = False
+    """Decide by the paper's rule as printed instead: Algorithm 1 on the main lane as it
+    is, d_s with no buffer, the constant V_out, no prediction (for comparison)."""
 
     def __post_init__(self) -> None:
         if self.buffer_m < 0:
@@ -273,6 +276,8 @@ def plan_in_fleet(
             next_attempt_s=next_lap,
         )
 
+    if cfg.paper_rule:
+        return _paper_rule(corridor, state, outgoing_id, outgoing_speed_m_s, cfg, template)
     cands = candidates(patch, v_m, spacing)
     horizon = max([settle, *(c.t_out_s for c in cands)]) + cfg.margin_s
     t_rel = time_grid(horizon, cfg.dt_s)
@@ -386,6 +391,75 @@ def plan_in_fleet(
         reason="no candidate keeps d_s + buffer in prediction" if rejected else "no candidate",
         rejected=tuple(rejected),
         next_attempt_s=next_lap,
+    )
+
+
+def _paper_rule(
+    corridor: Corridor,
+    state: PlanState,
+    outgoing_id: int,
+    outgoing_speed_m_s: float,
+    cfg: PlannerConfig,
+    template: Decision,
+) -> Decision:
+    """The paper's Algorithm 1 as printed: the main lane as it is now (an earlier leaver
+    where it would be at V_m from its merge), spacing d_s, constant V_out = L / t_out,
+    no check of any kind."""
+    design = corridor.design
+    p = design.params
+    v_m = p.main_lane_speed_m_s
+    d_s = p.safety_distance_m
+    t0 = state.t_s
+    ups = [v.upstream_m for v in state.main] + [v_m * (lv.merge_t_s - t0) for lv in state.leavers]
+    ids = [v.id for v in state.main] + [lv.id for lv in state.leavers]
+    patch = find_patch(design, np.asarray(ups, dtype=np.float64))
+    choice = paper_choice(patch, v_m, d_s)
+    if choice is None:
+        return replace(
+            template,
+            reason="paper rule: patch full",
+            next_attempt_s=t0 + design.lap_time_s,
+        )
+    length = corridor.outgoing_path_m
+    v_out = length / choice.t_out_s
+    v_lo, v_hi = command_limits(p)
+    v_out = min(max(v_out, v_lo), v_hi)
+    prof = solve_profile(
+        length,
+        choice.t_out_s,
+        v_start_m_s=outgoing_speed_m_s,
+        v_end_m_s=None,
+        accel_m_s2=cfg.accel_m_s2,
+        v_min_m_s=v_lo,
+        v_max_m_s=v_hi,
+    ) or SpeedProfile(ProfileKind.CONSTANT, (0.0, choice.t_out_s), (v_out, v_out), v_out)
+    room = None
+    patch_ids = tuple(ids[i] for i in patch.indices)
+    if choice.kind is Kind.COMPRESS:
+        h = choice.gap_index + 1
+        room = RoomPlan(
+            t_decision_s=t0,
+            ahead_ids=patch_ids[: h - 1],
+            behind_ids=patch_ids[h - 1 :],
+            patch_front_m=patch.front_m,
+            patch_end_m=patch.end_m,
+            main_speed_m_s=v_m,
+            speed_min_m_s=v_lo,
+            speed_max_m_s=v_hi,
+            spacing_m=d_s,
+            approach_accel_m_s2=cfg.approach_accel_m_s2,
+            leader_brake_m_s2=cfg.accel_m_s2,
+        )
+    return replace(
+        template,
+        kind=choice.kind,
+        t_out_s=choice.t_out_s,
+        v_out_m_s=length / choice.t_out_s,
+        gap_index=choice.gap_index,
+        insert_at_m=choice.insert_at_m,
+        profile=prof,
+        room=room,
+        reason="the paper's rule as printed (no verification)",
     )
 
 

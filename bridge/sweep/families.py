@@ -24,7 +24,8 @@ A sweep spec (YAML) names families of random scenarios and how many draws to mak
 Every number is drawn off any grid (three decimals or more); origins and main-lane
 bearings are drawn anywhere. Draw ``k`` of a spec uses the generator seeded with
 ``(seed, k)``, so any draw can be made again alone. A draw that gives an impossible
-corridor (Proposition 2's d_L not positive) is drawn again from the next sub-seed.
+corridor (Proposition 2's d_L not positive, lanes that need more bank than is flown)
+is drawn again from the next sub-seed.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import yaml
 
 from bridge.corridor import CorridorParams, design_corridor
 from bridge.corridor.design import DesignError
+from bridge.scenario import ScenarioError, parse_scenario
 
 TRAFFIC_MODES = ("sparse", "dense", "packed", "gap")
 """Main-lane spacing: 1.6-3 d_s; d_s + 0.5 m to 1.6 d_s; d_s + 0.5 to 4 m; dense with
@@ -215,8 +217,13 @@ def draw(spec: SweepSpec, index: int) -> Draw:
         weights = np.array([f.weight for f in spec.families])
         fam = spec.families[int(rng.choice(len(weights), p=weights / weights.sum()))]
         made = _try(rng, spec, fam, index)
-        if made is not None:
-            return made
+        if made is None:
+            continue
+        try:
+            parse_scenario(made.text, f"{spec.name} draw {index}")
+        except ScenarioError:
+            continue  # a corridor the scenario checks refuse (bank, spacing): draw again
+        return made
     raise RuntimeError(f"draw {index}: no feasible corridor in 1000 attempts")
 
 

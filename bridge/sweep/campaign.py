@@ -1,0 +1,360 @@
+"""A Monte Carlo campaign: every draw of a sweep flown closed loop, one row each.
+
+``run_draw`` flies one draw (in process, or over full MAVLink lockstep with its own
+simulator process) with the service's guidance and again with the paper's rule as
+printed, and returns its row. ``run_campaign`` spreads the draws over a
+dask.distributed cluster (a ``LocalCluster`` on this machine, or an existing
+scheduler), shows progress, and writes the table (Parquet), the summary plot and the
+scenario file of every failing draw, which ``loiter-sitl run`` replays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from bridge.clock import wall_monotonic_s
+from bridge.runner import Loop, RunOptions, run_scenario
+from bridge.scenario import Scenario, parse_scenario
+from bridge.sweep.families import SweepSpec, draw
+
+LOSS_ALLOWANCE_M = 0.5
+"""A draw loses separation when its truth minimum is under d_s - this."""
+
+
+def _phase_at(events: list[dict[str, Any]], vehicle: int, lane: str, t_s: float) -> str:
+    """Where a vehicle was at ``t_s``: loiter, branch (D to F), link (F to Q) or main."""
+    times = {e["event"]: e["t_s"] for e in events if e["vehicle"] == vehicle}
+    if lane == "main":
+        return "main"
+    if "left_loiter" not in times or t_s < times["left_loiter"]:
+        return "loiter"
+    if "entered_transit_link" not in times or t_s < times["entered_transit_link"]:
+        return "branch"
+    if "merged" not in times or t_s < times["merged"]:
+        return "link"
+    return "main"
+
+
+def _fly(sc: Scenario, mavlink: bool) -> tuple[dict[str, Any], float]:
+    t0 = wall_monotonic_s()
+    res = run_scenario(sc, RunOptions(loop=Loop.UDP if mavlink else Loop.IN_PROCESS, quiet=True))
+    results = {k: v for k, v in res.results.items() if k != "run"}
+    return results, wall_monotonic_s() - t0
+
+
+def run_draw(
+    spec: SweepSpec, index: int, mavlink: bool = False, paper: bool = True
+) -> dict[str, Any]:
+    """One draw's row (flown twice when ``paper``: as the service decides, and as the
+    paper's rule would)."""
+    d = draw(spec, index)
+    sc = parse_scenario(d.text, f"{spec.name} draw {index}")
+    p = sc.design.params
+    d_s = p.safety_distance_m
+    row: dict[str, Any] = {
+        "sweep": spec.name,
+        "seed": spec.seed,
+        "draw": index,
+        "family": d.family,
+        "traffic": d.traffic,
+        "leavers": d.leavers,
+        "loop": "mavlink" if mavlink else "in-process",
+        **{k: v for k, v in d.params.items()},
+        "vehicles": len(sc.vehicles),
+        "duration_s": sc.duration_s,
+    }
+    try:
+        res, wall = _fly(sc, mavlink)
+    except Exception as exc:  # a crash is a failing draw, with its reason
+        row.update(ok=False, lost=True, error=f"{type(exc).__name__}: {exc}", wall_s=0.0)
+        row.update(_empty_outcome())
+        return row
+    row["wall_s"] = round(wall, 3)
+    row["error"] = ""
+    row.update(_outcome(sc, res, d_s))
+    if paper:
+        paper_sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, paper_rule=True))
+        try:
+            pres, _ = _fly(paper_sc, False)
+            ms = pres["min_separation"]
+            row["paper_min_separation_m"] = None if ms is None else ms["m"]
+            row["paper_lost"] = ms is not None and ms["m"] < d_s - LOSS_ALLOWANCE_M
+        except Exception:
+            row["paper_min_separation_m"], row["paper_lost"] = None, None
+    else:
+        row["paper_min_separation_m"], row["paper_lost"] = None, None
+    return row
+
+
+def _empty_outcome() -> dict[str, Any]:
+    return {
+        "min_separation_m": None,
+        "margin_m": None,
+        "pair": "",
+        "pair_phases": "",
+        "min_separation_t_s": None,
+        "decisions": 0,
+        "kinds": "{}",
+        "deferrals": 0,
+        "refusals": 0,
+        "merged": 0,
+        "never_merged": 0,
+        "never_merged_reasons": "",
+        "merge_error_max_s": None,
+        "merge_errors_s": "[]",
+        "problems": "",
+        "paper_min_separation_m": None,
+        "paper_lost": None,
+    }
+
+
+def _outcome(sc: Scenario, res: dict[str, Any], d_s: float) -> dict[str, Any]:
+    lanes = {v.id: v.lane for v in sc.vehicles}
+    ms = res["min_separation"]
+    events = res["events"]
+    kinds = Counter(dec["kind"] for dec in res["decisions"])
+    planned = {e["vehicle"]: e.get("planned_t_s") for e in events if e["event"] == "merged"}
+    merged_at = {e["vehicle"]: e["t_s"] for e in events if e["event"] == "merged"}
+    errors = [
+        round(merged_at[v] - t, 3) for v, t in planned.items() if t is not None and v in merged_at
+    ]
+    requested = [r.vehicle for r in sc.requests]
+    never = [v for v in requested if v not in merged_at]
+    reasons = []
+    for v in never:
+        last = [dec for dec in res["decisions"] if dec["vehicle"] == v]
+        reasons.append(f"{v}: {last[-1]['reason'] if last else 'no decision'}")
+    out = {
+        "ok": bool(res["ok"]),
+        "min_separation_m": None if ms is None else ms["m"],
+        "margin_m": None if ms is None else round(ms["m"] - d_s, 3),
+        "lost": ms is not None and ms["m"] < d_s - LOSS_ALLOWANCE_M,
+        "pair": "" if ms is None else f"{ms['pair'][0]}-{ms['pair'][1]}",
+        "pair_phases": ""
+        if ms is None
+        else "/".join(
+            sorted(_phase_at(events, v, lanes.get(v, "main"), ms["t_s"]) for v in ms["pair"])
+        ),
+        "min_separation_t_s": None if ms is None else ms["t_s"],
+        "decisions": sum(kinds.values()),
+        "kinds": json.dumps(dict(sorted(kinds.items()))),
+        "deferrals": kinds.get("defer", 0),
+        "refusals": len(res["refusals"]),
+        "merged": len(merged_at),
+        "never_merged": len(never),
+        "never_merged_reasons": "; ".join(reasons),
+        "merge_error_max_s": max((abs(e) for e in errors), default=None),
+        "merge_errors_s": json.dumps(errors),
+        "problems": "; ".join(res["problems"]),
+    }
+    return out
+
+
+def failed(row: dict[str, Any]) -> bool:
+    """A draw to look at: separation lost, a refusal, or a crash."""
+    return bool(row["lost"] or row["refusals"] or row["error"])
+
+
+# -- the campaign ------------------------------------------------------------------------
+@dataclass
+class Progress:
+    total: int
+    out: TextIO = sys.stderr
+    done: int = 0
+    failures: int = 0
+    started_s: float = 0.0
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.done += 1
+        self.failures += int(failed(row))
+        elapsed = max(wall_monotonic_s() - self.started_s, 1e-9)
+        rate = self.done / elapsed
+        left = (self.total - self.done) / rate if rate > 0 else math.inf
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        bar = "#" * filled + "." * (width - filled)
+        self.out.write(
+            f"\r[{bar}] {self.done}/{self.total} draws, {self.failures} failing, "
+            f"{rate:.2f} draws/s, {left:.0f} s left "
+        )
+        self.out.flush()
+
+    def close(self) -> None:
+        self.out.write("\n")
+        self.out.flush()
+
+
+def run_campaign(
+    spec: SweepSpec,
+    out_dir: Path,
+    *,
+    draws: int | None = None,
+    mavlink: bool = False,
+    paper: bool = True,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: TextIO | None = sys.stderr,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Every draw on dask.distributed; writes ``results.parquet``, ``summary.png`` and
+    ``failures/draw-K.yaml`` under ``out_dir``; returns the rows in draw order."""
+    import importlib
+
+    dist: Any = importlib.import_module("dask.distributed")  # untyped: used as Any
+
+    n = spec.draws if draws is None else draws
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fail_dir = out_dir / "failures"
+    cluster = None
+    if scheduler is None:
+        cluster = dist.LocalCluster(
+            n_workers=workers or 2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+        )
+        client = dist.Client(cluster)
+    else:
+        client = dist.Client(scheduler)
+    rows: list[dict[str, Any]] = []
+    bar = Progress(n, progress) if progress is not None else None
+    if bar is not None:
+        bar.started_s = wall_monotonic_s()
+    try:
+        futures = [client.submit(run_draw, spec, k, mavlink, paper, pure=False) for k in range(n)]
+        for fut in dist.as_completed(futures):
+            row = fut.result()
+            rows.append(row)
+            if failed(row):
+                fail_dir.mkdir(exist_ok=True)
+                why = row["error"] or row["problems"] or f"{row['refusals']} refusals"
+                text = draw(spec, row["draw"]).text
+                (fail_dir / f"draw-{row['draw']}.yaml").write_text(f"# failed: {why}\n{text}")
+            if bar is not None:
+                bar.update(row)
+            if on_row is not None:
+                on_row(row)
+    finally:
+        if bar is not None:
+            bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    rows.sort(key=lambda r: r["draw"])
+    write_table(rows, out_dir / "results.parquet")
+    write_summary_plot(rows, out_dir / "summary.png")
+    return rows
+
+
+def write_table(rows: list[dict[str, Any]], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.Table.from_pylist(rows), path)
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The campaign's figures: losses, refusals, decision kinds, merge-time error,
+    deferral rate, the paper rule's loss rate."""
+    import numpy as np
+
+    errors = [abs(e) for r in rows for e in json.loads(r["merge_errors_s"])]
+    kinds: Counter[str] = Counter()
+    for r in rows:
+        kinds.update(json.loads(r["kinds"]))
+    decisions = sum(kinds.values())
+    paper = [r["paper_lost"] for r in rows if r["paper_lost"] is not None]
+    return {
+        "draws": len(rows),
+        "lost": sum(bool(r["lost"]) for r in rows),
+        "refusals": sum(int(r["refusals"]) for r in rows),
+        "errors": sum(bool(r["error"]) for r in rows),
+        "never_merged": sum(int(r["never_merged"]) for r in rows),
+        "kinds": dict(sorted(kinds.items())),
+        "deferral_rate": round(kinds.get("defer", 0) / decisions, 4) if decisions else None,
+        "merge_error_median_s": round(float(np.median(errors)), 3) if errors else None,
+        "merge_error_p99_s": round(float(np.percentile(errors, 99)), 3) if errors else None,
+        "min_margin_m": min(
+            (r["margin_m"] for r in rows if r["margin_m"] is not None), default=None
+        ),
+        "paper_lost": sum(bool(x) for x in paper),
+        "paper_draws": len(paper),
+    }
+
+
+def write_summary_plot(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(2, 2, figsize=(11, 8))
+    ds = np.array([r["safety_distance_m"] for r in rows if r["min_separation_m"] is not None])
+    ms = np.array([r["min_separation_m"] for r in rows if r["min_separation_m"] is not None])
+    pm = np.array(
+        [r["paper_min_separation_m"] if r["paper_min_separation_m"] is not None else np.nan
+         for r in rows if r["min_separation_m"] is not None]
+    )  # fmt: skip
+    a = ax[0, 0]
+    if ds.size:
+        a.scatter(ds, pm - ds, s=8, c="tab:red", alpha=0.5, label="paper's rule")
+        a.scatter(ds, ms - ds, s=8, c="tab:blue", label="this service")
+    a.axhline(0.0, color="k", lw=0.8)
+    a.axhline(-LOSS_ALLOWANCE_M, color="k", lw=0.8, ls="--", label=f"d_s - {LOSS_ALLOWANCE_M} m")
+    a.set_xlabel("d_s (m)")
+    a.set_ylabel("truth minimum separation - d_s (m)")
+    a.set_title("minimum separation")
+    a.legend(fontsize=8)
+    kinds: Counter[str] = Counter()
+    for r in rows:
+        kinds.update(json.loads(r["kinds"]))
+    a = ax[0, 1]
+    names = sorted(kinds)
+    a.bar(names, [kinds[k] for k in names], color="tab:gray")
+    a.set_title("decisions by kind")
+    errors = [e for r in rows for e in json.loads(r["merge_errors_s"])]
+    a = ax[1, 0]
+    if errors:
+        a.hist(errors, bins=40, color="tab:green")
+    a.set_xlabel("merge time - planned (s)")
+    a.set_title("merge-time error")
+    fams = sorted({r["family"] for r in rows})
+    rates = []
+    for f in fams:
+        dec = sum(r["decisions"] for r in rows if r["family"] == f)
+        dfr = sum(r["deferrals"] for r in rows if r["family"] == f)
+        rates.append(dfr / dec if dec else 0.0)
+    a = ax[1, 1]
+    a.bar(fams, rates, color="tab:orange")
+    a.set_ylim(0, 1)
+    a.set_title("deferral rate (deferrals / decisions) by family")
+    a.tick_params(axis="x", labelrotation=20)
+    s = summarize(rows)
+    fig.suptitle(
+        f"{len(rows)} draws: {s['lost']} lost separation, {s['refusals']} refusals; "
+        f"paper's rule lost {s['paper_lost']} of {s['paper_draws']}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+__all__ = [
+    "LOSS_ALLOWANCE_M",
+    "failed",
+    "run_campaign",
+    "run_draw",
+    "summarize",
+    "write_summary_plot",
+    "write_table",
+]

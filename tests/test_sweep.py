@@ -1,0 +1,111 @@
+"""Monte Carlo sweeps: specs, seeded draws, campaigns on a local and an external
+dask cluster."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from bridge.cli import main
+from bridge.scenario import parse_scenario
+from bridge.sweep.families import SweepSpecError, draw, load_sweep, parse_sweep
+
+ROOT = Path(__file__).resolve().parent.parent
+CI_SWEEP = ROOT / "scenarios" / "sweeps" / "ci.yaml"
+SHIPPED = sorted((ROOT / "scenarios" / "sweeps").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_sweeps_parse_and_their_draws_are_scenarios(path: Path) -> None:
+    spec = load_sweep(path)
+    for k in range(8):
+        d = draw(spec, k)
+        assert d.text == draw(spec, k).text  # the same draw every time
+        sc = parse_scenario(d.text, f"draw {k}")
+        assert sum(1 for r in sc.requests) == d.leavers
+
+
+@pytest.mark.parametrize(
+    "text,where",
+    [
+        ("name: x\ndraws: 3\nfamilies: []\n", "families"),
+        ("name: x\ndraws: 0\nfamilies: [{name: a}]\n", "draws"),
+        ("name: x\ndraws: 3\nfamilies: [{name: a, slots: [9, 4]}]\n", "families[0].slots"),
+        ("name: x\ndraws: 3\nfamilies: [{name: a, traffic: [jam]}]\n", "families[0].traffic"),
+        ("name: x\ndraws: 3\nfamilies: [{name: a, colour: red}]\n", "families[0]"),
+        ("name: x\ndraws: 3\nfamilies: [{name: a, leavers: [5, 5], slots: [4, 4]}]\n", "leavers"),
+        ("name: x\ndraw: 3\nfamilies: [{name: a}]\n", "unknown key"),
+    ],
+)
+def test_bad_specs_name_the_file_and_the_key(text: str, where: str) -> None:
+    with pytest.raises(SweepSpecError) as err:
+        parse_sweep(text, "spec.yaml")
+    assert "spec.yaml" in str(err.value) and where in str(err.value)
+
+
+def _rows(path: Path) -> list[dict[str, object]]:
+    import pyarrow.parquet as pq
+
+    rows: list[dict[str, object]] = pq.read_table(path).to_pylist()
+    return rows
+
+
+@pytest.mark.slow
+def test_the_ci_campaign_keeps_separation_in_every_draw(tmp_path: Path) -> None:
+    """At least 200 in-process draws: no separation loss, no refusal, no crash."""
+    out = tmp_path / "ci"
+    code = main(["sweep", str(CI_SWEEP), "--out", str(out), "--no-paper"])
+    rows = _rows(out / "results.parquet")
+    assert len(rows) == load_sweep(CI_SWEEP).draws >= 200
+    lost = [(r["draw"], r["min_separation_m"], r["problems"]) for r in rows if r["lost"]]
+    assert lost == []
+    assert sum(int(r["refusals"]) for r in rows) == 0  # type: ignore[call-overload]
+    assert all(r["error"] == "" for r in rows)
+    assert (out / "summary.png").stat().st_size > 10_000
+    assert not (out / "failures").exists()
+    assert code == 0
+
+
+@pytest.mark.slow
+def test_a_sweep_runs_the_same_on_an_external_scheduler(tmp_path: Path) -> None:
+    """A scheduler and a worker as separate processes, as on several machines."""
+    sched_file = tmp_path / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    sched = subprocess.Popen(
+        [*dask, "--host", "127.0.0.1", "--port", "0", "--scheduler-file", str(sched_file),
+         "--no-dashboard"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    worker = None
+    try:
+        for _ in range(600):
+            if sched_file.exists() and sched_file.read_text().strip():
+                break
+            assert sched.poll() is None, "the dask scheduler exited"
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+             "--nthreads", "1", "--no-dashboard"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        ext, local = tmp_path / "ext", tmp_path / "local"
+        assert main(["sweep", str(CI_SWEEP), "--draws", "3", "--out", str(ext),
+                     "--scheduler", address]) == 0  # fmt: skip
+        assert main(["sweep", str(CI_SWEEP), "--draws", "3", "--out", str(local)]) == 0
+        keys = ("draw", "min_separation_m", "pair", "kinds", "paper_min_separation_m")
+        a = [{k: r[k] for k in keys} for r in _rows(ext / "results.parquet")]
+        b = [{k: r[k] for k in keys} for r in _rows(local / "results.parquet")]
+        assert a == b and len(a) == 3
+    finally:
+        for p in (worker, sched):
+            if p is not None:
+                p.terminate()
+                p.wait(timeout=30)
