@@ -4,6 +4,11 @@ For m = 6 and m = 50 main-lane vehicles in the patch, in a case where a gap fits
 first candidate is accepted) and one where the planner must compress (several
 candidates are predicted). Prints medians over repeated runs; no assertion.
 
+Baselines (this 2-core machine, before the fleet plan, issue 8): 6 UAVs 3-4 ms (gap)
+and 8-11 ms (compress); 50 UAVs 25 ms (gap) and 195-220 ms (compress). That planner
+checked only the outgoing vehicle against a main lane at V_m; this one predicts the
+whole fleet plan (every pair that can meet) and is still faster.
+
     python benchmarks/decision_speed.py
 """
 
@@ -39,8 +44,11 @@ def traffic_for(corridor: Corridor, m: int, spread: str) -> Traffic:
 
 def main() -> None:
     print(
-        f"{'m':>4} {'case':>9} {'kind':>9} {'candidates tried':>17} {'median ms':>10} {'min ms':>8}"
+        f"{'m':>4} {'case':>9} {'kind':>9} {'candidates tried':>17} {'median ms':>10} "
+        f"{'min ms':>8} {'baseline ms':>12}"
     )
+    baseline = {(6, "gap"): "3-4", (6, "compress"): "8-11", (50, "gap"): "25",
+                (50, "compress"): "195-220"}  # fmt: skip
     for m, patch in ((6, 420.0), (50, 3725.0)):
         corridor = Corridor(design_corridor(CorridorParams(patch_length_m=patch)))
         for spread in ("gap", "compress"):
@@ -51,7 +59,8 @@ def main() -> None:
             )
             print(
                 f"{m:>4} {spread:>9} {decision.kind.value:>9} {len(decision.rejected) + 1:>17} "
-                f"{statistics.median(runs) * 1e3:>10.1f} {min(runs) * 1e3:>8.1f}"
+                f"{statistics.median(runs) * 1e3:>10.1f} {min(runs) * 1e3:>8.1f} "
+                f"{baseline[(m, spread)]:>12}"
             )
 
 

@@ -21,6 +21,7 @@ d_s + buffer, or, for a pair already closer in the current plan, no closer than 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -142,24 +143,37 @@ def _predict_lane(
     out[0] = d
     for i in range(m):
         cmds[0, i] = cmd0[i]
-    present = np.empty(n, dtype=np.bool_)
     rank = np.empty(n, dtype=np.int64)
+    # Every vehicle nearest Q first, kept sorted by insertion (nearly sorted from one
+    # step to the next: O(n), no allocation); ``order`` is its present part.
+    by_d = np.argsort(d, kind="mergesort")
+    order_buf = np.empty(n, dtype=np.int64)
     for k in range(1, steps):
         dt = t_rel[k] - t_rel[k - 1]
         t_prev = t_rel[k - 1]
         for i in range(n):
             cmd[i] = v_m
-            present[i] = i < m or d[i] <= 0.0
         active = False
         for r in range(untils.size):
             if t_prev < untils[r]:
                 active = True
         if active:
-            idx = np.flatnonzero(present)
-            order = idx[np.argsort(d[idx], kind="mergesort")]
-            for i in range(n):
+            for a in range(1, n):
+                cur = by_d[a]
+                b = a - 1
+                while b >= 0 and (d[by_d[b]] > d[cur] or (d[by_d[b]] == d[cur] and by_d[b] > cur)):
+                    by_d[b + 1] = by_d[b]
+                    b -= 1
+                by_d[b + 1] = cur
+            count = 0
+            for a in range(n):
+                i = by_d[a]
                 rank[i] = -1
-            for p in range(order.size):
+                if i < m or d[i] <= 0.0:
+                    order_buf[count] = i
+                    count += 1
+            order = order_buf[:count]
+            for p in range(count):
                 rank[order[p]] = p
             for r in range(untils.size):
                 if t_prev < untils[r]:
@@ -271,6 +285,42 @@ def _key(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a < b else (b, a)
 
 
+@jit
+def _neighbour_minima(
+    d: FloatArray, order: IntArray, keep: IntArray
+) -> tuple[FloatArray, IntArray]:
+    """Along one lane, (T, m) distances upstream of Q: for each kept neighbour pair j
+    (``order[j]`` then ``order[j + 1]``, their order at the start) the least gap and its
+    step; a negative gap means they swapped places."""
+    mins = np.full(keep.size, np.inf)
+    when = np.zeros(keep.size, dtype=np.int64)
+    for p in range(keep.size):
+        a, b = order[keep[p]], order[keep[p] + 1]
+        for k in range(d.shape[0]):
+            g = d[k, b] - d[k, a]
+            if g < mins[p]:
+                mins[p] = g
+                when[p] = k
+    return mins, when
+
+
+@jit
+def _track_minima(points: FloatArray, a: int, others: IntArray) -> tuple[FloatArray, IntArray]:
+    """Closest approach of track ``a`` of (T, n, 2) to each of ``others``, and when."""
+    mins = np.full(others.size, np.inf)
+    when = np.zeros(others.size, dtype=np.int64)
+    for k in range(points.shape[0]):
+        xa, ya = points[k, a, 0], points[k, a, 1]
+        for p in range(others.size):
+            b = others[p]
+            dx, dy = points[k, b, 0] - xa, points[k, b, 1] - ya
+            dist = math.sqrt(dx * dx + dy * dy)
+            if dist < mins[p]:
+                mins[p] = dist
+                when[p] = k
+    return mins, when
+
+
 def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMinima:
     """Every main-lane neighbour pair (in their order at the start) and every leaver
     against every other vehicle; ``only``: just the pairs involving these ids."""
@@ -282,40 +332,75 @@ def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMini
     t = pred.t_rel_s
     wanted = None if only is None else set(only)
     if m >= 2:
-        d = pred.upstream_m[:, :m]
+        d = np.ascontiguousarray(pred.upstream_m[:, :m])
         order = np.argsort(d[0], kind="stable")
-        gaps = np.diff(d[:, order], axis=1)  # (T, m - 1), negative if they swap places
-        keep = [
-            j
-            for j in range(m - 1)
-            if wanted is None or ids[order[j]] in wanted or ids[order[j + 1]] in wanted
-        ]
-        if keep:
-            g = gaps[:, keep]
-            k = np.argmin(g, axis=0)
-            mins.append(g[k, np.arange(len(keep))])
+        keep = np.array(
+            [
+                j
+                for j in range(m - 1)
+                if wanted is None or ids[order[j]] in wanted or ids[order[j + 1]] in wanted
+            ],
+            dtype=np.int64,
+        )
+        if keep.size:
+            g, k = _neighbour_minima(d, order, keep)
+            mins.append(g)
             whens.append(t[k])
             rows += [_key(ids[order[j]], ids[order[j + 1]]) for j in keep]
+    points = np.ascontiguousarray(pred.points)
     for j in range(nl):
         a = m + j
-        others = [
-            b
-            for b in range(len(ids))
-            if b != a and not (m <= b < a)  # each leaver pair once
-        ]
+        others = [b for b in range(len(ids)) if b != a and not (m <= b < a)]  # pairs once
         if wanted is not None and ids[a] not in wanted:
             others = [b for b in others if ids[b] in wanted]
         if not others:
             continue
-        diff = pred.points[:, others] - pred.points[:, a : a + 1]
-        dist = np.sqrt(np.einsum("tik,tik->ti", diff, diff))
-        k = np.argmin(dist, axis=0)
-        mins.append(dist[k, np.arange(len(others))])
+        dist, k = _track_minima(points, a, np.array(others, dtype=np.int64))
+        mins.append(dist)
         whens.append(t[k])
         rows += [_key(ids[a], ids[b]) for b in others]
     if not rows:
         return PairMinima(np.zeros((0, 2), dtype=np.int64), np.zeros(0), np.zeros(0))
     return PairMinima(np.array(rows, dtype=np.int64), np.concatenate(mins), np.concatenate(whens))
+
+
+@jit
+def _track_against(points: FloatArray, track: FloatArray) -> tuple[FloatArray, IntArray]:
+    """Closest approach of a (T, 2) track to each of (T, n, 2) others, and when."""
+    n = points.shape[1]
+    mins = np.full(n, np.inf)
+    when = np.zeros(n, dtype=np.int64)
+    for k in range(points.shape[0]):
+        xa, ya = track[k, 0], track[k, 1]
+        for b in range(n):
+            dx, dy = points[k, b, 0] - xa, points[k, b, 1] - ya
+            dist = math.sqrt(dx * dx + dy * dy)
+            if dist < mins[b]:
+                mins[b] = dist
+                when[b] = k
+    return mins, when
+
+
+def leaver_pairs(
+    corridor: Corridor, pred: Prediction, t_s: float, leaver: Leaver
+) -> tuple[PairMinima, FloatArray]:
+    """The pairs of one more leaver with every vehicle of ``pred``, for a plan where it
+    changes nothing else (no room-making runs while it is on the main lane, so no
+    vehicle reacts to it); and its distance to each at the start."""
+    tau = pred.t_rel_s + (t_s - leaver.start_t_s)
+    track = np.ascontiguousarray(corridor.outgoing_route().points(leaver.profile.distance_at(tau)))
+    dist, k = _track_against(np.ascontiguousarray(pred.points), track)
+    start = np.hypot(*(pred.points[0] - track[0]).T)
+    pairs = np.array([_key(leaver.id, b) for b in pred.ids], dtype=np.int64).reshape(-1, 2)
+    return PairMinima(pairs, dist, pred.t_rel_s[k]), start
+
+
+def merged(*parts: PairMinima) -> PairMinima:
+    return PairMinima(
+        np.concatenate([p.pairs for p in parts]).reshape(-1, 2),
+        np.concatenate([p.min_m for p in parts]),
+        np.concatenate([p.t_rel_s for p in parts]),
+    )
 
 
 @dataclass(frozen=True)

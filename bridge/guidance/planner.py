@@ -22,10 +22,13 @@ from bridge.corridor.lanes import Corridor
 from bridge.guidance.fleet_plan import (
     Leaver,
     MainVehicle,
+    PairMinima,
     PlanState,
     Prediction,
     RunningRoom,
     check,
+    leaver_pairs,
+    merged,
     pair_minima,
     predict,
     time_grid,
@@ -41,7 +44,7 @@ from bridge.guidance.insertion import (
 )
 from bridge.guidance.limits import command_limits
 from bridge.guidance.making_room import RoomPlan
-from bridge.guidance.prediction import Separation, Traffic, closest, with_merge_transition
+from bridge.guidance.prediction import Separation, Traffic, with_merge_transition
 from bridge.guidance.speed_profile import ProfileKind, SpeedProfile, solve_profile
 
 
@@ -286,6 +289,7 @@ def plan_in_fleet(
     floors = base_pairs.as_dict()
     running = [r for r in state.rooms if r.until_s > t0 + 1e-9]
     rejected: list[str] = []
+    cache: dict[object, tuple[Prediction, PairMinima]] = {}
     fake = _traffic_for_profiles(outgoing_id, outgoing_speed_m_s, t0)
 
     for cand in cands:
@@ -339,13 +343,33 @@ def plan_in_fleet(
                 outgoing_id, with_merge_transition(prof, v_m, cfg.accel_m_s2), t0, t0 + t_out
             )
             extra = [] if room is None else [RunningRoom(room, t0 + t_out)]
-            trial = replace(state, leavers=(*state.leavers, leaver))
-            pred = predict(corridor, trial, t_rel, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra)
-            # With no room-making anywhere nothing else reacts to the leaver: only its
-            # own pairs change.
-            only = [outgoing_id] if room is None and not running else None
-            pairs = pair_minima(pred, only=only)
-            start = _start_distances(pred, outgoing_id)
+            if running:
+                trial = replace(state, leavers=(*state.leavers, leaver))
+                pred = predict(corridor, trial, t_rel, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra)
+                pairs = pair_minima(pred)
+                start = _start_distances(pred, outgoing_id)
+            else:
+                # No room-making outlives the merge (a new room ends at it): the leaver
+                # changes nothing else, so the lane is predicted once per room plan and
+                # only the leaver's own pairs are added.
+                key = (cand.gap_index, cand.kind, round(t_out, 9))
+                if room is None:
+                    lane_pairs = base_pairs
+                    lane = base
+                elif key in cache:
+                    lane, lane_pairs = cache[key]
+                else:
+                    lane = predict(
+                        corridor, state, t_rel, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra
+                    )
+                    lane_pairs = pair_minima(lane)
+                    cache[key] = (lane, lane_pairs)
+                own, at_start = leaver_pairs(corridor, lane, t0, leaver)
+                pairs = merged(lane_pairs, own)
+                start = {
+                    (int(a), int(b)): float(m)
+                    for (a, b), m in zip(own.pairs, at_start, strict=True)
+                }
             viol = check(pairs, {**floors, **start}, spacing)
             if viol is not None:
                 rejected.append(
@@ -369,9 +393,7 @@ def plan_in_fleet(
                 if paper is not None and cand == paper
                 else f"the paper's choice was {paper.kind.value if paper else 'defer'}"
             )
-            predicted = (
-                pairs.closest() if only is None else closest(pairs.closest(), base_pairs.closest())
-            )
+            predicted = pairs.closest()
             return replace(
                 template,
                 kind=cand.kind,
