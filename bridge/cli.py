@@ -213,6 +213,7 @@ def cmd_run(ns: argparse.Namespace) -> int:
         plots_dir=ns.plots,
         tlog_path=ns.tlog,
         truth_path=ns.truth,
+        single_port=ns.single_port,
         quiet=not ns.verbose,
     )
     from bridge.runner import clock_note
@@ -372,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--json", type=Path, metavar="FILE", help="write the results file")
     p_run.add_argument("--plots", type=Path, metavar="DIR", help="write the plots there")
     p_run.add_argument("--tlog", type=Path, metavar="FILE", help="MAVLink log of the run")
+    p_run.add_argument(
+        "--single-port",
+        action="store_true",
+        help="every simulated vehicle on one UDP port: one MAVLink link for the fleet",
+    )
     p_run.add_argument("--truth", type=Path, metavar="FILE", help="keep the truth log")
     p_run.add_argument(
         "-v",

@@ -30,6 +30,8 @@ from mavcodec import Frame, FrameReader
 GCS_SYSID = 255
 GCS_COMPID = M.MAV_COMP_ID_MISSIONPLANNER
 KEEPALIVE_S = 1.0
+_QUIET_COURSE_RAD = math.radians(0.2)
+"""Course changes below this (and the rounding) never reach the 0.25 degree resend."""
 MODE_GUIDED = 15
 CMD_SET_MESSAGE_INTERVAL = M.MAV_CMD_SET_MESSAGE_INTERVAL
 UNREAD_STREAMS = (
@@ -250,6 +252,9 @@ class Commander:
         self.unacked: dict[int, float] = {}
         self.sent = 0
         self.acked = 0
+        # What ``fly`` was given when each command last went out (for its quick check).
+        self._course_raw: tuple[float, float] | None = None
+        self._speed_raw: tuple[float, float] | None = None
 
     def _send(self, t_s: float, command: int, p1: float, p2: float, p3: float) -> None:
         self.send(command_long(self.target, command, p1, p2, p3))
@@ -281,8 +286,28 @@ class Commander:
             self.heading_deg, self.lat_accel_m_s2, self.course_sent_t_s = h, a, t_s
 
     def fly(self, t_s: float, sp: Setpoint) -> None:
+        c, sv = self._course_raw, self._speed_raw
+        if (
+            c is not None
+            and sv is not None
+            and self.heading_deg is not None
+            and self.speed_m_s is not None
+            and t_s - self.course_sent_t_s < KEEPALIVE_S
+            and t_s - self.speed_sent_t_s < KEEPALIVE_S
+            and abs(sp.course_rad - c[0]) < _QUIET_COURSE_RAD
+            and abs(sp.lat_accel_m_s2 - c[1]) < 0.04
+            and abs(sp.speed_m_s - sv[0]) < 0.04
+            and sp.accel_m_s2 == sv[1]
+        ):
+            return  # within the thresholds below of what was last sent: nothing to send
+        sent = self.sent
         self.set_course(t_s, self.anchor.course_to_heading_deg(sp.course_rad), sp.lat_accel_m_s2)
+        if self.sent != sent:
+            self._course_raw = (sp.course_rad, sp.lat_accel_m_s2)
+        sent = self.sent
         self.set_speed(t_s, sp.speed_m_s, sp.accel_m_s2)
+        if self.sent != sent:
+            self._speed_raw = (sp.speed_m_s, sp.accel_m_s2)
 
     def on_ack(self, t_s: float, ack: Ack) -> None:
         self.unacked.pop(ack.command, None)

@@ -46,8 +46,10 @@ def start_process(
     speedup: float | None,
     truth: Path,
     tlog: Path | None = None,
+    single_port: bool = False,
 ) -> subprocess.Popen[str]:
-    """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports."""
+    """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports (or
+    all on one, ``single_port``)."""
     fleet = work / "fleet.yaml"
     fleet.write_text(sc.fleet_yaml())
     args = [
@@ -70,6 +72,8 @@ def start_process(
         args += ["--speedup", f"{speedup:g}"]
     if tlog is not None:
         args += ["--tlog", str(tlog)]
+    if single_port:
+        args.append("--single-port")
     return subprocess.Popen(
         args,
         stdout=subprocess.PIPE,

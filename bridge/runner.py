@@ -54,6 +54,8 @@ class RunOptions:
     json_path: Path | None = None
     plots_dir: Path | None = None
     tlog_path: Path | None = None
+    single_port: bool = False
+    """Every simulated vehicle on one UDP port (one link for the fleet)."""
     truth_path: Path | None = None
     frame_s: float = 0.1
     quiet: bool = False
@@ -122,6 +124,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             speedup=opts.speedup,
             truth=truth_path,
             tlog=opts.tlog_path,
+            single_port=opts.single_port,
         )
         if sc.simulated
         else None
@@ -131,7 +134,13 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
     try:
         conns = read_connections(proc, len(sc.simulated)) if proc is not None else {}
         conns.update({v.id: v.connection for v in sc.external if v.connection})
-        transports: dict[int, Transport] = {sid: open_client(c) for sid, c in conns.items()}
+        # Vehicles that share a connection (a simulator on one port) share one link.
+        by_connection: dict[str, Transport] = {}
+        transports: dict[int, Transport] = {}
+        for sid, c in conns.items():
+            if c not in by_connection:
+                by_connection[c] = open_client(c)
+            transports[sid] = by_connection[c]
         gcs = MavlinkStation(
             sc,
             transports,

@@ -167,6 +167,7 @@ class FleetMavlink:
         self.home_geo = Snapshot(hl[0], hl[1], hl[2])
         self.statustext_sent = 0
         self._served: dict[int, list[int]] = {}
+        self._heartbeats: dict[tuple[int, bool, int, bool], Any] = {}
 
     # -- telemetry ---------------------------------------------------------------
     def snapshot(self) -> Snapshot:
@@ -240,17 +241,23 @@ class FleetMavlink:
 
     def heartbeat(self, i: int) -> Any:
         f = self.fleet
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if f.mode[i] == Mode.GUIDED:
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if f.armed[i]:
-            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        status = M.MAV_STATE_CRITICAL if f.failsafe[i] != Failsafe.NONE else M.MAV_STATE_ACTIVE
-        if f.landed[i] and not f.armed[i]:
-            status = M.MAV_STATE_STANDBY
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(f.mode[i]), status, 3
-        )
+        key = (int(f.mode[i]), bool(f.armed[i]), int(f.failsafe[i]), bool(f.landed[i]))
+        msg = self._heartbeats.get(key)
+        if msg is None:  # the few distinct states, built once each
+            mode, armed, failsafe, landed = key
+            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+            if mode == Mode.GUIDED:
+                base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+            if armed:
+                base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+            status = M.MAV_STATE_CRITICAL if failsafe != Failsafe.NONE else M.MAV_STATE_ACTIVE
+            if landed and not armed:
+                status = M.MAV_STATE_STANDBY
+            msg = M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, status, 3
+            )
+            self._heartbeats[key] = msg
+        return msg
 
     def _fast_payload(self, msg_id: int, p: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Fill the payloads of a fast stream for vehicles ``idx`` (MAVLink units)."""

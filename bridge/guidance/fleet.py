@@ -61,6 +61,11 @@ class Phase(StrEnum):
     OUTGOING = "outgoing"
 
 
+# The members as plain module constants: the per-vehicle hot path compares phases every
+# frame, and an enum member lookup through the class costs microseconds on Python 3.11.
+JOIN, MAIN, LOITER, OUTGOING = Phase.JOIN, Phase.MAIN, Phase.LOITER, Phase.OUTGOING
+
+
 @dataclass(frozen=True)
 class Event:
     t_s: float
@@ -192,7 +197,7 @@ class FleetGuidance:
         self._events, self._decisions = [], []
         for sid in fleet:
             plan = self.plans[sid]
-            if plan.phase is Phase.LOITER:
+            if plan.phase is LOITER:
                 self._maybe_decide(plan, t_s, fleet)
         main_speeds = self._main_lane_speeds(t_s, fleet)
         setpoints: dict[int, Setpoint] = {}
@@ -202,12 +207,12 @@ class FleetGuidance:
             plan = self.plans[sid]
             x, y = est.at(t_s)
             accel = 0.0
-            if plan.phase is Phase.JOIN:
+            if plan.phase is JOIN:
                 cmd, speed = self._join(plan, est, t_s, x, y)
-            elif plan.phase is Phase.MAIN:
+            elif plan.phase is MAIN:
                 cmd = self._follow(Lane.MAIN, x, y, est)
                 speed = main_speeds.get(sid, self.design.params.main_lane_speed_m_s)
-            elif plan.phase is Phase.LOITER:
+            elif plan.phase is LOITER:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
             else:
                 cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
@@ -238,7 +243,7 @@ class FleetGuidance:
         elif plan.settled_since_t_s is None:
             plan.settled_since_t_s = t_s
         elif t_s - plan.settled_since_t_s >= JOIN_SETTLE_S:
-            plan.phase = Phase.LOITER if plan.lane == "loiter" else Phase.MAIN
+            plan.phase = LOITER if plan.lane == "loiter" else MAIN
             self._event(
                 t_s,
                 plan.sysid,
@@ -341,7 +346,7 @@ class FleetGuidance:
             decision.profile, self.design.params.main_lane_speed_m_s, self.planner.accel_m_s2
         )
         plan.keep_until_t_s = t_pass + plan.flown.duration_s + PLAN_KEEP_S
-        plan.phase = Phase.OUTGOING
+        plan.phase = OUTGOING
         plan.out_segment, plan.out_s_m, plan.out_s_t_s = 0, 0.0, t_pass
         plan.request_t_s = None
         self._event(t_pass, plan.sysid, "left_loiter", kind=decision.kind.value)
@@ -363,12 +368,12 @@ class FleetGuidance:
             if plan is out or est.lost:
                 continue
             x, y = est.at(t_pass)
-            if plan.phase is Phase.MAIN:
+            if plan.phase is MAIN:
                 cmd = self.last_main_cmd.get(sid, v_m)
                 main.append(MainVehicle(sid, self.corridor.upstream_of_q_m(x), est.speed_m_s, cmd))
-            elif plan.phase is Phase.JOIN:
+            elif plan.phase is JOIN:
                 continue  # not on a lane yet; nothing to predict it by
-            elif plan.phase is Phase.OUTGOING and plan.decision is not None:
+            elif plan.phase is OUTGOING and plan.decision is not None:
                 merge = plan.decision.merge_t_s
                 assert merge is not None and plan.flown is not None
                 leavers.append(Leaver(sid, plan.flown, plan.decision.t_s, merge))
@@ -401,7 +406,7 @@ class FleetGuidance:
         while plan.out_segment < len(route.segments) - 1 and s >= offsets[plan.out_segment + 1]:
             plan.out_segment += 1
         if s >= self.corridor.outgoing_path_m:
-            plan.phase = Phase.MAIN
+            plan.phase = MAIN
             return self._follow(Lane.MAIN, x, y, est), self._keep_to_plan(plan, t_s, s), 0.0
         cmd = follow(
             route.segments[plan.out_segment], x, y, est.course_rad, est.speed_m_s, self.gains
@@ -423,7 +428,7 @@ class FleetGuidance:
     def _main_lane_speeds(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, float]:
         p = self.design.params
         v_m = p.main_lane_speed_m_s
-        main = [sid for sid in fleet if self.plans[sid].phase is Phase.MAIN]
+        main = [sid for sid in fleet if self.plans[sid].phase is MAIN]
         out = {sid: v_m for sid in main}
         self.rooms = [(room, until) for room, until in self.rooms if t_s < until]
         if main and self.rooms:
@@ -446,8 +451,10 @@ class FleetGuidance:
         for sid, v in out.items():
             if sid in kept:
                 continue
-            band = _band(v, self.v_lo, v_m, self.v_hi)
             before = self.last_main_cmd.get(sid, v_m)
+            if v == before:
+                continue
+            band = _band(v, self.v_lo, v_m, self.v_hi)
             if band != _band(before, self.v_lo, v_m, self.v_hi):
                 self._event(t_s, sid, "speed_command", speed_m_s=round(v, 2), to=band)
             self.last_main_cmd[sid] = v

@@ -15,6 +15,9 @@ import math
 from bridge.corridor.design import CorridorParams
 
 COMMAND_MARGIN_M_S = 0.02
+PLAN_HEADROOM_M_S = 1.0
+"""A leaver's planned cruise stays this far inside the command limits, so the plan
+keeping (``bridge.guidance.fleet``) can correct it both ways."""
 
 
 def command_limits(params: CorridorParams) -> tuple[float, float]:

@@ -42,7 +42,7 @@ from bridge.guidance.insertion import (
     paper_choice,
     patch_is_full,
 )
-from bridge.guidance.limits import command_limits
+from bridge.guidance.limits import PLAN_HEADROOM_M_S, command_limits
 from bridge.guidance.making_room import RoomPlan
 from bridge.guidance.prediction import Separation, Traffic, with_merge_transition
 from bridge.guidance.speed_profile import ProfileKind, SpeedProfile, solve_profile
@@ -190,8 +190,8 @@ def _profiles_for(
                 v_start_m_s=traffic.outgoing_speed_m_s,
                 v_end_m_s=v_end,
                 accel_m_s2=cfg.accel_m_s2,
-                v_min_m_s=v_lo,
-                v_max_m_s=v_hi,
+                v_min_m_s=v_lo + PLAN_HEADROOM_M_S,
+                v_max_m_s=v_hi - PLAN_HEADROOM_M_S,
             )
             if prof is not None:
                 out.append((prof, float(t)))
