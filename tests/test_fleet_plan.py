@@ -49,12 +49,13 @@ def _leaver(vid: int, t_start: float, t_out: float, blend: bool = False) -> Leav
 
 
 def test_a_later_leaver_is_never_planned_to_overtake_an_earlier_one() -> None:
-    # A slow leaver left D 4 s ago (t_out 28 s); the main lane is empty, so a front
+    # A slow leaver left D 4 s ago (t_out 24 s); the main lane is empty, so a front
     # insertion at high speed would catch it on the branch.
-    slow = _leaver(50, 0.0, 28.0)
+    slow = _leaver(50, 0.0, 24.0)
     state = PlanState(4.0, leavers=(slow,))
     dec = plan_in_fleet(CORRIDOR, state, 51, 25.0, CFG)
     assert dec.kind is not Kind.DEFER
+    assert any("front" in r and "between 50 and 51" in r for r in dec.rejected)
     t_rel = time_grid(dec.t_out_s + 20.0, 0.1)  # type: ignore[operator]
     assert dec.profile is not None
     mine = Leaver(51, with_merge_transition(dec.profile, 25.0, 3.0), 4.0, dec.merge_t_s or 0.0)
