@@ -12,6 +12,7 @@ import dataclasses
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -156,6 +157,13 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
         except ServiceAbort as exc:
             flown.abort = str(exc)
         flown.flight_wall_s = gcs.flight_wall_s
+        if proc is not None and proc.poll() is not None and flown.abort is None:
+            end = sc.duration_s - opts.frame_s - 1e-6
+            if gcs.station.t < end:
+                flown.abort = (
+                    f"the simulator process exited (code {proc.returncode}) at scenario time "
+                    f"{gcs.station.t:.2f} s of {sc.duration_s:g} s: the run is incomplete"
+                )
     finally:
         if gcs is not None:
             gcs.close()
@@ -232,7 +240,11 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
             print(f"loiter-sitl run: {flown.abort}", file=log)
         gcs_cpu = cpu_process_s() - cpu0
         if sc.simulated:
-            header, truth = read_truth(truth_path)
+            try:
+                header, truth = read_truth(truth_path)
+            except (OSError, ValueError, KeyError, struct.error) as exc:
+                flown.abort = flown.abort or f"no truth log from the simulator ({exc})"
+                header, truth = {"sysids": [], "tick_s": 0.0}, np.zeros(0, dtype=TRUTH_DTYPE)
         else:
             header, truth = {"sysids": [], "tick_s": 0.0}, np.zeros(0, dtype=TRUTH_DTYPE)
     wall = wall_monotonic_s() - wall0

@@ -33,6 +33,9 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
 )
 
+MAX_REPOSITION_M = 100_000.0
+"""DO_REPOSITION farther than this from the origin is DENIED."""
+
 DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
@@ -474,7 +477,7 @@ class FleetMavlink:
         if msg.type_mask & ignore_velocity:
             return
         speed = math.hypot(msg.vx, msg.vy)
-        if speed <= 0:
+        if not math.isfinite(speed) or speed <= 0:
             return
         course = math.atan2(msg.vx, msg.vy)  # NED: vx north, vy east -> east = 0, CCW
         self.fleet.velocity_setpoint(i, self.clock.t_s, speed, course)
@@ -507,6 +510,8 @@ class FleetMavlink:
         c = msg.command
         p1, p2, p3 = msg.param1, msg.param2, msg.param3
         is_int = msg.get_type() == "COMMAND_INT"
+        if not all(math.isfinite(v) for v in (p1, p2, p3)):
+            return Result.DENIED  # NaN or infinity where every command here wants a number
         if c == M.MAV_CMD_GUIDED_CHANGE_SPEED:
             return f.guided_change_speed(i, t, p1, p2, p3)
         if c == M.MAV_CMD_GUIDED_CHANGE_HEADING:
@@ -521,7 +526,11 @@ class FleetMavlink:
             if not is_int:
                 return Result.UNSUPPORTED
             lat, lon = msg.x / 1e7, msg.y / 1e7
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(msg.z)):
+                return Result.DENIED
             e, n, u = self.origin.to_enu_array(np.asarray(lat), np.asarray(lon), np.asarray(msg.z))
+            if math.hypot(float(e), float(n)) > MAX_REPOSITION_M or abs(float(u)) > 1e5:
+                return Result.DENIED  # farther than a fixed wing flies in a simulation
             up = (
                 float(u)
                 if msg.frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
@@ -548,8 +557,8 @@ class FleetMavlink:
                 period = 0
             elif interval_us == 0:
                 period = self.clock.ticks_for(1.0 / DEFAULT_RATES_HZ[msg_id])
-            else:
-                period = self.clock.ticks_for(interval_us / 1e6)
+            else:  # at most once a tick, at least once an hour
+                period = max(1, self.clock.ticks_for(min(interval_us / 1e6, 3600.0)))
             self._set_interval(i, msg_id, period)
             return Result.ACCEPTED
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:

@@ -105,6 +105,8 @@ class Simulator:
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
+        self.bad_messages = 0
+        """Messages whose handling raised (logged, dropped, never fatal)."""
         self._closed = False
         try:
             self.mav = FleetMavlink(
@@ -172,10 +174,21 @@ class Simulator:
         if self.tlog is not None:
             self.tlog.write(self.clock.unix_time_us(), rx.raw)
         msg = rx.msg
-        if msg.get_type() == "TIMESYNC":
-            self._timesync(port, msg)
-            return
-        self.mav.handle(msg, self._served_by[id(port)])
+        try:
+            if msg.get_type() == "TIMESYNC":
+                self._timesync(port, msg)
+                return
+            self.mav.handle(msg, self._served_by[id(port)])
+        except Exception as exc:  # one bad message never stops the simulator
+            self.bad_messages += 1
+            if self.bad_messages <= 10 or self.bad_messages % 1000 == 0:
+                print(
+                    f"[sim t={self.clock.t_s:8.2f}s] dropped {msg.get_type()} from system "
+                    f"{msg.get_srcSystem()} on {port.transport.name}: "
+                    f"{type(exc).__name__}: {exc} ({self.bad_messages} dropped so far)",
+                    file=self.log,
+                    flush=True,
+                )
 
     def _timesync(self, port: Port, msg: Any) -> None:
         if msg.tc1 == 0:

@@ -96,7 +96,7 @@ class LocalFrame:
         self, east_m: float, north_m: float, up_m: float = 0.0
     ) -> tuple[float, float, float]:
         """Local east/north/up -> (lat_deg, lon_deg, alt_m)."""
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = self._r
+        r00, r01, _r02, r10, r11, r12, r20, r21, r22 = self._r
         x0, y0, z0 = self._base
         dx = r00 * east_m + r10 * north_m + r20 * up_m
         dy = r01 * east_m + r11 * north_m + r21 * up_m
