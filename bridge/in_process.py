@@ -32,7 +32,12 @@ from transport import SteppedClock
 
 
 def sim_config(
-    sc: Scenario, *, frame_s: float, lockstep: bool = True, truth: Path | None = None
+    sc: Scenario,
+    *,
+    frame_s: float,
+    lockstep: bool = True,
+    truth: Path | None = None,
+    closest: bool = False,
 ) -> SimConfig:
     """The simulator configuration for a scenario's simulated vehicles."""
     vehicles: list[VehicleInit] = []
@@ -56,6 +61,7 @@ def sim_config(
         frame_s=frame_s,
         params=sim_params(sc),
         truth_path=truth,
+        closest_until_s=sc.duration_s if closest else None,
     )
 
 
@@ -102,7 +108,8 @@ def fly_in_process(
     sc: Scenario, *, frame_s: float = 0.1, truth: Path | None = None, log: TextIO | None = None
 ) -> InProcessRun:
     """Fly ``sc`` (every vehicle simulated) to its duration; the caller reads the
-    station's report and the simulator's truth log."""
+    station's report, and the simulator's truth log or, without one, its closest
+    approach (``Simulator.closest``, kept tick by tick)."""
     if sc.external:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(
@@ -118,7 +125,7 @@ def fly_in_process(
         log=log,
         trim_telemetry=True,
     )
-    cfg = sim_config(sc, frame_s=frame_s, truth=truth)
+    cfg = sim_config(sc, frame_s=frame_s, truth=truth, closest=truth is None)
     sysids = [v.sysid for v in cfg.vehicles]
     sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=_ToStation(station, sysids))
     served = {sid: [i] for i, sid in enumerate(sysids)}

@@ -29,6 +29,7 @@ from bridge.in_process import fly_in_process, sim_config
 from bridge.launch import read_connections, start_process
 from bridge.report import build_results, truth_separation
 from bridge.scenario import Scenario
+from bridge.separation import MinSeparation
 from bridge.station import MavlinkStation, Report, ServiceAbort, Station
 from sim.logs import TRUTH_DTYPE, read_truth
 from sim.network import Port
@@ -228,9 +229,18 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
     with tempfile.TemporaryDirectory(prefix="loiter-sitl-") as tmp:
         work = Path(tmp)
         truth_path = opts.truth_path or work / "run.truth"
+        closest: MinSeparation | None = None
+        online = opts.loop is Loop.IN_PROCESS and opts.truth_path is None and not opts.plots_dir
         if opts.loop is Loop.IN_PROCESS:
-            run = fly_in_process(sc, frame_s=opts.frame_s, truth=truth_path, log=svc_log)
+            # Without a truth log to keep or plot, the closest approach is kept online:
+            # no file, and memory that does not grow with the run.
+            run = fly_in_process(
+                sc, frame_s=opts.frame_s, truth=None if online else truth_path, log=svc_log
+            )
             flown = _Flown(run.station, flight_wall_s=wall_monotonic_s() - wall0)
+            if online and run.simulator.closest is not None:
+                m, t, a, b = run.simulator.closest
+                closest = MinSeparation(m, t, (a, b))
         elif opts.loop is Loop.LOOPBACK:
             flown = _fly_loopback(sc, opts, truth_path, svc_log)
             flown.flight_wall_s = wall_monotonic_s() - wall0
@@ -239,7 +249,9 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         if flown.abort is not None:
             print(f"loiter-sitl run: {flown.abort}", file=log)
         gcs_cpu = cpu_process_s() - cpu0
-        if sc.simulated:
+        if online:
+            header, truth = {"sysids": [], "tick_s": 0.0}, np.zeros(0, dtype=TRUTH_DTYPE)
+        elif sc.simulated:
             try:
                 header, truth = read_truth(truth_path)
             except (OSError, ValueError, KeyError, struct.error) as exc:
@@ -254,7 +266,7 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         station.report,
         station.phases,
         station.commands_sent(),
-        truth_separation(header, truth, sc.duration_s),
+        closest if online else truth_separation(header, truth, sc.duration_s),
     )
     if flown.abort is not None:
         results["problems"].insert(0, flown.abort)

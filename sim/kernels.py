@@ -202,3 +202,26 @@ def fill_global_position_int(
         row["vx"] = np.round(v * math.sin(c) * 100.0)
         row["vy"] = np.round(v * math.cos(c) * 100.0)
         row["hdg"] = np.round(hdg_deg * 100.0) % 36000.0
+
+
+@jit
+def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
+    """The two closest of n vehicles (distance, i, j with i < j); inf if n < 2.
+
+    Sorted by east, the scan stops for each vehicle at the first one farther east than
+    the best distance so far, so it costs about n log n for a spread-out fleet."""
+    n = east.size
+    best, bi, bj = np.inf, -1, -1
+    order = np.argsort(east)
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            dx = east[j] - east[i]
+            if dx >= best:
+                break
+            dist = math.hypot(east[i] - east[j], north[i] - north[j])
+            if dist < best:
+                best = dist
+                bi, bj = (i, j) if i < j else (j, i)
+    return best, bi, bj

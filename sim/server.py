@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
+from sim.kernels import closest_pair
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
@@ -61,6 +62,9 @@ class SimConfig:
     telemetry_hz: float = 10.0
     params: dict[str, float] = field(default_factory=dict)
     truth_path: Path | None = None
+    closest_until_s: float | None = None
+    """Keep the truth's closest approach of any two vehicles, tick by tick, up to this
+    time (``Simulator.closest``): what a truth log would give, without one."""
     tlog_path: Path | None = None
     peer_sysid: int = 255
     warn_s: float = 2.0
@@ -102,6 +106,8 @@ class Simulator:
             for i in port.vehicles:
                 self._port_of[i] = port
         self.truth: TruthLog | None = None
+        self.closest: tuple[float, float, int, int] | None = None
+        """(metres, t_s, sysid, sysid) of the closest approach so far (``closest_until_s``)."""
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
@@ -242,6 +248,13 @@ class Simulator:
             rows["mode"] = self.fleet.mode
             rows["failsafe"] = self.fleet.failsafe
             self.truth.write(rows)
+        until = self.cfg.closest_until_s
+        if until is not None and self.clock.t_s <= until + 1e-9:
+            st = self.fleet.state
+            m, i, j = closest_pair(st.east_m, st.north_m)
+            if j >= 0 and (self.closest is None or m < self.closest[0]):
+                ids = self.fleet.sysids
+                self.closest = (m, self.clock.t_s, ids[i], ids[j])
         self.mav.send_due()
 
     # -- lockstep, step by step (a driver in the same process uses these) --------
