@@ -206,10 +206,9 @@ def fill_global_position_int(
 
 @jit
 def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
-    """The two closest of n vehicles (distance, i, j with i < j); inf if n < 2.
-
-    Sorted by east, the scan stops for each vehicle at the first one farther east than
-    the best distance so far, so it costs about n log n for a spread-out fleet."""
+    """The two closest of n vehicles (distance, i, j with i < j; the lowest such pair on
+    a tie); inf if n < 2. Sorted by east, the scan stops for each vehicle at the first
+    one farther east than the best distance so far: about n log n for a spread fleet."""
     n = east.size
     best, bi, bj = np.inf, -1, -1
     order = np.argsort(east)
@@ -218,10 +217,11 @@ def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
         for b in range(a + 1, n):
             j = order[b]
             dx = east[j] - east[i]
-            if dx >= best:
+            if dx > best:
                 break
             dist = math.hypot(east[i] - east[j], north[i] - north[j])
-            if dist < best:
-                best = dist
-                bi, bj = (i, j) if i < j else (j, i)
+            lo, hi = (i, j) if i < j else (j, i)
+            # Ties go to the lowest (i, j), as a scan of every pair in order would.
+            if dist < best or (dist == best and (lo < bi or (lo == bi and hi < bj))):
+                best, bi, bj = dist, lo, hi
     return best, bi, bj
