@@ -116,3 +116,35 @@ def test_loopback_close_is_reported_and_poller_waits_on_a_stepped_clock() -> Non
 def test_bad_connection_strings_say_what_is_expected(text: str) -> None:
     with pytest.raises(ValueError, match=r"expected|port must be"):
         parse_connection(text)
+
+
+def test_a_udp_link_takes_datagrams_from_its_peer_only() -> None:
+    """A forged datagram from another local process never reaches the station."""
+    import socket
+
+    from transport import UdpClient, UdpServer
+    from transport.connection import parse_connection
+
+    server = UdpServer(("127.0.0.1", 0))
+    port = server.sockets()[0].getsockname()[1]
+    client = UdpClient(parse_connection(f"udpout:127.0.0.1:{port}"))
+    client.send(b"hello")
+    clock = WallClock()
+    deadline = clock.monotonic_s() + 5
+    while not server.receive() and clock.monotonic_s() < deadline:
+        pass
+    forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    forger.sendto(b"forged", client.sockets()[0].getsockname())
+    server.send(b"genuine")
+    got: list[bytes] = []
+    deadline = clock.monotonic_s() + 5
+    while b"genuine" not in got and clock.monotonic_s() < deadline:
+        got += [d.data for d in client.receive()]
+    assert got == [b"genuine"]
+    deadline = clock.monotonic_s() + 1
+    while client.foreign_datagrams == 0 and clock.monotonic_s() < deadline:
+        client.receive()
+    assert client.foreign_datagrams == 1
+    for t in (client, server):
+        t.close()
+    forger.close()

@@ -21,6 +21,14 @@ def _bind(sock: socket.socket, addr: Address, what: str) -> None:
         raise TransportError(f"cannot bind {what} {addr[0]}:{addr[1]}: {reason}") from exc
 
 
+def _resolve(host: str) -> str:
+    """The IPv4 address a host name stands for (datagrams arrive from an address)."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError as exc:
+        raise TransportError(f"cannot resolve {host!r}: {exc}") from exc
+
+
 def _udp_socket() -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, BUFFER_BYTES)
@@ -55,7 +63,8 @@ class _UdpSocket:
 
 class UdpClient(_UdpSocket):
     """A ground station's UDP link: ``udpout`` sends to a listening vehicle (from a local
-    port of its own); ``udpin`` listens and answers the address the vehicle sends from."""
+    port of its own); ``udpin`` listens and answers the address the vehicle sends from.
+    Either way it takes datagrams from that one address only."""
 
     def __init__(self, connection: Connection) -> None:
         if connection.kind not in ("udpout", "udpin"):
@@ -68,10 +77,12 @@ class UdpClient(_UdpSocket):
         else:
             local = "127.0.0.1" if connection.host in LOCAL_HOSTS else "0.0.0.0"
             _bind(self._sock, (local, 0), "UDP")
-            self._peer = (connection.host, connection.port)
+            self._peer = (_resolve(connection.host), connection.port)
         self._sock.setblocking(False)
         self.bytes_in = 0
         self.bytes_out = 0
+        self.foreign_datagrams = 0
+        """Datagrams from anyone but the link's peer: dropped, counted."""
 
     @property
     def name(self) -> str:
@@ -85,9 +96,13 @@ class UdpClient(_UdpSocket):
             self.bytes_out += len(data)
 
     def receive(self) -> list[Datagram]:
-        out = self._drain()
-        if out and self.connection.kind == "udpin":
-            self._peer = out[-1].source
+        """What the peer sent: ``udpout`` its vehicle's address, ``udpin`` the first
+        address heard from (a second sender cannot take the link over)."""
+        got = self._drain()
+        if got and self._peer is None:
+            self._peer = got[0].source
+        out = [d for d in got if d.source == self._peer]
+        self.foreign_datagrams += len(got) - len(out)
         self.bytes_in += sum(len(d.data) for d in out)
         return out
 
