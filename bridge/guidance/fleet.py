@@ -335,6 +335,7 @@ class FleetGuidance:
             plan.sysid,
             fleet[plan.sysid].speed_m_s,
             self.planner,
+            outgoing_s_m=along,
         )
         self._decisions.append(decision)
         if decision.kind is Kind.DEFER:
@@ -376,7 +377,9 @@ class FleetGuidance:
             elif plan.phase is OUTGOING and plan.decision is not None:
                 merge = plan.decision.merge_t_s
                 assert merge is not None and plan.flown is not None
-                leavers.append(Leaver(sid, plan.flown, plan.decision.t_s, merge))
+                leavers.append(
+                    Leaver(sid, plan.flown, plan.decision.t_s, merge, plan.decision.start_s_m)
+                )
             else:
                 s = (math.atan2(y, x) % (2 * math.pi)) * self.design.loiter_radius_m
                 others.append(RouteVehicle(sid, loiter, s, p.slot_speed_m_s))
@@ -419,7 +422,7 @@ class FleetGuidance:
         position, at most ``PLAN_CORRECTION_M_S``, within the limits."""
         assert plan.flown is not None and plan.decision is not None
         tau = t_s - plan.decision.t_s
-        s_plan = float(plan.flown.distance_at(np.array(tau)))
+        s_plan = plan.decision.start_s_m + float(plan.flown.distance_at(np.array(tau)))
         v_plan = float(plan.flown.speed_at(np.array(tau + self.frame_s / 2.0)))
         fix = min(max(PLAN_GAIN_1_S * (s_plan - s_m), -PLAN_CORRECTION_M_S), PLAN_CORRECTION_M_S)
         return min(max(v_plan + fix, self.v_lo), self.v_hi)

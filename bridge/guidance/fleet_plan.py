@@ -52,14 +52,21 @@ class MainVehicle:
 @dataclass(frozen=True)
 class Leaver:
     """A vehicle on the outgoing branch (or leaving D now) on its committed plan: the
-    arc length along D -> F -> Q -> main lane ``profile.distance_at(t - start_t_s)``
-    (the guidance holds it to that, ``FleetGuidance``'s plan keeping)."""
+    arc length along D -> F -> Q -> main lane ``s_at(t - start_t_s)`` (the guidance
+    holds it to that, ``FleetGuidance``'s plan keeping)."""
 
     id: int
     profile: SpeedProfile
-    """From D at ``start_t_s``, to the merge and on to V_m."""
+    """From ``s0_m`` at ``start_t_s``, to the merge and on to V_m."""
     start_t_s: float
     merge_t_s: float
+    s0_m: float = 0.0
+    """Its arc length along the route when the plan starts (0 at D)."""
+
+    def s_at(self, tau_s: FloatArray) -> FloatArray:
+        """Arc length ``tau_s`` after the plan's start."""
+        out: FloatArray = self.s0_m + self.profile.distance_at(tau_s)
+        return out
 
 
 @dataclass(frozen=True)
@@ -218,7 +225,7 @@ def predict(
     v_lv = np.empty((steps, len(leavers)))
     for j, lv in enumerate(leavers):
         tau = t_rel_s + (state.t_s - lv.start_t_s)
-        s_lv[:, j] = lv.profile.distance_at(tau)
+        s_lv[:, j] = lv.s_at(tau)
         v_lv[:, j] = lv.profile.speed_at(tau)
     rooms = [*state.rooms, *extra_rooms]
     lane_ids = np.array([v.id for v in main] + [v.id for v in leavers], dtype=np.int64)
@@ -388,7 +395,7 @@ def leaver_pairs(
     changes nothing else (no room-making runs while it is on the main lane, so no
     vehicle reacts to it); and its distance to each at the start."""
     tau = pred.t_rel_s + (t_s - leaver.start_t_s)
-    track = np.ascontiguousarray(corridor.outgoing_route().points(leaver.profile.distance_at(tau)))
+    track = np.ascontiguousarray(corridor.outgoing_route().points(leaver.s_at(tau)))
     dist, k = _track_against(np.ascontiguousarray(pred.points), track)
     start = np.hypot(*(pred.points[0] - track[0]).T)
     pairs = np.array([_key(leaver.id, b) for b in pred.ids], dtype=np.int64).reshape(-1, 2)

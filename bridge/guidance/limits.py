@@ -16,8 +16,11 @@ from bridge.corridor.design import CorridorParams
 
 COMMAND_MARGIN_M_S = 0.02
 PLAN_HEADROOM_M_S = 1.0
-"""A leaver's planned cruise stays this far inside the command limits, so the plan
-keeping (``bridge.guidance.fleet``) can correct it both ways."""
+"""A leaver's planned cruise stays this far under the top speed limit, so the plan
+keeping (``bridge.guidance.fleet``) can always catch up (a leaver falls behind its
+plan where the transit link is flown wide). Not at the bottom: the corridor is
+designed so that the patch end is reached at exactly V_min, and a plan that starts
+where the vehicle is needs no slowing down past it."""
 
 
 def command_limits(params: CorridorParams) -> tuple[float, float]:

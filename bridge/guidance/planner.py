@@ -91,6 +91,9 @@ class Decision:
     predicted: Separation | None = None
     next_attempt_s: float | None = None
     patch_ids: tuple[int, ...] = field(default=())
+    start_s_m: float = 0.0
+    """Where the leaver was along the route (from D) when planned; the profile covers
+    the rest, L - start_s_m."""
 
     @property
     def h(self) -> int | None:
@@ -169,12 +172,13 @@ def _profiles_for(
     corridor: Corridor,
     traffic: Traffic,
     cfg: PlannerConfig,
+    start_s_m: float = 0.0,
 ) -> list[tuple[SpeedProfile, float]]:
     """Profiles of ``kind`` to try: for the t_out in the window nearest the paper's that
     the limits allow, and for the middle of the window (the most room on both sides)."""
     p = corridor.design.params
     v_lo, v_hi = command_limits(p)
-    length = corridor.outgoing_path_m
+    length = corridor.outgoing_path_m - start_s_m
     v_end = None if kind is ProfileKind.CONSTANT else p.main_lane_speed_m_s
     lo, hi = window_s
     wanted = min(max(t_out, lo), hi)
@@ -190,7 +194,7 @@ def _profiles_for(
                 v_start_m_s=traffic.outgoing_speed_m_s,
                 v_end_m_s=v_end,
                 accel_m_s2=cfg.accel_m_s2,
-                v_min_m_s=v_lo + PLAN_HEADROOM_M_S,
+                v_min_m_s=v_lo,
                 v_max_m_s=v_hi - PLAN_HEADROOM_M_S,
             )
             if prof is not None:
@@ -225,11 +229,14 @@ def plan_in_fleet(
     outgoing_id: int,
     outgoing_speed_m_s: float,
     cfg: PlannerConfig | None = None,
+    outgoing_s_m: float = 0.0,
 ) -> Decision:
     """Decide the reinsertion of ``outgoing_id`` (at D at ``state.t_s``, not in
     ``state``) against the fleet plan ``state``: the candidates from Algorithm 1 on the
     main lane as it will be once every running plan is done, each verified in 2-D
-    against the whole plan (``bridge.guidance.fleet_plan``)."""
+    against the whole plan (``bridge.guidance.fleet_plan``). ``outgoing_s_m``: where
+    it is along the route at that instant (a little ahead of D or behind it), so the
+    plan starts where the vehicle is."""
     cfg = cfg or PlannerConfig()
     design = corridor.design
     p = design.params
@@ -250,8 +257,7 @@ def plan_in_fleet(
         lane_now = np.array(
             [v.upstream_m for v in state.main]
             + [
-                corridor.outgoing_path_m
-                - float(lv.profile.distance_at(np.array(t0 - lv.start_t_s)))
+                corridor.outgoing_path_m - float(lv.s_at(np.array(t0 - lv.start_t_s)))
                 for lv in state.leavers
             ]
         )
@@ -331,7 +337,9 @@ def plan_in_fleet(
         tries = [
             (kind, found)
             for kind in (ProfileKind.CONSTANT, ProfileKind.BLEND)
-            for found in _profiles_for(kind, cand.t_out_s, window_s, corridor, fake, cfg)
+            for found in _profiles_for(
+                kind, cand.t_out_s, window_s, corridor, fake, cfg, outgoing_s_m
+            )
         ]
         if not tries:
             rejected.append(
@@ -340,7 +348,11 @@ def plan_in_fleet(
             )
         for kind, (prof, t_out) in tries:
             leaver = Leaver(
-                outgoing_id, with_merge_transition(prof, v_m, cfg.accel_m_s2), t0, t0 + t_out
+                outgoing_id,
+                with_merge_transition(prof, v_m, cfg.accel_m_s2),
+                t0,
+                t0 + t_out,
+                outgoing_s_m,
             )
             extra = [] if room is None else [RunningRoom(room, t0 + t_out)]
             if running:
@@ -406,6 +418,7 @@ def plan_in_fleet(
                 reason=f"{label}, {kind.value} profile: {paper_note}{moved}",
                 rejected=tuple(rejected),
                 predicted=predicted,
+                start_s_m=outgoing_s_m,
             )
     del ahead
     return replace(
