@@ -48,6 +48,9 @@ DECIDE_SLOT_TOL_M = 5.0
 """A leaver is planned from D only when it is this close to its slot there."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
+OFF_PLAN_M = 5.0
+"""A leaver this far along the route from its plan's position is reported
+(``off_plan``), and again when back within half of it (``on_plan``)."""
 PLAN_KEEP_S = 10.0
 """A leaver's speed is held to its plan from D until this long after its change to V_m
 on the main lane (then it flies V_m like any main-lane vehicle)."""
@@ -140,6 +143,8 @@ class VehiclePlan:
     along the outgoing route ``flown.distance_at(t - decision.t_s)``."""
     keep_until_t_s: float = -math.inf
     """Until then its speed is held to the plan (past the merge too)."""
+    off_plan: bool = False
+    """More than ``OFF_PLAN_M`` from its plan's position (reported once per episode)."""
     last_pass_decided_t_s: float | None = None
     out_segment: int = 0
     out_s_m: float = 0.0
@@ -424,7 +429,14 @@ class FleetGuidance:
         tau = t_s - plan.decision.t_s
         s_plan = plan.decision.start_s_m + float(plan.flown.distance_at(np.array(tau)))
         v_plan = float(plan.flown.speed_at(np.array(tau + self.frame_s / 2.0)))
-        fix = min(max(PLAN_GAIN_1_S * (s_plan - s_m), -PLAN_CORRECTION_M_S), PLAN_CORRECTION_M_S)
+        error = s_plan - s_m
+        if abs(error) > OFF_PLAN_M and not plan.off_plan:
+            plan.off_plan = True
+            self._event(t_s, plan.sysid, "off_plan", behind_m=round(error, 2))
+        elif plan.off_plan and abs(error) < 0.5 * OFF_PLAN_M:
+            plan.off_plan = False
+            self._event(t_s, plan.sysid, "on_plan", behind_m=round(error, 2))
+        fix = min(max(PLAN_GAIN_1_S * error, -PLAN_CORRECTION_M_S), PLAN_CORRECTION_M_S)
         return min(max(v_plan + fix, self.v_lo), self.v_hi)
 
     # -- making room -------------------------------------------------------------------

@@ -111,6 +111,7 @@ def _empty_outcome() -> dict[str, Any]:
         "merge_error_max_s": None,
         "merge_errors_s": "[]",
         "problems": "",
+        "off_plan": 0,
         "paper_min_separation_m": None,
         "paper_lost": None,
     }
@@ -154,6 +155,7 @@ def _outcome(sc: Scenario, res: dict[str, Any], d_s: float) -> dict[str, Any]:
         "merge_error_max_s": max((abs(e) for e in errors), default=None),
         "merge_errors_s": json.dumps(errors),
         "problems": "; ".join(res["problems"]),
+        "off_plan": sum(1 for e in events if e["event"] == "off_plan"),
     }
     return out
 
