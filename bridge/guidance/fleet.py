@@ -44,8 +44,10 @@ JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_AIM_UPSTREAM_M = 150.0
-DECIDE_SLOT_TOL_M = 5.0
-"""A leaver is planned from D only when it is this close to its slot there."""
+DECIDE_ALONG_TOL_M = 15.0
+DECIDE_ACROSS_TOL_M = 5.0
+"""A leaver is planned only when it is this close to its slot at D (along the circle
+its plan starts where it is; across, the branch would not start on its line)."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
 OFF_PLAN_M = 5.0
@@ -318,10 +320,11 @@ class FleetGuidance:
         x, y = est.at(t_pass)
         along = self.slots.along_track_error_m(plan.slot, t_pass, x, y)
         across = math.hypot(x, y) - self.design.loiter_radius_m
-        if abs(along) > DECIDE_SLOT_TOL_M or abs(across) > DECIDE_SLOT_TOL_M:
+        if abs(along) > DECIDE_ALONG_TOL_M or abs(across) > DECIDE_ACROSS_TOL_M:
             reason = (
                 f"off its slot at D by {along:+.1f} m along and {across:+.1f} m across "
-                f"(more than {DECIDE_SLOT_TOL_M:g} m): a plan from D would not be true"
+                f"(more than {DECIDE_ALONG_TOL_M:g} m along or {DECIDE_ACROSS_TOL_M:g} m "
+                f"across): a plan from there would not be true"
             )
             self._decisions.append(
                 Decision(
