@@ -66,6 +66,21 @@ def test_the_decision_is_taken_when_the_slot_reaches_d() -> None:
     assert commanded == {v.id for v in st.sc.vehicles}
 
 
+def test_no_decision_while_a_vehicle_has_no_estimate() -> None:
+    """A plan that leaves a vehicle out is not verified against it: defer instead."""
+    st, _ = _station()
+    t = 0.0
+    while t < 12.45:
+        for v in st.sc.vehicles:
+            if v.id != 3:  # never heard from
+                st.deliver(v.id, _ideal_fix(st, v.id, t))
+        st.step(t)
+        t = round(t + 0.1, 10)
+    (dec,) = st.report.decisions
+    assert dec.kind.value == "defer" and "no current estimate of 1 vehicle(s) (3)" in dec.reason
+    assert st.phases[7] is Phase.LOITER
+
+
 def test_a_silent_vehicle_is_lost_after_3_s_and_no_longer_commanded() -> None:
     st, _ = _station()
     for k in range(80):

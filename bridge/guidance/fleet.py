@@ -316,26 +316,30 @@ class FleetGuidance:
         ):
             return
         plan.last_pass_decided_t_s = t_pass
+        unknown = [sid for sid in self.plans if sid not in fleet or fleet[sid].lost]
+        if unknown:
+            shown = ", ".join(str(sid) for sid in unknown[:5]) + (
+                " ..." if len(unknown) > 5 else ""
+            )
+            self._defer(
+                plan,
+                t_pass,
+                f"no current estimate of {len(unknown)} vehicle(s) ({shown}): a plan that "
+                f"leaves one out is not verified against it",
+            )
+            return
         est = fleet[plan.sysid]
         x, y = est.at(t_pass)
         along = self.slots.along_track_error_m(plan.slot, t_pass, x, y)
         across = math.hypot(x, y) - self.design.loiter_radius_m
         if abs(along) > DECIDE_ALONG_TOL_M or abs(across) > DECIDE_ACROSS_TOL_M:
-            reason = (
+            self._defer(
+                plan,
+                t_pass,
                 f"off its slot at D by {along:+.1f} m along and {across:+.1f} m across "
                 f"(more than {DECIDE_ALONG_TOL_M:g} m along or {DECIDE_ACROSS_TOL_M:g} m "
-                f"across): a plan from there would not be true"
+                f"across): a plan from there would not be true",
             )
-            self._decisions.append(
-                Decision(
-                    plan.sysid,
-                    t_pass,
-                    Kind.DEFER,
-                    reason=reason,
-                    next_attempt_s=t_pass + self.design.lap_time_s,
-                )
-            )
-            self._event(t_pass, plan.sysid, "deferred", reason=reason)
             return
         decision = plan_in_fleet(
             self.corridor,
@@ -361,6 +365,19 @@ class FleetGuidance:
         self._event(t_pass, plan.sysid, "left_loiter", kind=decision.kind.value)
         if decision.room is not None and decision.merge_t_s is not None:
             self.rooms.append((decision.room, decision.merge_t_s))
+
+    def _defer(self, plan: VehiclePlan, t_pass: float, reason: str) -> None:
+        """No plan at this pass of D; the next pass is the next chance."""
+        self._decisions.append(
+            Decision(
+                plan.sysid,
+                t_pass,
+                Kind.DEFER,
+                reason=reason,
+                next_attempt_s=t_pass + self.design.lap_time_s,
+            )
+        )
+        self._event(t_pass, plan.sysid, "deferred", reason=reason)
 
     def _plan_state(self, out: VehiclePlan, fleet: dict[int, Estimate], t_pass: float) -> PlanState:
         """The fleet plan at ``t_pass`` without ``out``: the main lane with its last
