@@ -49,7 +49,7 @@ from bridge.edge import (
 )
 from bridge.guidance.fleet import Estimate, Event, FleetGuidance, Phase, VehiclePlan
 from bridge.guidance.path_following import FollowerGains
-from bridge.guidance.planner import Decision
+from bridge.guidance.planner import Decision, warm_up
 from bridge.links import Link, LinkError
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, SeparationMonitor
@@ -420,6 +420,10 @@ class MavlinkStation:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
         self.clock = clock or WallClock()
         self.net = MavlinkUplink(transports, self.clock)
+        if not lockstep:
+            # Free-running, a first decision must not stall the loop for the seconds a
+            # cold numba compile takes: the kernels are ready before the first frame.
+            warm_up()
         self.flight_started_s: float | None = None
         self.flight_ended_s = 0.0
         self.station = Station(

@@ -225,3 +225,25 @@ def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
             if dist < best or (dist == best and (lo < bi or (lo == bi and hi < bj))):
                 best, bi, bj = dist, lo, hi
     return best, bi, bj
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels a tick and its telemetry use,
+    before the simulator's clock starts (a cold compile takes seconds)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from mavcodec import Framer
+    from units import LocalFrame
+
+    one = np.zeros(1)
+    idx = np.zeros(1, dtype=np.int64)
+    frame = LocalFrame(0.0, 0.0, 0.0)
+    frame.to_geodetic_array(one, one, one)
+    p = Framer(mavlink.MAVLink_global_position_int_message).empty(1)
+    fill_global_position_int(
+        p, idx, one, one, one, one, one, one, frame.ecef_rotation, frame.ecef_origin, 0
+    )
+    closest_pair(np.zeros(2), np.ones(2))
+    from sim.autopilot import Fleet, VehicleInit
+
+    Fleet([VehicleInit(1, 0.0, 0.0, 0.0, 20.0, 90.0)]).step(0.0, 0.02)

@@ -32,7 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
-from sim.kernels import closest_pair
+from sim.kernels import closest_pair, warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
@@ -114,6 +114,7 @@ class Simulator:
         self.bad_messages = 0
         """Messages whose handling raised (logged, dropped, never fatal)."""
         self._closed = False
+        warm_up()  # the compiled tick ready before the clock starts
         try:
             self.mav = FleetMavlink(
                 self.fleet,

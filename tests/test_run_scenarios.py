@@ -159,6 +159,9 @@ def test_ctrl_c_stops_the_simulator_too(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # As from a terminal: a test runner started in the background inherits SIGINT
+        # ignored, and so would the child, which then never sees the Ctrl-C.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     children: set[int] = set()
     deadline = time.monotonic() + 20

@@ -43,7 +43,7 @@ from bridge.guidance.insertion import (
     patch_is_full,
 )
 from bridge.guidance.limits import PLAN_HEADROOM_M_S, command_limits
-from bridge.guidance.making_room import RoomPlan
+from bridge.guidance.making_room import RoomPlan, making_room_speeds
 from bridge.guidance.prediction import Separation, Traffic, with_merge_transition
 from bridge.guidance.speed_profile import ProfileKind, SpeedProfile, solve_profile
 
@@ -514,3 +514,37 @@ def _start_distances(pred: Prediction, vehicle: int) -> dict[tuple[int, int], fl
         for j, other in enumerate(pred.ids)
         if other != vehicle
     }
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel a decision uses, by deciding a
+    small compression: a first decision in a real-time run must not stall the loop for
+    the seconds a cold compile takes."""
+    from bridge.corridor import CorridorParams, design_corridor
+
+    corridor = Corridor(design_corridor(CorridorParams()))
+    traffic = Traffic(
+        t_s=0.0,
+        main_ids=(1, 2, 3, 4, 5, 6),
+        main_upstream_m=(340.0, 420.0, 500.0, 580.0, 675.0, 730.0),
+        main_speed_m_s=(25.0,) * 6,
+        outgoing_id=7,
+        outgoing_speed_m_s=25.0,
+    )
+    state = PlanState(
+        0.0,
+        main=tuple(
+            MainVehicle(i, d, v, 25.0)
+            for i, d, v in zip(
+                traffic.main_ids, traffic.main_upstream_m, traffic.main_speed_m_s, strict=True
+            )
+        ),
+    )
+    plan_in_fleet(corridor, state, 7, 25.0)
+    dec = plan_reinsertion(corridor, traffic)
+    if dec.room is not None:
+        running = PlanState(0.0, main=state.main, rooms=(RunningRoom(dec.room, 20.0),))
+        plan_in_fleet(corridor, running, 8, 25.0)
+        ids = np.array(traffic.main_ids, dtype=np.int64)
+        ups = np.array(traffic.main_upstream_m)
+        making_room_speeds(dec.room, 0.0, ids, ups, ups * 0 + 25.0, ups * 0 + 25.0)
