@@ -37,6 +37,10 @@ def sim_args(sc: Scenario, fleet_file: Path) -> list[str]:
     return args
 
 
+FREE_RUN_SLACK_S = 60.0
+"""How long a free-running simulator may outlive its scenario (the runner stops it)."""
+
+
 def start_process(
     sc: Scenario,
     work: Path,
@@ -60,7 +64,9 @@ def start_process(
         "--base-port",
         "0",
         "--duration",
-        f"{sc.duration_s + frame_s:g}",
+        # Lockstep, the simulator's time is the run's. Free-running the two clocks start
+        # apart and the runner stops the simulator itself: this is only a backstop.
+        f"{sc.duration_s + frame_s + (0.0 if lockstep else FREE_RUN_SLACK_S):g}",
         "--frame",
         f"{frame_s:g}",
         "--truth",

@@ -25,6 +25,7 @@ import numpy as np
 
 from bridge.clock import cpu_process_s, wall_monotonic_s
 from bridge.edge import frame_answer
+from bridge.guidance.planner import warm_up
 from bridge.in_process import fly_in_process, sim_config
 from bridge.launch import read_connections, start_process
 from bridge.report import build_results, truth_separation
@@ -117,6 +118,8 @@ class _Flown:
 
 
 def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: TextIO) -> _Flown:
+    if not opts.lockstep:
+        warm_up()  # before the vehicles start flying: compiled kernels, no stall later
     proc = (
         start_process(
             sc,
@@ -151,6 +154,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             speedup=opts.speedup or 1.0,
             log=log,
             trim_telemetry=opts.tlog_path is None,
+            warm=False,  # warmed up before the simulator started
         )
         flown = _Flown(gcs.station)
         try:

@@ -414,13 +414,14 @@ class MavlinkStation:
         clock: Clock | None = None,
         log: TextIO | None = None,
         trim_telemetry: bool = False,
+        warm: bool = True,
     ) -> None:
         missing = sorted(set(transports) - {v.id for v in scenario.vehicles})
         if missing:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
         self.clock = clock or WallClock()
         self.net = MavlinkUplink(transports, self.clock)
-        if not lockstep:
+        if not lockstep and warm:
             # Free-running, a first decision must not stall the loop for the seconds a
             # cold numba compile takes: the kernels are ready before the first frame.
             warm_up()
