@@ -311,23 +311,6 @@ def _neighbour_minima(
     return mins, when
 
 
-@jit
-def _track_minima(points: FloatArray, a: int, others: IntArray) -> tuple[FloatArray, IntArray]:
-    """Closest approach of track ``a`` of (T, n, 2) to each of ``others``, and when."""
-    mins = np.full(others.size, np.inf)
-    when = np.zeros(others.size, dtype=np.int64)
-    for k in range(points.shape[0]):
-        xa, ya = points[k, a, 0], points[k, a, 1]
-        for p in range(others.size):
-            b = others[p]
-            dx, dy = points[k, b, 0] - xa, points[k, b, 1] - ya
-            dist = math.sqrt(dx * dx + dy * dy)
-            if dist < mins[p]:
-                mins[p] = dist
-                when[p] = k
-    return mins, when
-
-
 def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMinima:
     """Every main-lane neighbour pair (in their order at the start) and every leaver
     against every other vehicle; ``only``: just the pairs involving these ids."""
@@ -362,7 +345,9 @@ def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMini
             others = [b for b in others if ids[b] in wanted]
         if not others:
             continue
-        dist, k = _track_minima(points, a, np.array(others, dtype=np.int64))
+        dist, k = _track_against(
+            np.ascontiguousarray(points[:, others]), np.ascontiguousarray(points[:, a])
+        )
         mins.append(dist)
         whens.append(t[k])
         rows += [_key(ids[a], ids[b]) for b in others]

@@ -191,8 +191,3 @@ def making_room_speeds(
     ahead, behind = plan.members(np.asarray(ids, dtype=np.int64))
     room_commands(out, plan.params(), ahead, behind, t_s, order, rank, d, v, prev)
     return out
-
-
-def cruise_speeds(main_speed_m_s: float, count: int) -> FloatArray:
-    """Speeds with no plan: every main-lane vehicle at V_m."""
-    return np.full(count, main_speed_m_s)

@@ -242,7 +242,6 @@ def plan_in_fleet(
     p = design.params
     v_m = p.main_lane_speed_m_s
     spacing = p.safety_distance_m + cfg.buffer_m
-    v_lo, v_hi = command_limits(p)
     t0 = state.t_s
     # Algorithm 1 is time-based: a point d upstream of Q reaches Q d / V_m later. Each
     # main-lane vehicle (and each earlier leaver) is placed where, flying V_m from now,
@@ -309,23 +308,11 @@ def plan_in_fleet(
                     f"{label}: a compression is still making room (until t = {until:.1f} s)"
                 )
                 continue
-            h = cand.gap_index + 1
             # Earlier leavers still on the branch keep their own profiles: Algorithm 2
             # moves main-lane vehicles only (a leaver counts as a neighbour once merged).
             movable = {v.id for v in state.main}
-            room = RoomPlan(
-                t_decision_s=t0,
-                ahead_ids=tuple(i for i in patch_ids[: h - 1] if i in movable),
-                behind_ids=tuple(i for i in patch_ids[h - 1 :] if i in movable),
-                patch_front_m=patch.front_m,
-                patch_end_m=patch.end_m,
-                main_speed_m_s=v_m,
-                speed_min_m_s=v_lo,
-                speed_max_m_s=v_hi,
-                spacing_m=spacing,
-                approach_accel_m_s2=cfg.approach_accel_m_s2,
-                leader_brake_m_s2=cfg.accel_m_s2,
-            )
+            ids_main = tuple(i for i in patch_ids if i in movable)
+            room = _room_plan(corridor, patch, patch_ids, ids_main, cand, t0, spacing, cfg)
         lo_m, hi_m = _window_m(patch, cand, spacing, upstream)
         if hi_m < lo_m:
             rejected.append(
@@ -471,20 +458,7 @@ def _paper_rule(
     room = None
     patch_ids = tuple(ids[i] for i in patch.indices)
     if choice.kind is Kind.COMPRESS:
-        h = choice.gap_index + 1
-        room = RoomPlan(
-            t_decision_s=t0,
-            ahead_ids=patch_ids[: h - 1],
-            behind_ids=patch_ids[h - 1 :],
-            patch_front_m=patch.front_m,
-            patch_end_m=patch.end_m,
-            main_speed_m_s=v_m,
-            speed_min_m_s=v_lo,
-            speed_max_m_s=v_hi,
-            spacing_m=d_s,
-            approach_accel_m_s2=cfg.approach_accel_m_s2,
-            leader_brake_m_s2=cfg.accel_m_s2,
-        )
+        room = _room_plan(corridor, patch, patch_ids, patch_ids, choice, t0, d_s, cfg)
     return replace(
         template,
         kind=choice.kind,
@@ -495,6 +469,37 @@ def _paper_rule(
         profile=prof,
         room=room,
         reason="the paper's rule as printed (no verification)",
+    )
+
+
+def _room_plan(
+    corridor: Corridor,
+    patch: Patch,
+    patch_ids: tuple[int, ...],
+    movable: tuple[int, ...],
+    cand: Candidate,
+    t0: float,
+    spacing_m: float,
+    cfg: PlannerConfig,
+) -> RoomPlan:
+    """Algorithm 2's plan for compressing into gap ``cand``: the patch's UAVs before the
+    gap speed up, the rest slow down (of them, only those in ``movable``)."""
+    p = corridor.design.params
+    v_lo, v_hi = command_limits(p)
+    h = cand.gap_index + 1
+    keep = set(movable)
+    return RoomPlan(
+        t_decision_s=t0,
+        ahead_ids=tuple(i for i in patch_ids[: h - 1] if i in keep),
+        behind_ids=tuple(i for i in patch_ids[h - 1 :] if i in keep),
+        patch_front_m=patch.front_m,
+        patch_end_m=patch.end_m,
+        main_speed_m_s=p.main_lane_speed_m_s,
+        speed_min_m_s=v_lo,
+        speed_max_m_s=v_hi,
+        spacing_m=spacing_m,
+        approach_accel_m_s2=cfg.approach_accel_m_s2,
+        leader_brake_m_s2=cfg.accel_m_s2,
     )
 
 

@@ -132,10 +132,3 @@ def solve_profile(
         return None
     times, speeds, _ = shape
     return SpeedProfile(kind=kind, times_s=times, speeds_m_s=speeds, cruise_m_s=cruise)
-
-
-def required_speed_m_s(remaining_m: float, remaining_s: float, v_min: float, v_max: float) -> float:
-    """Constant speed that covers what is left in the time left, clamped to the limits."""
-    if remaining_s <= 1e-6:
-        return v_max if remaining_m > 0 else v_min
-    return min(max(remaining_m / remaining_s, v_min), v_max)
