@@ -104,17 +104,11 @@ class LocalFrame:
         return ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
 
     def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-        """(lat_deg, lon_deg, alt_m) -> local east/north/up (``geodetic_to_ecef``, then
-        the frame's rotation, inlined: this runs for every fix)."""
-        lat = math.radians(lat_deg)
-        lon = math.radians(lon_deg)
-        sl, cl = math.sin(lat), math.cos(lat)
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl * sl)
-        x0, y0, z0 = self._base
-        dx = (n + alt_m) * cl * math.cos(lon) - x0
-        dy = (n + alt_m) * cl * math.sin(lon) - y0
-        dz = (n * (1.0 - WGS84_E2) + alt_m) * sl - z0
+        """(lat_deg, lon_deg, alt_m) -> local east/north/up."""
         r00, r01, _r02, r10, r11, r12, r20, r21, r22 = self._r
+        x0, y0, z0 = self._base
+        x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
+        dx, dy, dz = x - x0, y - y0, z - z0
         return (
             r00 * dx + r01 * dy,
             r10 * dx + r11 * dy + r12 * dz,

@@ -38,7 +38,6 @@ from bridge.guidance.path_following import (
 )
 from bridge.guidance.planner import Decision, PlannerConfig, plan_in_fleet
 from bridge.guidance.prediction import RouteVehicle, with_merge_transition
-from bridge.guidance.speed_profile import SpeedProfile
 
 JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
@@ -140,9 +139,9 @@ class VehiclePlan:
     request_after_s: float | None = None
     """External vehicle: the request counts from the end of its join."""
     decision: Decision | None = None
-    flown: SpeedProfile | None = None
-    """The committed plan from D (the decision's profile, then on to V_m): arc length
-    along the outgoing route ``flown.distance_at(t - decision.t_s)``."""
+    committed: Leaver | None = None
+    """Its committed plan from D (the decision's profile, then on to V_m), as the fleet
+    plan predicts it: arc length along the outgoing route ``committed.s_at(t - t_D)``."""
     keep_until_t_s: float = -math.inf
     """Until then its speed is held to the plan (past the merge too)."""
     off_plan: bool = False
@@ -355,10 +354,14 @@ class FleetGuidance:
             return
         plan.decision = decision
         assert decision.profile is not None
-        plan.flown = with_merge_transition(
+        assert decision.merge_t_s is not None
+        flown = with_merge_transition(
             decision.profile, self.design.params.main_lane_speed_m_s, self.planner.accel_m_s2
         )
-        plan.keep_until_t_s = t_pass + plan.flown.duration_s + PLAN_KEEP_S
+        plan.committed = Leaver(
+            plan.sysid, flown, decision.t_s, decision.merge_t_s, decision.start_s_m
+        )
+        plan.keep_until_t_s = t_pass + flown.duration_s + PLAN_KEEP_S
         plan.phase = OUTGOING
         plan.out_segment, plan.out_s_m, plan.out_s_t_s = 0, 0.0, t_pass
         plan.request_t_s = None
@@ -399,12 +402,8 @@ class FleetGuidance:
                 main.append(MainVehicle(sid, self.corridor.upstream_of_q_m(x), est.speed_m_s, cmd))
             elif plan.phase is JOIN:
                 continue  # not on a lane yet; nothing to predict it by
-            elif plan.phase is OUTGOING and plan.decision is not None:
-                merge = plan.decision.merge_t_s
-                assert merge is not None and plan.flown is not None
-                leavers.append(
-                    Leaver(sid, plan.flown, plan.decision.t_s, merge, plan.decision.start_s_m)
-                )
+            elif plan.phase is OUTGOING and plan.committed is not None:
+                leavers.append(plan.committed)
             else:
                 s = (math.atan2(y, x) % (2 * math.pi)) * self.design.loiter_radius_m
                 others.append(RouteVehicle(sid, loiter, s, p.slot_speed_m_s))
@@ -445,10 +444,11 @@ class FleetGuidance:
         """Plan keeping: the plan's speed half a frame ahead (the command holds for the
         frame), plus ``PLAN_GAIN_1_S`` times the along-track error to the plan's
         position, at most ``PLAN_CORRECTION_M_S``, within the limits."""
-        assert plan.flown is not None and plan.decision is not None
-        tau = t_s - plan.decision.t_s
-        s_plan = plan.decision.start_s_m + float(plan.flown.distance_at(np.array(tau)))
-        v_plan = float(plan.flown.speed_at(np.array(tau + self.frame_s / 2.0)))
+        c = plan.committed
+        assert c is not None
+        tau = t_s - c.start_t_s
+        s_plan = float(c.s_at(np.array(tau)))
+        v_plan = float(c.profile.speed_at(np.array(tau + self.frame_s / 2.0)))
         error = s_plan - s_m
         if abs(error) > OFF_PLAN_M and not plan.off_plan:
             plan.off_plan = True
@@ -480,7 +480,7 @@ class FleetGuidance:
         kept = set()
         for sid in main:
             plan = self.plans[sid]
-            if t_s < plan.keep_until_t_s and plan.flown is not None:
+            if t_s < plan.keep_until_t_s and plan.committed is not None:
                 kept.add(sid)
                 out[sid] = self._keep_to_plan(plan, t_s, length + fleet[sid].at(t_s)[0] - q_x)
         for sid, v in out.items():

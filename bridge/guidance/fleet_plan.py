@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -110,8 +110,6 @@ class Prediction:
     """(T, main + leavers): distance upstream of Q (leavers: L - s, along their path)."""
     points: FloatArray
     """(T, n, 2) corridor points."""
-    commands_m_s: FloatArray = field(default_factory=lambda: np.zeros(0))
-    """(T, main) the speed commands the main lane flies."""
 
 
 @jit
@@ -129,8 +127,8 @@ def _predict_lane(
     t_rel: FloatArray,
     v_m: float,
     accel: float,
-) -> tuple[FloatArray, FloatArray]:
-    """Main lane in closed loop: (T, m + l) distances upstream of Q and (T, m) commands.
+) -> FloatArray:
+    """Main lane in closed loop: (T, m + l) distances upstream of Q.
     The first m vehicles are free; the last l follow ``forced_*`` and count as
     neighbours once at or past Q. Room r runs while t < ``untils[r]`` (relative)."""
     m = d0.size
@@ -138,7 +136,6 @@ def _predict_lane(
     n = m + l_
     steps = t_rel.size
     out = np.empty((steps, n))
-    cmds = np.empty((steps, m))
     d = np.empty(n)
     v = np.empty(n)
     prev = np.empty(n)
@@ -148,8 +145,6 @@ def _predict_lane(
     for j in range(l_):
         d[m + j], v[m + j], prev[m + j] = forced_d[0, j], forced_v[0, j], forced_v[0, j]
     out[0] = d
-    for i in range(m):
-        cmds[0, i] = cmd0[i]
     rank = np.empty(n, dtype=np.int64)
     # Every vehicle nearest Q first, kept sorted by insertion (nearly sorted from one
     # step to the next: O(n), no allocation); ``order`` is its present part.
@@ -193,12 +188,11 @@ def _predict_lane(
             d[i] -= 0.5 * (v[i] + v_new) * dt
             v[i] = v_new
             prev[i] = cmd[i]
-            cmds[k, i] = cmd[i]
         for j in range(l_):
             d[m + j] = forced_d[k, j]
             v[m + j] = forced_v[k, j]
         out[k] = d
-    return out, cmds
+    return out
 
 
 def time_grid(horizon_s: float, dt_s: float) -> FloatArray:
@@ -241,7 +235,7 @@ def predict(
         a, b = room.plan.members(lane_ids)
         aheads[r, : a.size] = a
         behinds[r, : b.size] = b
-    upstream, commands = _predict_lane(
+    upstream = _predict_lane(
         np.array([v.upstream_m for v in main], dtype=np.float64),
         np.array([v.speed_m_s for v in main], dtype=np.float64),
         np.array([v.command_m_s for v in main], dtype=np.float64),
@@ -264,7 +258,7 @@ def predict(
         points[:, m : m + len(leavers)] = route.points(s_lv)
     for k, veh in enumerate(others):
         points[:, m + len(leavers) + k] = veh.route.points(veh.s_m + veh.speed_m_s * t_rel_s)
-    return Prediction(t_rel_s, ids, m, len(leavers), upstream, points, commands)
+    return Prediction(t_rel_s, ids, m, len(leavers), upstream, points)
 
 
 @dataclass(frozen=True)
