@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, design_corridor
+from inputs import finite, positive, whole
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -23,52 +24,54 @@ EXIT_BAD_INPUT = 2
 
 def _add_design_args(p: argparse.ArgumentParser) -> None:
     d = CorridorParams()
-    p.add_argument("--slots", type=int, default=d.slots, help="N, loiter slots (default 6)")
+    p.add_argument(
+        "--slots", type=whole(1, 1000), default=d.slots, help="N, loiter slots (default 6)"
+    )
     p.add_argument(
         "--safety-distance",
-        type=float,
+        type=finite(),
         default=d.safety_distance_m,
         metavar="M",
         help="d_s in metres (default 50)",
     )
     p.add_argument(
         "--speed-min",
-        type=float,
+        type=finite(),
         default=d.speed_min_m_s,
         metavar="M_S",
         help="V_min in m/s (default 15)",
     )
     p.add_argument(
         "--speed-max",
-        type=float,
+        type=finite(),
         default=d.speed_max_m_s,
         metavar="M_S",
         help="V_max in m/s (default 35)",
     )
     p.add_argument(
         "--main-lane-speed",
-        type=float,
+        type=finite(),
         default=d.main_lane_speed_m_s,
         metavar="M_S",
         help="V_m in m/s (default 25)",
     )
     p.add_argument(
         "--slot-speed",
-        type=float,
+        type=finite(),
         default=d.slot_speed_m_s,
         metavar="M_S",
         help="V_s in m/s (default 25)",
     )
     p.add_argument(
         "--transit-link-radius",
-        type=float,
+        type=finite(),
         default=d.transit_link_radius_m,
         metavar="M",
         help="R_T in metres (default 80)",
     )
     p.add_argument(
         "--patch-length",
-        type=float,
+        type=finite(),
         default=None,
         metavar="M",
         help=f"dP in metres (default {d.patch_length_m:g} unless --loiter-separation "
@@ -76,14 +79,14 @@ def _add_design_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--loiter-radius",
-        type=float,
+        type=finite(),
         default=None,
         metavar="M",
         help="explicit R_L instead of Proposition 1's",
     )
     p.add_argument(
         "--loiter-separation",
-        type=float,
+        type=finite(),
         default=None,
         metavar="M",
         help="explicit d_L instead of Proposition 2's (the patch then follows)",
@@ -223,15 +226,27 @@ def cmd_run(ns: argparse.Namespace) -> int:
         print(f"clock: {note}")
     elif not opts.lockstep:
         print(f"clock: {'real time' if ns.realtime else f'speedup x{ns.speedup:g}'}")
+    from bridge.runner import interrupt_name, terminate_on_sigterm, write_failure
+
+    terminate_on_sigterm()
     try:
         result = run_scenario(scenario, opts)
-    except KeyboardInterrupt:
-        print("loiter-sitl run: interrupted; the simulator was stopped", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        reason = f"interrupted by {interrupt_name(exc)} before the flight started"
+        print(f"loiter-sitl run: {reason}; the simulator was stopped", file=sys.stderr)
+        write_failure(scenario, opts, reason, interrupted=interrupt_name(exc))
         return EXIT_FAILED
     except (RuntimeError, OSError, ValueError) as exc:
         print(f"loiter-sitl run: {exc}", file=sys.stderr)
+        write_failure(scenario, opts, str(exc))
         return EXIT_FAILED
     print(format_timeline(result))
+    if result.results.get("interrupted"):
+        print(
+            f"loiter-sitl run: interrupted by {result.results['interrupted']}; the simulator "
+            "was stopped" + (f"; partial results in {ns.json}" if ns.json else ""),
+            file=sys.stderr,
+        )
     run = result.results["run"]
     print(
         f"  wall time {run['wall_s']:.2f} s for {scenario.duration_s:g} s of flight "
@@ -313,8 +328,8 @@ def cmd_takeoff(ns: argparse.Namespace) -> int:
         for item in ns.param:
             name, sep, value = item.partition("=")
             try:
-                params[name] = float(value)
-            except ValueError:
+                params[name] = finite()(value)
+            except argparse.ArgumentTypeError:
                 sep = ""
             if not sep or not name:
                 print(
@@ -352,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument(
         "--lockstep", action="store_true", help="deterministic, as fast as possible (the default)"
     )
-    clock.add_argument("--speedup", type=float, metavar="X", help="X times real time")
+    clock.add_argument("--speedup", type=positive, metavar="X", help="X times real time")
     clock.add_argument("--realtime", action="store_true", help="real time")
     loop = p_run.add_mutually_exclusive_group()
     loop.add_argument(
@@ -417,12 +432,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_to.add_argument("connection", help="for example tcp:127.0.0.1:5760")
     p_to.add_argument(
         "--alt",
-        type=float,
+        type=positive,
         default=50.0,
         metavar="M",
         help="TKOFF_ALT, metres above home (default 50)",
     )
-    p_to.add_argument("--timeout", type=float, default=180.0, metavar="S")
+    p_to.add_argument("--timeout", type=positive, default=180.0, metavar="S")
     p_to.add_argument(
         "--param",
         action="append",

@@ -102,6 +102,8 @@ class _ToSimulator:
 class InProcessRun:
     station: Station
     simulator: Simulator
+    interrupted: str | None = None
+    """The signal that stopped the flight early (Ctrl-C, or SIGTERM from the CLI)."""
 
 
 def fly_in_process(
@@ -129,16 +131,20 @@ def fly_in_process(
     sysids = [v.sysid for v in cfg.vehicles]
     sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=_ToStation(station, sysids))
     served = {sid: [i] for i, sid in enumerate(sysids)}
+    interrupted: str | None = None
     with sim:
         sim.begin()
         end_ticks = sim.clock.ticks_for(sc.duration_s + frame_s)
-        while sim.clock.ticks < end_ticks:
-            t = sim.frame_ns / 1e9  # the frame's time as the TIMESYNC marker carries it
-            if t < sc.duration_s + 1e-9:
-                station.step(t)
-            commands, uplink.pending = uplink.pending, []
-            for sid, msg in commands:
-                sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})
-            sim.advance_frame()
+        try:
+            while sim.clock.ticks < end_ticks:
+                t = sim.frame_ns / 1e9  # the frame's time as the TIMESYNC marker carries it
+                if t < sc.duration_s + 1e-9:
+                    station.step(t)
+                commands, uplink.pending = uplink.pending, []
+                for sid, msg in commands:
+                    sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})
+                sim.advance_frame()
+        except KeyboardInterrupt as exc:
+            interrupted = "SIGINT (Ctrl-C)" if type(exc) is KeyboardInterrupt else "SIGTERM"
         sim.flush()
-    return InProcessRun(station, sim)
+    return InProcessRun(station, sim, interrupted)

@@ -43,6 +43,27 @@ def _sep_json(sep: MinSeparation | None) -> dict[str, object] | None:
     return None if sep is None else sep.to_json()
 
 
+def failure_results(sc: Scenario, reason: str) -> dict[str, Any]:
+    """The results file of a run that never flew (the simulator did not start, the run
+    was stopped during startup): not ok, with the reason."""
+    return {
+        "scenario": sc.name,
+        "ok": False,
+        "problems": [reason],
+        "corridor": sc.design.corridor_json(),
+        "decisions": [],
+        "events": [],
+        "min_separation": None,
+        "min_separation_estimate": None,
+        "buffer_used_m": None,
+        "still_loitering": [r.vehicle for r in sc.requests],
+        "refusals": [],
+        "joins": [],
+        "commands_sent": 0,
+        "interrupted": None,
+    }
+
+
 def build_results(
     sc: Scenario,
     report: Report,

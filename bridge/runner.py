@@ -28,7 +28,7 @@ from bridge.edge import frame_answer
 from bridge.guidance.planner import warm_up
 from bridge.in_process import fly_in_process, sim_config
 from bridge.launch import read_connections, start_process
-from bridge.report import build_results, truth_separation
+from bridge.report import build_results, failure_results, truth_separation
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation
 from bridge.station import MavlinkStation, Report, ServiceAbort, Station
@@ -108,6 +108,24 @@ def clock_note(sc: Scenario, opts: RunOptions) -> str | None:
     return None
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C's KeyboardInterrupt would be: a run stopped either
+    way stops its simulator and writes its results, marked incomplete."""
+
+
+def terminate_on_sigterm() -> None:
+    """Handle SIGTERM as SIGINT in this process (the command line's top layer)."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def interrupt_name(exc: BaseException) -> str:
+    return "SIGTERM" if isinstance(exc, Terminated) else "SIGINT (Ctrl-C)"
+
+
 @dataclass
 class _Flown:
     station: Station
@@ -115,6 +133,8 @@ class _Flown:
     sim_cpu_s: float = 0.0
     abort: str | None = None
     flight_wall_s: float = 0.0
+    interrupted: str | None = None
+    """The signal that stopped the flight early."""
 
 
 def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: TextIO) -> _Flown:
@@ -161,12 +181,16 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             gcs.run(sc.duration_s, alive=lambda: proc is None or proc.poll() is None)
         except ServiceAbort as exc:
             flown.abort = str(exc)
+        except KeyboardInterrupt as exc:
+            flown.interrupted = interrupt_name(exc)
         flown.flight_wall_s = gcs.flight_wall_s
-        if proc is not None and proc.poll() is not None and flown.abort is None:
+        alive = proc is None or proc.poll() is None
+        code = None if proc is None else proc.returncode
+        if not alive and flown.abort is None and flown.interrupted is None:
             end = sc.duration_s - opts.frame_s - 1e-6
             if gcs.station.t < end:
                 flown.abort = (
-                    f"the simulator process exited (code {proc.returncode}) at scenario time "
+                    f"the simulator process exited (code {code}) at scenario time "
                     f"{gcs.station.t:.2f} s of {sc.duration_s:g} s: the run is incomplete"
                 )
     finally:
@@ -215,6 +239,8 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
             sim.flush()
     except ServiceAbort as exc:
         flown.abort = str(exc)
+    except KeyboardInterrupt as exc:
+        flown.interrupted = interrupt_name(exc)
     finally:
         gcs.close()
     return flown
@@ -242,6 +268,7 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
                 sc, frame_s=opts.frame_s, truth=None if online else truth_path, log=svc_log
             )
             flown = _Flown(run.station, flight_wall_s=wall_monotonic_s() - wall0)
+            flown.interrupted = run.interrupted
             if online and run.simulator.closest is not None:
                 m, t, a, b = run.simulator.closest
                 closest = MinSeparation(m, t, (a, b))
@@ -250,6 +277,11 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
             flown.flight_wall_s = wall_monotonic_s() - wall0
         else:
             flown = _fly_udp(sc, opts, truth_path, work, svc_log)
+        if flown.interrupted is not None:
+            flown.abort = (
+                f"interrupted by {flown.interrupted} at scenario time {flown.station.t:.2f} s "
+                f"of {sc.duration_s:g} s: the run is incomplete"
+            )
         if flown.abort is not None:
             print(f"loiter-sitl run: {flown.abort}", file=log)
         gcs_cpu = cpu_process_s() - cpu0
@@ -275,6 +307,7 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
     if flown.abort is not None:
         results["problems"].insert(0, flown.abort)
         results["ok"] = False
+    results["interrupted"] = flown.interrupted
     results["run"] = {
         "clock": "lockstep"
         if opts.lockstep
@@ -304,6 +337,18 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
 
         write_plots(res, opts.plots_dir)
     return res
+
+
+def write_failure(
+    sc: Scenario, opts: RunOptions, reason: str, interrupted: str | None = None
+) -> None:
+    """The results file of a run that never flew, when one was asked for."""
+    if opts.json_path is None:
+        return
+    results = failure_results(sc, reason)
+    results["interrupted"] = interrupted
+    opts.json_path.parent.mkdir(parents=True, exist_ok=True)
+    opts.json_path.write_text(json.dumps(results, indent=2) + "\n")
 
 
 def run_in_process(sc: Scenario) -> dict[str, Any]:
@@ -359,4 +404,15 @@ def format_timeline(res: RunResult) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["Loop", "RunOptions", "RunResult", "format_timeline", "run_in_process", "run_scenario"]
+__all__ = [
+    "Loop",
+    "RunOptions",
+    "RunResult",
+    "Terminated",
+    "format_timeline",
+    "interrupt_name",
+    "run_in_process",
+    "run_scenario",
+    "terminate_on_sigterm",
+    "write_failure",
+]

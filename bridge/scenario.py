@@ -18,6 +18,7 @@ from bridge.corridor.frames import GeoAnchor
 from bridge.corridor.lanes import Corridor
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.planner import PlannerConfig
+from inputs import InputFileError, compose, construct_scalar, read_text
 from transport.connection import parse_connection
 from units import G_M_S2
 
@@ -156,11 +157,9 @@ class _Doc:
         self.file = file
         self.lines: dict[str, int] = {}
         try:
-            node = yaml.compose(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            line = mark.line + 1 if mark is not None else None
-            raise ScenarioError(file, "", line, f"not valid YAML: {exc}") from exc
+            node = compose(text, file)
+        except InputFileError as exc:
+            raise ScenarioError(file, "", exc.line, exc.message) from None
         if node is None:
             raise ScenarioError(file, "", None, "the file is empty")
         self.value = self._convert(node, "")
@@ -170,7 +169,7 @@ class _Doc:
         if isinstance(node, yaml.MappingNode):
             out: dict[str, Any] = {}
             for k, v in node.value:
-                key = str(yaml.safe_load(yaml.serialize(k)))
+                key = str(self._scalar(k, path))
                 sub = f"{path}.{key}" if path else key
                 if key in out:
                     raise ScenarioError(self.file, sub, k.start_mark.line + 1, "duplicate key")
@@ -180,7 +179,15 @@ class _Doc:
             return out
         if isinstance(node, yaml.SequenceNode):
             return [self._convert(v, f"{path}[{i}]") for i, v in enumerate(node.value)]
-        return yaml.safe_load(yaml.serialize(node))
+        return self._scalar(node, path)
+
+    def _scalar(self, node: yaml.Node, path: str) -> Any:
+        if not isinstance(node, yaml.ScalarNode):
+            raise ScenarioError(self.file, path, node.start_mark.line + 1, "expected a scalar")
+        try:
+            return construct_scalar(node)
+        except yaml.YAMLError as exc:
+            raise ScenarioError(self.file, path, node.start_mark.line + 1, str(exc)) from None
 
     def error(self, path: str, message: str) -> ScenarioError:
         line = self.lines.get(path)
@@ -250,9 +257,9 @@ PLANNER_KEYS = {"buffer_m", "accel_m_s2", "approach_accel_m_s2", "margin_s"}
 def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ScenarioError(str(p), "", None, f"cannot read: {exc.strerror}") from exc
+        text = read_text(p)
+    except InputFileError as exc:
+        raise ScenarioError(str(p), "", None, exc.message) from None
     return parse_scenario(text, str(p), p)
 
 

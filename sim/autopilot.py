@@ -137,6 +137,11 @@ class Fleet:
         for k, v in (params or {}).items():
             self._check_param(k, v)
             base[k] = v
+        if base["AIRSPEED_MIN"] >= base["AIRSPEED_MAX"]:
+            raise ValueError(
+                f"AIRSPEED_MIN = {base['AIRSPEED_MIN']:g} must be below AIRSPEED_MAX = "
+                f"{base['AIRSPEED_MAX']:g}"
+            )
         self.params: list[dict[str, float]] = []
         self._param_arrays: dict[str, FloatArray] = {}
         for sid in ids:
@@ -220,6 +225,11 @@ class Fleet:
             self._check_param(name, value)
         except (KeyError, ValueError):
             return False
+        p = self.params[i]
+        if (name == "AIRSPEED_MIN" and value >= p["AIRSPEED_MAX"]) or (
+            name == "AIRSPEED_MAX" and value <= p["AIRSPEED_MIN"]
+        ):
+            return False  # the speed limits would cross
         if name == "SYSID_THISMAV":
             return True  # stored in ArduPilot until reboot; the simulator keeps its id
         self.params[i][name] = float(value)

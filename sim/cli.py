@@ -16,8 +16,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-import yaml
-
+from inputs import InputFileError, finite, load, port, positive, read_text, sysid, whole
 from sim.autopilot import PARAMS, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
@@ -41,9 +40,9 @@ def _number(where: str, value: Any) -> float:
 def load_fleet(path: Path) -> tuple[Origin, list[VehicleInit]]:
     """Read a fleet file; every error names the file and the key."""
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise FleetFileError(f"{path}: {exc}") from exc
+        doc = load(read_text(path), str(path))
+    except InputFileError as exc:
+        raise FleetFileError(str(exc)) from None
     if not isinstance(doc, dict):
         raise FleetFileError(f"{path}: expected a mapping with 'origin' and 'vehicles'")
     unknown = set(doc) - {"origin", "vehicles"}
@@ -73,11 +72,12 @@ def load_fleet(path: Path) -> tuple[Origin, list[VehicleInit]]:
             raise FleetFileError(
                 f"{where}: unknown key(s) {sorted(bad)}; known: {sorted(VEHICLE_KEYS)}"
             )
-        if "sysid" not in v or not isinstance(v["sysid"], int) or not 1 <= v["sysid"] <= 254:
+        sid = v.get("sysid")
+        if not isinstance(sid, int) or isinstance(sid, bool) or not 1 <= sid <= 254:
             raise FleetFileError(f"{where}.sysid: expected an integer in 1..254")
         out.append(
             VehicleInit(
-                sysid=v["sysid"],
+                sysid=sid,
                 east_m=_number(f"{where}.east_m", v.get("east_m", 0.0)),
                 north_m=_number(f"{where}.north_m", v.get("north_m", 0.0)),
                 up_m=_number(f"{where}.up_m", v.get("up_m", 0.0)),
@@ -114,16 +114,16 @@ def _param(text: str) -> tuple[str, float]:
             f"expected NAME=VALUE with NAME one of {', '.join(PARAMS)}, got {text!r}"
         )
     try:
-        return name, float(value)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{name}: expected a number, got {value!r}") from exc
+        return name, finite()(value)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{name}: {exc}") from None
 
 
 def _origin(text: str) -> Origin:
     try:
-        lat, lon, alt = (float(x) for x in text.split(","))
+        lat, lon, alt = (finite()(x) for x in text.split(","))
         return Origin(lat, lon, alt)
-    except ValueError as exc:
+    except (ValueError, argparse.ArgumentTypeError) as exc:
         raise argparse.ArgumentTypeError(
             f"expected LAT,LON,ALT in degrees and metres: {exc}"
         ) from exc
@@ -132,17 +132,19 @@ def _origin(text: str) -> Origin:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_argument_group("vehicles")
     src.add_argument("--fleet", type=Path, help="fleet file (YAML: origin, vehicles)")
-    src.add_argument("--count", type=int, default=1, help="vehicles in a row (default 1)")
-    src.add_argument("--sysid", type=int, default=1, help="first system id (default 1)")
+    src.add_argument(
+        "--count", type=whole(1, 10_000), default=1, help="vehicles in a row (default 1)"
+    )
+    src.add_argument("--sysid", type=sysid, default=1, help="first system id (default 1)")
     src.add_argument(
         "--spacing",
-        type=float,
+        type=finite(0.0),
         default=100.0,
         metavar="M",
         help="distance between vehicles in the row (default 100 m)",
     )
-    src.add_argument("--speed", type=float, default=25.0, metavar="M_S")
-    src.add_argument("--heading", type=float, default=90.0, metavar="DEG")
+    src.add_argument("--speed", type=positive, default=25.0, metavar="M_S")
+    src.add_argument("--heading", type=finite(), default=90.0, metavar="DEG")
     src.add_argument(
         "--origin",
         type=_origin,
@@ -178,15 +180,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="advance a frame only when the ground station has answered",
     )
     mode.add_argument(
-        "--speedup", type=float, default=None, metavar="X", help="run X times faster than real time"
+        "--speedup",
+        type=positive,
+        default=None,
+        metavar="X",
+        help="run X times faster than real time",
     )
-    clk.add_argument("--tick", type=float, default=0.02, metavar="S", help="physics step")
-    clk.add_argument("--frame", type=float, default=0.1, metavar="S", help="lockstep frame")
-    clk.add_argument("--peer-sysid", type=int, default=255, help="lockstep peer's sysid")
-    clk.add_argument("--lockstep-timeout", type=float, default=30.0, metavar="S")
+    clk.add_argument(
+        "--tick", type=finite(1e-4, 1.0), default=0.02, metavar="S", help="physics step"
+    )
+    clk.add_argument(
+        "--frame", type=finite(1e-3, 10.0), default=0.1, metavar="S", help="lockstep frame"
+    )
+    clk.add_argument("--peer-sysid", type=whole(1, 255), default=255, help="lockstep peer's sysid")
+    clk.add_argument("--lockstep-timeout", type=positive, default=30.0, metavar="S")
     clk.add_argument(
         "--duration",
-        type=float,
+        type=positive,
         default=None,
         metavar="S",
         help="stop after this much simulated time",
@@ -195,7 +205,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     net.add_argument("--bind", default="127.0.0.1", metavar="HOST")
     net.add_argument(
         "--base-port",
-        type=int,
+        type=port,
         default=5760,
         help="vehicle k listens on base + 10 k (default 5760; 0: any free port)",
     )
@@ -210,7 +220,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="HOST:PORT",
         help="also send every vehicle's traffic there (e.g. 127.0.0.1:14550)",
     )
-    net.add_argument("--telemetry-hz", type=float, default=10.0)
+    net.add_argument("--telemetry-hz", type=finite(0.1, 1000.0), default=10.0)
     logs = p.add_argument_group("logs")
     logs.add_argument("--truth", type=Path, help="ground-truth log file")
     logs.add_argument("--tlog", type=Path, help="MAVLink telemetry log (mavlogdump.py reads it)")
@@ -229,6 +239,15 @@ def config_from(ns: argparse.Namespace) -> SimConfig:
         mode = ClockMode.LOCKSTEP
     elif ns.speedup is not None:
         mode = ClockMode.SPEEDUP
+    if ns.tick > ns.frame + 1e-12:
+        raise FleetFileError(f"--tick {ns.tick:g} s is longer than --frame {ns.frame:g} s")
+    if not ns.single_port and ns.base_port:
+        top = ns.base_port + 10 * (len(vehicles) - 1)
+        if top > 65535:
+            raise FleetFileError(
+                f"--base-port {ns.base_port}: {len(vehicles)} vehicles on base + 10 k need "
+                f"ports up to {top}, past 65535 (lower the base port or use --single-port)"
+            )
     try:
         outs = [parse_address(o) for o in ns.out]
     except ValueError as exc:

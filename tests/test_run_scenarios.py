@@ -142,11 +142,17 @@ def test_two_lockstep_runs_give_identical_json_and_plots_are_written(tmp_path: P
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_ctrl_c_stops_the_simulator_too(tmp_path: Path) -> None:
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_and_sigterm_stop_the_simulator_and_keep_the_results(
+    signame: str, tmp_path: Path
+) -> None:
     import os
     import signal
     import time
 
+    out = tmp_path / "results.json"
+    work = tmp_path / "tmp"
+    work.mkdir()
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -155,10 +161,13 @@ def test_ctrl_c_stops_the_simulator_too(tmp_path: Path) -> None:
             "run",
             str(ROOT / "scenarios" / "paper_case1.yaml"),
             "--realtime",
+            "--json",
+            str(out),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env={**os.environ, "TMPDIR": str(work)},
         # As from a terminal: a test runner started in the background inherits SIGINT
         # ignored, and so would the child, which then never sees the Ctrl-C.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
@@ -171,11 +180,16 @@ def test_ctrl_c_stops_the_simulator_too(tmp_path: Path) -> None:
         if os.path.exists(path):
             children = {int(c) for c in Path(path).read_text().split()}
     assert children, "the runner started no simulator"
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
+    time.sleep(3.0)
+    proc.send_signal(getattr(signal, signame))
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 1
-    assert "interrupted; the simulator was stopped" in err
+    assert proc.returncode == 1, err
+    assert f"interrupted by {signame}" in err and "the simulator was stopped" in err, err
     for pid in children:
         status = Path(f"/proc/{pid}/status")
         assert not status.exists() or "zombie" in status.read_text().lower(), pid
+    results = json.loads(out.read_text())
+    assert results["ok"] is False
+    assert results["interrupted"].startswith(signame)
+    assert "the run is incomplete" in results["problems"][0]
+    assert list(work.iterdir()) == [], "a temporary directory was left behind"

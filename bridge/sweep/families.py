@@ -41,6 +41,7 @@ import yaml
 from bridge.corridor import CorridorParams, design_corridor
 from bridge.corridor.design import DesignError
 from bridge.scenario import ScenarioError, parse_scenario
+from inputs import InputFileError, load, read_text
 
 TRAFFIC_MODES = ("sparse", "dense", "packed", "gap")
 """Main-lane spacing: 1.6-3 d_s; d_s + 0.5 m to 1.6 d_s; d_s + 0.5 to 4 m; dense with
@@ -117,9 +118,9 @@ def _range(file: str, where: str, value: Any, integer: bool) -> tuple[float, flo
 
 def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> SweepSpec:
     try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise SweepSpecError(f"{file}: not YAML: {exc}") from exc
+        doc = load(text, file)
+    except InputFileError as exc:
+        raise SweepSpecError(str(exc)) from None
     if not isinstance(doc, dict):
         raise SweepSpecError(f"{file}: expected a mapping with name, seed, draws, families")
     unknown = set(doc) - {"name", "seed", "draws", "families"}
@@ -157,7 +158,7 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
         nums = {}
         for key in ("weight", "off_speed_share", "off_speed_m_s", "ahead_m", "behind_m"):
             v = merged[key]
-            if not isinstance(v, int | float) or isinstance(v, bool) or not v >= 0:
+            if not isinstance(v, int | float) or isinstance(v, bool) or not 0 <= v < math.inf:
                 raise SweepSpecError(f"{file}: {where}.{key}: expected a number >= 0")
             nums[key] = float(v)
         if ranges["slots"][0] < 3 or ranges["leavers"][0] < 1:
@@ -184,9 +185,9 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
 def load_sweep(path: str | Path) -> SweepSpec:
     p = Path(path)
     try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepSpecError(f"{p}: cannot read: {exc}") from exc
+        text = read_text(p)
+    except InputFileError as exc:
+        raise SweepSpecError(str(exc)) from None
     return parse_sweep(text, str(p), p)
 
 
