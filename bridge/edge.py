@@ -246,6 +246,7 @@ class Commander:
         self.on_refusal = on_refusal
         self.speed_m_s: float | None = None
         self.speed_sent_t_s = -math.inf
+        self.speed_accel_m_s2 = 0.0
         self.heading_deg: float | None = None
         self.lat_accel_m_s2: float | None = None
         self.course_sent_t_s = -math.inf
@@ -271,6 +272,7 @@ class Commander:
         ):
             self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, v, accel_m_s2)
             self.speed_m_s, self.speed_sent_t_s = v, t_s
+            self.speed_accel_m_s2 = accel_m_s2
 
     def set_course(self, t_s: float, heading_deg: float, lat_accel_m_s2: float) -> None:
         h = round(heading_deg % 360.0, 2) % 360.0
@@ -308,6 +310,22 @@ class Commander:
         self.set_speed(t_s, sp.speed_m_s, sp.accel_m_s2)
         if self.sent != sent:
             self._speed_raw = (sp.speed_m_s, sp.accel_m_s2)
+
+    def forget(self) -> None:
+        """Forget what was sent: the next ``fly`` sends both commands (a link that
+        came back may have lost some)."""
+        self.speed_m_s = self.heading_deg = self.lat_accel_m_s2 = None
+        self._course_raw = self._speed_raw = None
+
+    def keep_alive(self, t_s: float) -> None:
+        """Send the last setpoints again when they are due for a keep-alive."""
+        h, a = self.heading_deg, self.lat_accel_m_s2
+        if h is not None and a is not None and t_s - self.course_sent_t_s >= KEEPALIVE_S:
+            self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, h, a)
+            self.course_sent_t_s = t_s
+        if self.speed_m_s is not None and t_s - self.speed_sent_t_s >= KEEPALIVE_S:
+            self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, self.speed_m_s, self.speed_accel_m_s2)
+            self.speed_sent_t_s = t_s
 
     def on_ack(self, t_s: float, ack: Ack) -> None:
         self.unacked.pop(ack.command, None)

@@ -101,10 +101,31 @@ def build_results(
     for v in sc.external:
         if phases[v.id] is Phase.JOIN:
             problems.append(f"vehicle {v.id} never settled on its lane")
-    for e in report.events:
+    lost: dict[int, float] = {}
+    for e in sorted(report.events, key=lambda e: e.t_s):
         if e.event == "link_lost":
-            problems.append(f"vehicle {e.vehicle}: link lost at {e.t_s:.2f} s")
+            lost[e.vehicle] = e.t_s
+        elif e.event == "link_recovered":
+            lost.pop(e.vehicle, None)
+        elif e.event == "decision_window_missed":
+            problems.append(
+                f"vehicle {e.vehicle}: the pass of D at {e.detail['pass_t_s']:.2f} s had no "
+                f"decision (two steps {e.detail['gap_s']:.2f} s apart)"
+            )
+    for sid, t in sorted(lost.items()):
+        problems.append(f"vehicle {sid}: link lost at {t:.2f} s and not recovered")
+    if report.markers_refused:
+        problems.append(f"{report.markers_refused} forged or out-of-order frame marker(s) refused")
     pending = [r.vehicle for r in sc.requests if phases[r.vehicle] in (Phase.LOITER, Phase.JOIN)]
+    decided = {d.vehicle for d in report.decisions}
+    lap = sc.design.lap_time_s
+    for r in sc.requests:
+        due = r.reinsert_after_s + lap + 1.0 < sc.duration_s
+        if due and r.vehicle in pending and r.vehicle not in decided:
+            problems.append(
+                f"vehicle {r.vehicle}: requested at {r.reinsert_after_s:g} s, no decision "
+                f"(neither reinserted nor deferred with a reason) by the end"
+            )
     return {
         "scenario": sc.name,
         "ok": not problems,

@@ -58,6 +58,11 @@ from transport import Poller, Transport
 from units import G_M_S2
 
 LOST_AFTER_S = 3.0
+MARKER_LEAD_FRAMES = 1.5
+"""A TIMESYNC frame marker more than this many frames past the last one is refused."""
+DRAIN_ROUNDS = 8
+"""Reads of every link per lockstep frame before the frame is stepped regardless (a
+flood cannot stall the loop; what is left is read in the next frame)."""
 PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX")
 
 
@@ -83,6 +88,7 @@ class LinkState:
     mode: int | None = None
     last_heard_t_s: float | None = None
     lost: bool = False
+    lost_t_s: float = 0.0
     fix: Fix | None = None
     params: dict[str, float] = field(default_factory=dict)
     params_checked: bool = False
@@ -103,6 +109,9 @@ class Report:
     history: list[tuple[float, int, float, float, float]] = field(default_factory=list)
     """External vehicles' estimated states (no truth for them): t, id, x, y, speed."""
     commands_sent: int = 0
+    markers_refused: int = 0
+    """TIMESYNC frame markers refused: not from the simulator's first vehicle, not
+    monotonic, or more than a frame ahead."""
 
     @property
     def min_separation_estimate(self) -> MinSeparation | None:
@@ -140,6 +149,11 @@ class Station:
         self.t = 0.0
         self.steps = 0
         self.marker: int | None = None
+        self.marker_repeat = False
+        """The simulator sent the last frame's marker again (our answer was lost)."""
+        self.last_marker_ns: int | None = None
+        self.marker_vehicle = scenario.simulated[0].id if scenario.simulated else None
+        self._marker_refusals: set[str] = set()
         requests = {r.vehicle: r.reinsert_after_s for r in scenario.requests}
         plans: list[VehiclePlan] = []
         self.links: dict[int, LinkState] = {}
@@ -209,8 +223,7 @@ class Station:
     def deliver(self, sysid: int, value: Inbound) -> None:
         """One typed message from vehicle ``sysid``."""
         if isinstance(value, FrameMarker):
-            if self.lockstep and sysid in self.links:
-                self.marker = value.t_ns
+            self._marker(sysid, value.t_ns)
             return
         ls = self.links.get(sysid)
         if ls is None:
@@ -234,6 +247,34 @@ class Station:
             self.say(f"vehicle {sysid}: {value.text}")
         if ls.fix is not None:
             ls.last_heard_t_s = max(ls.last_heard_t_s or 0.0, ls.fix.t_s)
+
+    def _marker(self, sysid: int, t_ns: int) -> None:
+        """Take a lockstep frame marker only from the simulator's first vehicle, in
+        order, and at most ``MARKER_LEAD_FRAMES`` frames past the last one."""
+        if not self.lockstep:
+            return
+        frame_ns = round(self.frame_s * 1e9)
+        last = self.last_marker_ns
+        why = None
+        if sysid != self.marker_vehicle:
+            why = f"from vehicle {sysid}, not the simulator's first vehicle"
+        elif last is not None and t_ns == last:
+            self.marker_repeat = True  # the simulator asks again: answer, do not re-step
+            return
+        elif last is None and not 0 <= t_ns <= frame_ns:
+            why = "the first marker is not at the start"
+        elif last is not None and t_ns < last:
+            why = "older than the last one"
+        elif last is not None and t_ns > last + MARKER_LEAD_FRAMES * frame_ns:
+            why = "more than a frame ahead"
+        if why is not None:
+            self.report.markers_refused += 1
+            if why not in self._marker_refusals:
+                self._marker_refusals.add(why)
+                self.say(f"TIMESYNC frame marker ts1={t_ns} refused: {why} (said once)")
+            return
+        self.last_marker_ns = t_ns
+        self.marker = t_ns
 
     def _heartbeat(self, ls: LinkState, hb: Heartbeat) -> None:
         if not ls.discovered:
@@ -266,8 +307,14 @@ class Station:
             heard = ls.last_heard_t_s
             if heard is not None and t - heard > LOST_AFTER_S and not ls.lost:
                 ls.lost = True
+                ls.lost_t_s = t
                 silent = round(t - heard, 2)
                 self._event(Event(t, sid, "link_lost", {"silent_s": silent}))
+            elif ls.lost and heard is not None and t - heard <= LOST_AFTER_S:
+                # Valid telemetry is back: command it afresh from this frame on.
+                ls.lost = False
+                self._event(Event(t, sid, "link_recovered", {"lost_s": round(t - ls.lost_t_s, 2)}))
+                self.commanders[sid].forget()
             commandable = not ls.lost and self._commandable(ls, t)
             fleet[sid] = Estimate(
                 fix.t_s, fix.x_m, fix.y_m, fix.speed_m_s, fix.course_rad, ls.lost, commandable
@@ -279,13 +326,18 @@ class Station:
             self._event(event)
         for sid, sp in result.setpoints.items():
             self.commanders[sid].fly(t, sp)
-        live = [(sid, est) for sid, est in fleet.items() if not est.lost]
-        if len(live) >= 2:
-            pts = np.array([est.at(t) for _, est in live])
-            self.report.separation_estimate.update(
-                t, [sid for sid, _ in live], pts[:, 0], pts[:, 1]
-            )
-        for sid, est in live:
+        for sid, est in fleet.items():
+            if est.lost:
+                # The uplink may still work when the downlink does not: keep the last
+                # setpoints alive so the vehicle flies on and no setpoint failsafe trips.
+                self.commanders[sid].keep_alive(t)
+        # Silent vehicles stay in the estimate, dead-reckoned from their last fix.
+        if len(fleet) >= 2:
+            pts = np.array([est.at(t) for est in fleet.values()])
+            self.report.separation_estimate.update(t, list(fleet), pts[:, 0], pts[:, 1])
+        for sid, est in fleet.items():
+            if est.lost:
+                continue
             if self.links[sid].external:
                 x, y = est.at(t)
                 self.report.history.append((t, sid, x, y, est.speed_m_s))
@@ -462,8 +514,11 @@ class MavlinkStation:
             st.deliver(sid, value)
 
     def drain(self) -> None:
+        """Read what has arrived, at most ``DRAIN_ROUNDS`` reads of each link."""
         self.poll(-1.0)
-        while any(t.pending for t in self.net.poller.transports):
+        for _ in range(DRAIN_ROUNDS - 1):
+            if not any(t.pending for t in self.net.poller.transports):
+                return
             self.poll(-1.0)
 
     def run(self, until_s: float, alive: Callable[[], bool]) -> None:
@@ -478,6 +533,10 @@ class MavlinkStation:
             now = self.clock.monotonic_s()
             if st.lockstep:
                 self.poll(now + 0.05)
+                if st.marker_repeat:
+                    st.marker_repeat = False
+                    if self._marker_link is not None and st.last_marker_ns is not None:
+                        self._marker_link.send(frame_answer(st.last_marker_ns))
                 if st.marker is None:
                     continue
                 ts, st.marker = st.marker, None

@@ -38,6 +38,9 @@ from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
 from transport import Address, Poller
 
+DRAIN_ROUNDS = 4
+"""Reads of every port per drain (each read at most the transport's READ_LIMIT)."""
+
 
 class LockstepTimeout(RuntimeError):
     """The lockstep peer stopped answering."""
@@ -215,10 +218,11 @@ class Simulator:
                 self._handle(port, rx)
 
     def drain(self) -> None:
-        """Handle everything that has arrived."""
+        """Handle what has arrived: at most ``DRAIN_ROUNDS`` reads of each port, so a
+        flood slows the simulator down but cannot stop its clock."""
         if not self.ports:
             return
-        while True:
+        for _ in range(DRAIN_ROUNDS):
             ready = self._poller.wait(-1.0)
             if not ready:
                 return

@@ -81,18 +81,33 @@ def test_no_decision_while_a_vehicle_has_no_estimate() -> None:
     assert st.phases[7] is Phase.LOITER
 
 
-def test_a_silent_vehicle_is_lost_after_3_s_and_no_longer_commanded() -> None:
-    st, _ = _station()
-    for k in range(80):
+def test_a_silent_vehicle_is_lost_after_3_s_kept_alive_and_recovered() -> None:
+    """Lost after 3 s of silence: no longer guided, but its last setpoints are kept
+    alive (the uplink may work); when telemetry returns the link recovers and the
+    vehicle is guided again at once."""
+    st, rec = _station()
+    for k in range(120):
         t = k * 0.1
         for v in st.sc.vehicles:
-            if v.id != 3 or t < 2.0:
+            if v.id != 3 or t < 2.0 or t >= 8.0:
                 st.deliver(v.id, _ideal_fix(st, v.id, t))
         st.step(t)
+        if k == 50:
+            n_lost = len(rec.sent)
+        if k == 79:
+            lost_cmds = [m for sid, m in rec.sent[n_lost:] if sid == 3]
     lost = [e for e in st.report.events if e.event == "link_lost"]
     assert [(e.vehicle, e.detail["silent_s"]) for e in lost] == [(3, 3.1)]
     assert abs(lost[0].t_s - 5.0) < 1e-9  # last fix at 1.9 s, silent more than 3 s
-    assert st.commanders[3].speed_sent_t_s < 5.0  # never commanded once lost
+    back = [e for e in st.report.events if e.event == "link_recovered"]
+    assert [(e.vehicle, e.t_s, e.detail["lost_s"]) for e in back] == [(3, 8.0, 3.0)]
+    # While lost (5.1 to 7.9 s): only keep-alives of the last setpoint, once a second.
+    speeds = [m.param2 for m in lost_cmds if m.command == M.MAV_CMD_GUIDED_CHANGE_SPEED]
+    courses = [m.param2 for m in lost_cmds if m.command == M.MAV_CMD_GUIDED_CHANGE_HEADING]
+    assert len(speeds) in (2, 3) and len(set(speeds)) == 1
+    assert len(courses) in (2, 3) and len(set(courses)) == 1
+    assert st.commanders[3].speed_sent_t_s >= 8.0  # commanded afresh once recovered
+    assert st.report.separation_estimate.minimum is not None
 
 
 def test_a_vehicle_that_leaves_guided_is_reported_and_left_alone() -> None:
@@ -127,3 +142,45 @@ def test_case1_in_process_gives_the_paper_timeline() -> None:
     ev = {e["event"]: e["t_s"] for e in r["events"] if e["vehicle"] == 7}
     assert abs(ev["left_loiter"] - 12.32) < 0.01 and abs(ev["merged"] - 37.42) < 0.1
     assert r["min_separation"]["m"] >= 50.0 - 0.5
+
+
+def test_frame_markers_only_from_the_simulator_in_order_and_at_most_a_frame_ahead() -> None:
+    from bridge.edge import FrameMarker
+
+    st, _ = _station()
+    first = st.sc.simulated[0].id
+    other = st.sc.simulated[1].id
+    st.deliver(first, FrameMarker(0))
+    assert st.marker == 0
+    st.marker = None
+    st.deliver(first, FrameMarker(0))  # asked again: answer, do not step again
+    assert st.marker is None and st.marker_repeat
+    st.deliver(other, FrameMarker(100_000_000))  # another vehicle's
+    st.deliver(first, FrameMarker(45_000_000_000))  # 45 s ahead
+    st.deliver(first, FrameMarker(1000_000_000_000))  # 1000 s ahead
+    assert st.marker is None and st.report.markers_refused == 3
+    st.deliver(first, FrameMarker(100_000_000))
+    assert st.marker == 100_000_000
+    st.marker = None
+    st.deliver(first, FrameMarker(50_000_000))  # older
+    assert st.marker is None and st.report.markers_refused == 4
+
+
+def test_a_skipped_pass_of_d_is_reported_as_a_missed_decision_window() -> None:
+    """Free-running steps that fall far behind can jump over the pass of D: the run
+    must not call that ok."""
+    from bridge.report import build_results
+
+    st, _ = _station()
+    ts = [round(k * 0.1, 10) for k in range(160)]
+    ts = [t for t in ts if not 11.0 < t < 14.0]  # UAV 7 passes D at 12.32 s
+    for t in ts:
+        for v in st.sc.vehicles:
+            st.deliver(v.id, _ideal_fix(st, v.id, t))
+        st.step(t)
+    (missed,) = [e for e in st.report.events if e.event == "decision_window_missed"]
+    assert missed.vehicle == 7 and missed.detail == {"pass_t_s": 12.32, "gap_s": 3.0}
+    assert not st.report.decisions
+    r = build_results(st.sc, st.report, st.phases, 0, None)
+    assert not r["ok"]
+    assert any("the pass of D at 12.32 s had no decision" in p for p in r["problems"])

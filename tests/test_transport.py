@@ -148,3 +148,29 @@ def test_a_udp_link_takes_datagrams_from_its_peer_only() -> None:
     for t in (client, server):
         t.close()
     forger.close()
+
+
+def test_a_flood_is_read_a_bounded_batch_at_a_time() -> None:
+    """A reader is never held in one call by a sender that does not stop: at most
+    READ_LIMIT datagrams a read, the rest pending for the next."""
+    import socket
+
+    from transport import UdpServer
+    from transport.sockets import READ_LIMIT
+
+    server = UdpServer(("127.0.0.1", 0))
+    addr = server.sockets()[0].getsockname()
+    flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = READ_LIMIT + 500
+    for _ in range(sent):
+        flood.sendto(b"x" * 8, addr)
+    first = server.receive()
+    assert len(first) == READ_LIMIT and server.pending
+    rest: list[object] = []
+    clock = WallClock()
+    deadline = clock.monotonic_s() + 5
+    while len(rest) < sent - READ_LIMIT and clock.monotonic_s() < deadline:
+        rest += server.receive()
+    assert len(rest) == sent - READ_LIMIT and not server.pending
+    server.close()
+    flood.close()

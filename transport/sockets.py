@@ -36,26 +36,36 @@ def _udp_socket() -> socket.socket:
     return sock
 
 
+READ_LIMIT = 2048
+"""Datagrams taken per read: a flood cannot hold a reader in one call; the rest is
+``pending`` for the next."""
+
+
 class _UdpSocket:
-    """What both UDP transports share: a non-blocking socket, drained whole."""
+    """What both UDP transports share: a non-blocking socket, read ``READ_LIMIT``
+    datagrams at a time."""
 
     _sock: socket.socket
+    _more = False
 
     def _drain(self) -> list[Datagram]:
         out: list[Datagram] = []
-        while True:
+        self._more = False
+        for _ in range(READ_LIMIT):
             try:
                 data, addr = self._sock.recvfrom(65536)
             except (BlockingIOError, ConnectionRefusedError):
                 return out
             out.append(Datagram(data, addr))
+        self._more = True
+        return out
 
     def sockets(self) -> list[socket.socket]:
         return [self._sock]
 
     @property
     def pending(self) -> bool:
-        return False
+        return self._more
 
     def close(self) -> None:
         self._sock.close()
@@ -169,7 +179,11 @@ class TcpClient:
 
     def receive(self) -> list[Datagram]:
         out: list[Datagram] = []
+        self._more = False
         while not self._closed:
+            if len(out) >= READ_LIMIT:
+                self._more = True
+                return out
             try:
                 data = self._sock.recv(65536)
             except BlockingIOError:
@@ -187,9 +201,11 @@ class TcpClient:
     def sockets(self) -> list[socket.socket]:
         return [] if self._closed else [self._sock]
 
+    _more = False
+
     @property
     def pending(self) -> bool:
-        return False
+        return self._more and not self._closed
 
     def close(self) -> None:
         self._closed = True

@@ -193,6 +193,7 @@ class FleetGuidance:
         self.last_main_cmd: dict[int, float] = {}
         self._events: list[Event] = []
         self._decisions: list[Decision] = []
+        self._prev_t_s: float | None = None
 
     def _event(self, t_s: float, vehicle: int, event: str, **detail: Any) -> None:
         self._events.append(Event(t_s, vehicle, event, detail))
@@ -201,9 +202,12 @@ class FleetGuidance:
     def step(self, t_s: float, fleet: dict[int, Estimate]) -> StepResult:
         """Setpoints for every commandable, not-lost vehicle with an estimate."""
         self._events, self._decisions = [], []
+        prev, self._prev_t_s = self._prev_t_s, t_s
         for sid in fleet:
             plan = self.plans[sid]
             if plan.phase is LOITER:
+                if prev is not None and t_s - prev > 1.5 * self.frame_s:
+                    self._missed_pass(plan, prev, t_s)
                 self._maybe_decide(plan, t_s, fleet)
         main_speeds = self._main_lane_speeds(t_s, fleet)
         setpoints: dict[int, Setpoint] = {}
@@ -301,6 +305,24 @@ class FleetGuidance:
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
         speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn))
         return cmd, speed
+
+    def _missed_pass(self, plan: VehiclePlan, prev_t_s: float, t_s: float) -> None:
+        """A step came more than a frame after the last one: a requested pass of D
+        between them had no decision (a free-running loop that fell behind)."""
+        if plan.request_t_s is None or plan.slot is None:
+            return
+        half = self.frame_s / 2.0
+        t_pass = self.slots.next_pass_of_d(plan.slot, prev_t_s + half)
+        if t_pass >= t_s - half or t_pass < plan.request_t_s - 1e-9:
+            return
+        plan.last_pass_decided_t_s = t_pass
+        self._event(
+            t_s,
+            plan.sysid,
+            "decision_window_missed",
+            pass_t_s=round(t_pass, 2),
+            gap_s=round(t_s - prev_t_s, 3),
+        )
 
     def _maybe_decide(self, plan: VehiclePlan, t_s: float, fleet: dict[int, Estimate]) -> None:
         if plan.request_t_s is None or plan.slot is None:
