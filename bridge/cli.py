@@ -16,6 +16,8 @@ from pathlib import Path
 
 from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, design_corridor
 from inputs import finite, positive, whole
+from mavcodec.signing import SigningError, SigningKey
+from transport.faults import FaultSpec, FaultSpecError, parse_faults
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -201,6 +203,25 @@ def cmd_run(ns: argparse.Namespace) -> int:
     from bridge.runner import Loop
 
     loop = Loop(ns.loop or "udp")
+    if ns.signing_key is not None:
+        try:
+            SigningKey.from_file(ns.signing_key)
+        except SigningError as exc:
+            print(f"loiter-sitl run: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        if loop is Loop.IN_PROCESS:
+            print(
+                "loiter-sitl run: --signing-key signs MAVLink bytes; --in-process has none",
+                file=sys.stderr,
+            )
+            return EXIT_BAD_INPUT
+    if loop is Loop.IN_PROCESS and ns.faults is not None:
+        print(
+            "loiter-sitl run: --faults acts on MAVLink bytes; --in-process has none "
+            "(use --loopback or the default UDP loop)",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     if loop is not Loop.UDP and (ns.realtime or ns.speedup is not None or ns.tlog):
         print(
             f"loiter-sitl run: --{loop.value} runs in lockstep and writes no tlog; "
@@ -218,6 +239,8 @@ def cmd_run(ns: argparse.Namespace) -> int:
         truth_path=ns.truth,
         single_port=ns.single_port,
         quiet=not ns.verbose,
+        faults=ns.faults,
+        signing_key=ns.signing_key,
     )
     from bridge.runner import clock_note
 
@@ -257,6 +280,13 @@ def cmd_run(ns: argparse.Namespace) -> int:
     if ns.plots:
         print(f"  plots: {ns.plots / 'trajectories.png'}, {ns.plots / 'analysis.png'}")
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _faults(text: str) -> FaultSpec:
+    try:
+        return parse_faults(text)
+    except FaultSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _positive_int(text: str) -> int:
@@ -319,7 +349,8 @@ def cmd_takeoff(ns: argparse.Namespace) -> int:
     from bridge.takeoff import Takeoff, TakeoffError
 
     try:
-        link = Link(ns.connection)
+        key = SigningKey.from_file(ns.signing_key) if ns.signing_key is not None else None
+        link = Link(ns.connection, signing=key)
     except (LinkError, ValueError) as exc:
         print(f"loiter-sitl takeoff: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -395,6 +426,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_run.add_argument("--truth", type=Path, metavar="FILE", help="keep the truth log")
     p_run.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing of the simulated vehicles' links, both ways (a passphrase "
+        "or 64 hex digits; mode 600); external vehicles take theirs from the scenario",
+    )
+    p_run.add_argument(
+        "--faults",
+        type=_faults,
+        metavar="SPEC",
+        help="a seeded fault layer on the station's links, e.g. "
+        "loss=0.3,jitter_ms=200,blackout=5:20-25,seed=7 (README: Faults)",
+    )
+    p_run.add_argument(
         "-v",
         "--verbose",
         action="store_true",
@@ -436,6 +481,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=50.0,
         metavar="M",
         help="TKOFF_ALT, metres above home (default 50)",
+    )
+    p_to.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing key of the vehicle's link (a passphrase or 64 hex digits)",
     )
     p_to.add_argument("--timeout", type=positive, default=180.0, metavar="S")
     p_to.add_argument(

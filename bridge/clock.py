@@ -18,6 +18,10 @@ class Clock(Protocol):
 
     def sleep_until(self, deadline_s: float) -> None: ...
 
+    def unix_s(self) -> float:
+        """Seconds since 1970 (MAVLink signing timestamps)."""
+        ...
+
 
 def wall_monotonic_s() -> float:
     """The wall clock, for measuring how long a run took."""

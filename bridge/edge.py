@@ -29,7 +29,18 @@ from mavcodec import Frame, FrameReader
 
 GCS_SYSID = 255
 GCS_COMPID = M.MAV_COMP_ID_MISSIONPLANNER
+MAX_FIX_SPEED_CM_S = 20_000
+"""200 m/s: a GLOBAL_POSITION_INT faster than this is not a fixed wing's."""
 KEEPALIVE_S = 1.0
+RTT_GAIN = 0.1
+MISS_GAIN = 0.05
+"""Smoothing of the missed-ACK rate (about 20 commands)."""
+COPY_MISS_RATES = (0.05, 0.25)
+"""Missed-ACK rates from which each command goes out twice, and three times."""
+"""Smoothing of the command round trip (an exponential average, about 10 ACKs)."""
+RETRY_S = 0.1
+"""A command not acknowledged this long after it went out is sent again (the link may
+have lost it, or its ACK)."""
 _QUIET_COURSE_RAD = math.radians(0.2)
 """Course changes below this (and the rounding) never reach the 0.25 degree resend."""
 MODE_GUIDED = 15
@@ -135,19 +146,29 @@ class Refusal:
 class Decoder:
     """pymavlink messages -> typed values, in the corridor frame of ``anchor``.
 
-    ``stamp`` gives the scenario time of a fix that arrives now; None stamps fixes with
-    the vehicle's own ``time_boot_ms`` (lockstep: the simulator's clock is scenario time).
+    A fix is stamped with the vehicle's own clock (``time_boot_ms``); the station maps
+    that to scenario time (in lockstep the simulator's clock is scenario time).
     """
 
-    def __init__(self, anchor: GeoAnchor, stamp: Callable[[], float] | None = None) -> None:
+    def __init__(self, anchor: GeoAnchor) -> None:
         self.anchor = anchor
-        self.stamp = stamp
+        self.bad_fixes = 0
+        self.bad_values = 0
 
     def fix(
         self, time_boot_ms: int, lat_e7: int, lon_e7: int, alt_mm: int, vx_cm_s: int, vy_cm_s: int
-    ) -> Fix:
-        """GLOBAL_POSITION_INT's fields (north ``vx``, east ``vy``) -> a corridor fix."""
-        t = time_boot_ms / 1000.0 if self.stamp is None else self.stamp()
+    ) -> Fix | None:
+        """GLOBAL_POSITION_INT's fields (north ``vx``, east ``vy``) -> a corridor fix;
+        None (counted in ``bad_fixes``) for a position off the globe or a speed no
+        fixed wing flies."""
+        if (
+            abs(lat_e7) > 900_000_000
+            or abs(lon_e7) > 1_800_000_000
+            or math.hypot(vx_cm_s, vy_cm_s) > MAX_FIX_SPEED_CM_S
+        ):
+            self.bad_fixes += 1
+            return None
+        t = time_boot_ms / 1000.0
         x, y, up = self.anchor.geodetic_to_corridor(lat_e7 / 1e7, lon_e7 / 1e7, alt_mm / 1000.0)
         speed = math.hypot(vx_cm_s, vy_cm_s) / 100.0
         heading_deg = math.degrees(math.atan2(vy_cm_s, vx_cm_s)) % 360.0
@@ -157,16 +178,16 @@ class Decoder:
         """A checked frame -> a typed value: the messages every frame brings unpacked
         here with one ``struct`` call each, the rest through pymavlink."""
         mid = frame.msg_id
-        if mid == _GPI_ID and not frame.signed:
+        if mid == _GPI_ID:
             t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(frame.payload)
             return self.fix(t_ms, lat, lon, alt, vx, vy)
-        if mid == _TIMESYNC_ID and not frame.signed:
+        if mid == _TIMESYNC_ID:
             tc1, ts1 = _TIMESYNC.unpack_from(frame.payload)
             return FrameMarker(ts1) if tc1 == 0 else None
-        if mid == _HEARTBEAT_ID and not frame.signed:
+        if mid == _HEARTBEAT_ID:
             custom_mode, mav_type, autopilot = _HEARTBEAT.unpack_from(frame.payload)
             return Heartbeat(custom_mode, autopilot, mav_type)
-        if mid == _ACK_ID and not frame.signed:
+        if mid == _ACK_ID:
             command, result = _ACK.unpack_from(frame.payload)
             return Ack(command, result)
         msg = reader.decode(frame)
@@ -181,7 +202,11 @@ class Decoder:
         if kind == "COMMAND_ACK":
             return Ack(int(msg.command), int(msg.result))
         if kind == "PARAM_VALUE":
-            return ParamValue(str(msg.param_id), float(msg.param_value))
+            value = float(msg.param_value)
+            if not math.isfinite(value):
+                self.bad_values += 1
+                return None
+            return ParamValue(str(msg.param_id), value)
         if kind == "STATUSTEXT":
             return StatusText(str(msg.text))
         if kind == "TIMESYNC" and msg.tc1 == 0:
@@ -253,14 +278,28 @@ class Commander:
         self.unacked: dict[int, float] = {}
         self.sent = 0
         self.acked = 0
+        self.retries = 0
+        self.rtt_s = 0.0
+        """Smoothed command round trip (send to ACK), on the station's clock."""
+        self.miss_rate = 0.0
+        """Smoothed share of commands that needed a retry (no ACK in time)."""
         # What ``fly`` was given when each command last went out (for its quick check).
         self._course_raw: tuple[float, float] | None = None
         self._speed_raw: tuple[float, float] | None = None
 
     def _send(self, t_s: float, command: int, p1: float, p2: float, p3: float) -> None:
-        self.send(command_long(self.target, command, p1, p2, p3))
+        msg = command_long(self.target, command, p1, p2, p3)
+        for _ in range(self.copies):
+            self.send(msg)
         self.unacked[command] = t_s
         self.sent += 1
+
+    @property
+    def copies(self) -> int:
+        """Copies of each command: 1 on a clean link, 2 or 3 as commands go
+        unacknowledged (a lossy link), so a setpoint rarely misses a frame."""
+        miss = self.miss_rate
+        return 1 if miss < COPY_MISS_RATES[0] else 2 if miss < COPY_MISS_RATES[1] else 3
 
     def set_speed(self, t_s: float, speed_m_s: float, accel_m_s2: float = 0.0) -> None:
         lim = self.speed_limits_m_s
@@ -311,6 +350,25 @@ class Commander:
         if self.sent != sent:
             self._speed_raw = (sp.speed_m_s, sp.accel_m_s2)
 
+    def retry(self, t_s: float) -> None:
+        """Send again what is still unacknowledged ``RETRY_S`` after it went out (the
+        current setpoint, which supersedes the lost one)."""
+        for command, sent_t_s in list(self.unacked.items()):
+            if t_s - sent_t_s < RETRY_S - 1e-9:
+                continue
+            if command == M.MAV_CMD_GUIDED_CHANGE_SPEED and self.speed_m_s is not None:
+                self._send(t_s, command, 0, self.speed_m_s, self.speed_accel_m_s2)
+            elif (
+                command == M.MAV_CMD_GUIDED_CHANGE_HEADING
+                and self.heading_deg is not None
+                and self.lat_accel_m_s2 is not None
+            ):
+                self._send(t_s, command, 0, self.heading_deg, self.lat_accel_m_s2)
+            else:
+                continue
+            self.retries += 1
+            self.miss_rate += MISS_GAIN * (1.0 - self.miss_rate)
+
     def forget(self) -> None:
         """Forget what was sent: the next ``fly`` sends both commands (a link that
         came back may have lost some)."""
@@ -328,7 +386,10 @@ class Commander:
             self.speed_sent_t_s = t_s
 
     def on_ack(self, t_s: float, ack: Ack) -> None:
-        self.unacked.pop(ack.command, None)
+        sent = self.unacked.pop(ack.command, None)
+        if sent is not None:
+            self.rtt_s += RTT_GAIN * (max(0.0, t_s - sent) - self.rtt_s)
+            self.miss_rate += MISS_GAIN * (0.0 - self.miss_rate)
         self.acked += 1
         if not ack.accepted:
             # Forget what was sent, so the next step sends its setpoint again.

@@ -80,7 +80,9 @@ class _ToStation:
         deliver = self.station.deliver
         rows = payload[["time_boot_ms", "lat", "lon", "alt", "vx", "vy"]].tolist()
         for i, (t_ms, lat, lon, alt, vx, vy) in zip(idx.tolist(), rows, strict=True):
-            deliver(self.sysids[i], fix(t_ms, lat, lon, alt, vx, vy))
+            value = fix(t_ms, lat, lon, alt, vx, vy)
+            if value is not None:
+                deliver(self.sysids[i], value)
 
     def message(self, i: int, msg: Any) -> None:
         value = self.decoder.decode(msg)

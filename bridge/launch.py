@@ -51,6 +51,7 @@ def start_process(
     truth: Path,
     tlog: Path | None = None,
     single_port: bool = False,
+    signing_key: Path | None = None,
 ) -> subprocess.Popen[str]:
     """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports (or
     all on one, ``single_port``)."""
@@ -80,6 +81,8 @@ def start_process(
         args += ["--tlog", str(tlog)]
     if single_port:
         args.append("--single-port")
+    if signing_key is not None:
+        args += ["--signing-key", str(signing_key)]
     return subprocess.Popen(
         args,
         stdout=subprocess.PIPE,

@@ -32,10 +32,12 @@ from bridge.report import build_results, failure_results, truth_separation
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation
 from bridge.station import MavlinkStation, Report, ServiceAbort, Station
+from mavcodec.signing import SigningKey
 from sim.logs import TRUTH_DTYPE, read_truth
 from sim.network import Port
 from sim.server import Simulator
 from transport import SteppedClock, Transport, loopback_pair, open_client
+from transport.faults import FaultSpec
 
 
 class Loop(StrEnum):
@@ -62,6 +64,10 @@ class RunOptions:
     truth_path: Path | None = None
     frame_s: float = 0.1
     quiet: bool = False
+    faults: FaultSpec | None = None
+    """A seeded fault layer on the station's links (UDP and loopback loops)."""
+    signing_key: Path | None = None
+    """MAVLink 2 signing of the simulated vehicles' links (both ends)."""
 
 
 @dataclass
@@ -135,6 +141,17 @@ class _Flown:
     flight_wall_s: float = 0.0
     interrupted: str | None = None
     """The signal that stopped the flight early."""
+    faults: dict[str, int] | None = None
+
+
+def _keys(sc: Scenario, opts: RunOptions) -> dict[int, SigningKey]:
+    """Each vehicle's signing key: the run's for the simulated ones, its own for an
+    external one that has one."""
+    keys = {v.id: v.signing_key for v in sc.external if v.signing_key is not None}
+    if opts.signing_key is not None:
+        key = SigningKey.from_file(opts.signing_key)
+        keys.update({v.id: key for v in sc.simulated})
+    return keys
 
 
 def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: TextIO) -> _Flown:
@@ -150,6 +167,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             truth=truth_path,
             tlog=opts.tlog_path,
             single_port=opts.single_port,
+            signing_key=opts.signing_key,
         )
         if sc.simulated
         else None
@@ -175,6 +193,8 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             log=log,
             trim_telemetry=opts.tlog_path is None,
             warm=False,  # warmed up before the simulator started
+            faults=opts.faults,
+            signing=_keys(sc, opts),
         )
         flown = _Flown(gcs.station)
         try:
@@ -195,6 +215,8 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
                 )
     finally:
         if gcs is not None:
+            if flown is not None and opts.faults is not None:
+                flown.faults = gcs.fault_counts()
             gcs.close()
         if proc is not None:
             code, cpu = _stop(proc)
@@ -208,6 +230,9 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
     """The station and the simulator in this process over loopback transports: every
     byte, the lockstep handshake included, as over UDP."""
     cfg = sim_config(sc, frame_s=opts.frame_s, truth=truth_path)
+    keys = _keys(sc, opts)
+    if keys:
+        cfg = dataclasses.replace(cfg, signing_key=next(iter(keys.values())))
     ports: list[Port] = []
     transports: dict[int, Transport] = {}
     for i, v in enumerate(cfg.vehicles):
@@ -217,7 +242,14 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
     clock = SteppedClock()
     sim = Simulator(cfg, ports, log=log, wall=clock)
     gcs = MavlinkStation(
-        sc, transports, frame_s=opts.frame_s, clock=clock, log=log, trim_telemetry=True
+        sc,
+        transports,
+        frame_s=opts.frame_s,
+        clock=clock,
+        log=log,
+        trim_telemetry=True,
+        faults=opts.faults,
+        signing=keys,
     )
     flown = _Flown(gcs.station)
     end_ticks = sim.clock.ticks_for(sc.duration_s + opts.frame_s)
@@ -242,6 +274,8 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
     except KeyboardInterrupt as exc:
         flown.interrupted = interrupt_name(exc)
     finally:
+        if opts.faults is not None:
+            flown.faults = gcs.fault_counts()
         gcs.close()
     return flown
 
@@ -250,6 +284,10 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
     log = log or sys.stderr
     if sc.external and opts.lockstep:
         opts = dataclasses.replace(opts, lockstep=False)
+    if opts.signing_key is not None and opts.loop is Loop.IN_PROCESS:
+        raise ValueError("--signing-key signs MAVLink bytes: the in-process loop has none")
+    if opts.faults is not None and opts.loop is Loop.IN_PROCESS:
+        raise ValueError("--faults needs MAVLink bytes to act on: use the UDP or loopback loop")
     if sc.external and opts.loop is not Loop.UDP:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(f"vehicle(s) {ids} external: only the UDP loop can reach them")
@@ -316,6 +354,8 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         "wall_s": round(wall, 3),
         "simulator_exit_code": flown.sim_exit_code,
     }
+    if opts.faults is not None:
+        results["run"]["faults"] = {"spec": str(opts.faults), **(flown.faults or {})}
     res = RunResult(
         sc,
         bool(results["ok"]),

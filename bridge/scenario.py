@@ -19,6 +19,7 @@ from bridge.corridor.lanes import Corridor
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.planner import PlannerConfig
 from inputs import InputFileError, compose, construct_scalar, read_text
+from mavcodec.signing import SigningError, SigningKey
 from transport.connection import parse_connection
 from units import G_M_S2
 
@@ -46,6 +47,8 @@ class VehicleSpec:
     """How to reach an external vehicle (udpout:, udpin:, tcp:)."""
     profile: str = "auto"
     """'arduplane', 'sim' or 'auto' (from its HEARTBEAT)."""
+    signing_key: SigningKey | None = None
+    """An external vehicle's MAVLink 2 signing key (``signing_key: FILE``)."""
 
     @property
     def external(self) -> bool:
@@ -309,7 +312,7 @@ def parse_scenario(text: str, file: str = "<scenario>", path: Path | None = None
         raise doc.error(sub, f"impossible corridor: {exc}") from exc
     phase = _number(doc, c.get("slot_phase_deg", 0.0), "corridor.slot_phase_deg")
 
-    vehicles = _vehicles(doc, top["vehicles"], design)
+    vehicles = _vehicles(doc, top["vehicles"], design, path.parent if path else None)
     requests = _requests(doc, top.get("requests", []), vehicles)
     planner = _planner(doc, top.get("guidance", {}))
     scenario = Scenario(
@@ -338,7 +341,10 @@ def parse_scenario(text: str, file: str = "<scenario>", path: Path | None = None
     return scenario
 
 
-def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpec, ...]:
+def _vehicles(
+    doc: _Doc, value: Any, design: CorridorDesign, base_dir: Path | None
+) -> tuple[VehicleSpec, ...]:
+    """``base_dir``: where relative key file paths start (the scenario's folder)."""
     if not isinstance(value, list) or not value:
         raise doc.error("vehicles", "expected a non-empty list of vehicles")
     p = design.params
@@ -352,7 +358,7 @@ def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpe
             v,
             path,
             {"id", "lane"},
-            {"x_m", "slot", "speed_m_s", "source", "connection", "profile"},
+            {"x_m", "slot", "speed_m_s", "source", "connection", "profile", "signing_key"},
         )
         source = m.get("source", "sim")
         if source not in ("sim", "external"):
@@ -374,7 +380,24 @@ def _vehicles(doc: _Doc, value: Any, design: CorridorDesign) -> tuple[VehicleSpe
             raise doc.error(
                 f"{path}.profile", f"expected 'auto', 'arduplane' or 'sim', got {profile!r}"
             )
-        extra = {"source": source, "connection": connection, "profile": profile}
+        key = None
+        if "signing_key" in m:
+            if source != "external":
+                raise doc.error(
+                    f"{path}.signing_key",
+                    "only an external vehicle has its own key (give the simulator's with "
+                    "--signing-key)",
+                )
+            if not isinstance(m["signing_key"], str) or not m["signing_key"]:
+                raise doc.error(f"{path}.signing_key", "expected a key file path")
+            key_path = Path(m["signing_key"]).expanduser()
+            if not key_path.is_absolute() and base_dir is not None:
+                key_path = base_dir / key_path
+            try:
+                key = SigningKey.from_file(key_path)
+            except SigningError as exc:
+                raise doc.error(f"{path}.signing_key", str(exc)) from None
+        extra = {"source": source, "connection": connection, "profile": profile, "signing_key": key}
         vid = _integer(doc, m["id"], f"{path}.id", 1, 254)
         if vid in seen_ids:
             raise doc.error(f"{path}.id", f"duplicate vehicle id {vid} (also {seen_ids[vid]})")

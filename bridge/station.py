@@ -17,6 +17,7 @@ from a caller (``deliver``, for an in-process loop).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import sys
 from collections.abc import Callable
@@ -54,12 +55,21 @@ from bridge.links import Link, LinkError
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, SeparationMonitor
 from mavcodec import Frame
+from mavcodec.signing import SigningKey
 from transport import Poller, Transport
-from units import G_M_S2
+from transport.faults import FaultSpec, FaultyTransport, with_faults
+from units import G_M_S2, wrap_pi
 
 LOST_AFTER_S = 3.0
 MARKER_LEAD_FRAMES = 1.5
 """A TIMESYNC frame marker more than this many frames past the last one is refused."""
+CLOCK_CREEP = 2e-3
+"""Free-running: how fast (s per s) a vehicle's clock offset estimate may rise without a
+sample that shows it (clock drift); a quicker sample resets it at once."""
+CLOCK_RESET_S = 5.0
+FIX_AHEAD_S = 1.0
+"""Lockstep: a fix stamped more than this past the last frame is refused."""
+"""A vehicle clock that jumps back by more than this (a reboot) restarts its offset."""
 DRAIN_ROUNDS = 8
 """Reads of every link per lockstep frame before the frame is stepped regardless (a
 flood cannot stall the loop; what is left is read in the next frame)."""
@@ -90,6 +100,15 @@ class LinkState:
     lost: bool = False
     lost_t_s: float = 0.0
     fix: Fix | None = None
+    clock_offset_s: float | None = None
+    """Free-running: scenario time minus the vehicle's clock, the smallest seen."""
+    clock_offset_t_s: float = 0.0
+    turn_rate_rad_s: float = 0.0
+    """From the last two fixes (counter-clockwise)."""
+    future_fixes: int = 0
+    """Fixes stamped ahead of the station's clock (corrupt or forged): dropped."""
+    stale_fixes: int = 0
+    """Fixes older than the last one (reordered or duplicated on the way): dropped."""
     params: dict[str, float] = field(default_factory=dict)
     params_checked: bool = False
     param_request_t_s: float = -math.inf
@@ -144,7 +163,7 @@ class Station:
         self.pacer = Pacer(self.clock, frame_s, speedup)
         self.log = log or sys.stderr
         self.design = scenario.design
-        self.decoder = Decoder(scenario.anchor, None if lockstep else self.pacer.scenario_time_s)
+        self.decoder = Decoder(scenario.anchor)
         self.report = Report()
         self.t = 0.0
         self.steps = 0
@@ -229,8 +248,24 @@ class Station:
         if ls is None:
             return
         if isinstance(value, Fix):
-            ls.fix = value
-            ls.last_heard_t_s = value.t_s
+            fix = value if self.lockstep else self._restamp(ls, value)
+            if fix is None or (self.lockstep and fix.t_s > self.t + FIX_AHEAD_S):
+                # From the future (a corrupt or forged stamp): taking it would make every
+                # true fix after it look stale.
+                ls.future_fixes += 1
+                return
+            prev = ls.fix
+            if prev is not None and fix.t_s <= prev.t_s:
+                ls.stale_fixes += 1
+                return
+            dt = fix.t_s - prev.t_s if prev is not None else 0.0
+            ls.turn_rate_rad_s = (
+                wrap_pi(fix.course_rad - prev.course_rad) / dt
+                if prev is not None and 0.0 < dt <= 1.0
+                else 0.0
+            )
+            ls.fix = fix
+            ls.last_heard_t_s = fix.t_s
         elif isinstance(value, Heartbeat):
             if value.is_gcs:
                 return
@@ -247,6 +282,24 @@ class Station:
             self.say(f"vehicle {sysid}: {value.text}")
         if ls.fix is not None:
             ls.last_heard_t_s = max(ls.last_heard_t_s or 0.0, ls.fix.t_s)
+
+    def _restamp(self, ls: LinkState, fix: Fix) -> Fix | None:
+        """A free-running fix in scenario time: the vehicle's clock plus its offset, the
+        smallest (arrival - vehicle time) seen (delay only ever adds to it), allowed to
+        creep up by ``CLOCK_CREEP`` for drift; never later than its arrival. A vehicle
+        clock that jumps back restarts the offset (a reboot); one that jumps ahead by
+        more than ``CLOCK_RESET_S`` is a corrupt stamp: None."""
+        now = self.pacer.scenario_time_s()
+        sample = now - fix.t_s
+        off = ls.clock_offset_s
+        if off is not None:
+            off += CLOCK_CREEP * (now - ls.clock_offset_t_s)
+            if sample < off - CLOCK_RESET_S:
+                return None
+        if off is None or sample < off or sample > off + CLOCK_RESET_S:
+            off = sample
+        ls.clock_offset_s, ls.clock_offset_t_s = off, now
+        return dataclasses.replace(fix, t_s=min(fix.t_s + off, now))
 
     def _marker(self, sysid: int, t_ns: int) -> None:
         """Take a lockstep frame marker only from the simulator's first vehicle, in
@@ -317,7 +370,14 @@ class Station:
                 self.commanders[sid].forget()
             commandable = not ls.lost and self._commandable(ls, t)
             fleet[sid] = Estimate(
-                fix.t_s, fix.x_m, fix.y_m, fix.speed_m_s, fix.course_rad, ls.lost, commandable
+                fix.t_s,
+                fix.x_m,
+                fix.y_m,
+                fix.speed_m_s,
+                fix.course_rad,
+                ls.lost,
+                commandable,
+                ls.turn_rate_rad_s,
             )
         result = self.guidance.step(t, fleet)
         for decision in result.decisions:
@@ -325,7 +385,9 @@ class Station:
         for event in result.events:
             self._event(event)
         for sid, sp in result.setpoints.items():
-            self.commanders[sid].fly(t, sp)
+            commander = self.commanders[sid]
+            commander.fly(t, sp)
+            commander.retry(t)
         for sid, est in fleet.items():
             if est.lost:
                 # The uplink may still work when the downlink does not: keep the last
@@ -405,15 +467,27 @@ class MavlinkUplink:
     """The station's MAVLink links: one ``Link`` (codec and reader) per transport, any
     number of vehicles on each; a vehicle's messages count only on its own link."""
 
-    def __init__(self, transports: dict[int, Transport], clock: Clock) -> None:
+    def __init__(
+        self,
+        transports: dict[int, Transport],
+        clock: Clock,
+        signing: dict[int, SigningKey] | None = None,
+    ) -> None:
+        """``signing``: a vehicle's key signs its link (vehicles on one link share it)."""
         self.by_vehicle: dict[int, Link] = {}
         self.links: list[Link] = []
         seen: dict[int, Link] = {}
+        keys = signing or {}
         for sid, transport in transports.items():
             link = seen.get(id(transport))
             if link is None:
-                link = seen[id(transport)] = Link(transport)
+                key = keys.get(sid)
+                link = seen[id(transport)] = Link(transport, signing=key, unix_s=clock.unix_s)
                 self.links.append(link)
+            elif keys.get(sid) != (link.signer.key if link.signer else None):
+                raise ValueError(
+                    f"vehicle {sid} shares a link with others but not their signing key"
+                )
             self.by_vehicle[sid] = link
         self._link_of = {id(link.transport): link for link in self.links}
         self.poller = Poller(clock)
@@ -467,12 +541,18 @@ class MavlinkStation:
         log: TextIO | None = None,
         trim_telemetry: bool = False,
         warm: bool = True,
+        faults: FaultSpec | None = None,
+        signing: dict[int, SigningKey] | None = None,
     ) -> None:
+        """``faults``: a seeded fault layer on every link (``transport.faults``), timed
+        in scenario seconds."""
         missing = sorted(set(transports) - {v.id for v in scenario.vehicles})
         if missing:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
         self.clock = clock or WallClock()
-        self.net = MavlinkUplink(transports, self.clock)
+        self.faults = faults
+        transports = with_faults(transports, faults, self._scenario_now_s)
+        self.net = MavlinkUplink(transports, self.clock, signing)
         if not lockstep and warm:
             # Free-running, a first decision must not stall the loop for the seconds a
             # cold numba compile takes: the kernels are ready before the first frame.
@@ -491,6 +571,21 @@ class MavlinkStation:
         )
         self._hb_t = -math.inf
         self._marker_link: Link | None = None
+
+    def _scenario_now_s(self) -> float:
+        st = self.station
+        return st.t if st.lockstep or st.steps == 0 else st.pacer.scenario_time_s()
+
+    def fault_counts(self) -> dict[str, int]:
+        """What the fault layer did: datagrams dropped and blacked out, each way."""
+        out = {"up_dropped": 0, "down_dropped": 0, "up_blacked_out": 0, "down_blacked_out": 0}
+        for link in self.net.links:
+            t = link.transport
+            if isinstance(t, FaultyTransport):
+                for side in ("up", "down"):
+                    out[f"{side}_dropped"] += t.dropped[side]
+                    out[f"{side}_blacked_out"] += t.blacked_out[side]
+        return out
 
     def heartbeat(self) -> None:
         now = self.clock.monotonic_s()

@@ -17,6 +17,7 @@ from types import FrameType
 from typing import Any
 
 from inputs import InputFileError, finite, load, port, positive, read_text, sysid, whole
+from mavcodec.signing import SigningError, SigningKey
 from sim.autopilot import PARAMS, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
@@ -220,6 +221,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="HOST:PORT",
         help="also send every vehicle's traffic there (e.g. 127.0.0.1:14550)",
     )
+    net.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing: sign everything sent, take only frames signed with this "
+        "key (a passphrase, as MAVProxy's 'signing key', or 64 hex digits; mode 600)",
+    )
     net.add_argument("--telemetry-hz", type=finite(0.1, 1000.0), default=10.0)
     logs = p.add_argument_group("logs")
     logs.add_argument("--truth", type=Path, help="ground-truth log file")
@@ -252,7 +260,14 @@ def config_from(ns: argparse.Namespace) -> SimConfig:
         outs = [parse_address(o) for o in ns.out]
     except ValueError as exc:
         raise FleetFileError(f"--out: {exc}") from exc
+    key = None
+    if ns.signing_key is not None:
+        try:
+            key = SigningKey.from_file(ns.signing_key)
+        except SigningError as exc:
+            raise FleetFileError(str(exc)) from None
     return SimConfig(
+        signing_key=key,
         vehicles=vehicles,
         origin=origin,
         tick_s=ns.tick,

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mavcodec import FrameReader
+from mavcodec.signing import Signer, Verifier
 from transport import Address, TcpServer, Transport, UdpServer, parse_address
 
 
@@ -28,6 +29,10 @@ class Port:
     vehicles: list[int]
     """Indices (into the fleet) of the vehicles this port serves."""
     reader: FrameReader = field(default_factory=FrameReader)
+    signer: Signer | None = None
+    """With a signing key: what the port sends is signed ..."""
+    verifier: Verifier | None = None
+    """... and only frames signed with it are taken (no unsigned, no replays)."""
 
     @property
     def port(self) -> int:
@@ -49,13 +54,18 @@ class Port:
 
     def receive(self) -> list[Received]:
         out: list[Received] = []
+        reader, verifier = self.reader, self.verifier
         for dg in self.transport.receive():
-            for m in self.reader.datagram(dg.data, dg.stream):
-                out.append(Received(m, bytes(m.get_msgbuf()), dg.source))
+            for frame in reader.frames(dg.data, dg.stream):
+                if verifier is not None and not verifier.check(frame):
+                    continue
+                m = reader.decode(frame)
+                if m is not None:
+                    out.append(Received(m, frame.raw, dg.source))
         return out
 
     def send(self, packet: bytes) -> None:
-        self.transport.send(packet)
+        self.transport.send(packet if self.signer is None else self.signer.sign(packet))
 
 
 def open_ports(

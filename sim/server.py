@@ -29,6 +29,7 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavcodec.signing import Signer, SigningKey, Verifier
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
@@ -72,6 +73,9 @@ class SimConfig:
     peer_sysid: int = 255
     warn_s: float = 2.0
     timeout_s: float = 30.0
+    signing_key: SigningKey | None = None
+    """MAVLink 2 signing: every port signs what it sends and takes only frames signed
+    with this key (unsigned, wrongly signed and replayed frames are dropped, counted)."""
 
 
 class Simulator:
@@ -141,6 +145,10 @@ class Simulator:
         except BaseException:
             self.close()
             raise
+        if cfg.signing_key is not None:
+            for port in ports:
+                port.signer = Signer(cfg.signing_key, self.clock.wall.unix_s)
+                port.verifier = Verifier(cfg.signing_key, self.clock.wall.unix_s)
         # Per port: system id -> the indices of the vehicles it serves.
         self._served_by: dict[int, dict[int, list[int]]] = {}
         for port in ports:
@@ -375,10 +383,31 @@ class Simulator:
         if self.tlog is not None:
             self.tlog.flush()
 
+    @property
+    def signing_refused(self) -> dict[str, int]:
+        """Frames refused by the signing check, over every port."""
+        out = {"unsigned": 0, "bad_signature": 0, "replayed": 0}
+        for port in getattr(self, "ports", []):
+            v = port.verifier
+            if v is not None:
+                out["unsigned"] += v.unsigned
+                out["bad_signature"] += v.bad_signatures
+                out["replayed"] += v.replays
+        return out
+
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
+        refused = self.signing_refused
+        if any(refused.values()):
+            print(
+                f"[sim t={self.clock.t_s:8.2f}s] signing: refused "
+                f"{refused['unsigned']} unsigned, {refused['bad_signature']} wrongly signed "
+                f"and {refused['replayed']} replayed frame(s)",
+                file=self.log,
+                flush=True,
+            )
         if self.truth is not None:
             self.truth.close()
         if self.tlog is not None:

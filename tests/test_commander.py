@@ -54,3 +54,31 @@ def test_every_refusal_is_reported_with_vehicle_command_and_result() -> None:
     assert str(refusals[0]) == (
         "t=3.10s vehicle 7 refused MAV_CMD_GUIDED_CHANGE_SPEED: MAV_RESULT_FAILED"
     )
+
+
+def test_unacknowledged_commands_are_retried_and_a_lossy_link_gets_copies() -> None:
+    sent: list[Any] = []
+    c = _commander(sent, [])
+    c.set_speed(0.0, 25.0)
+    assert len(sent) == 1 and c.copies == 1
+    c.retry(0.05)
+    assert len(sent) == 1  # not due yet
+    c.retry(0.1)
+    assert len(sent) == 2 and sent[-1].param2 == 25.0 and c.retries == 1
+    t = 0.1
+    while c.copies == 1:  # nothing ever acknowledged: the link counts as lossy
+        t += 0.1
+        c.retry(t)
+    assert c.miss_rate >= 0.05
+    n = len(sent)
+    c.set_speed(t + 0.1, 20.0)
+    assert len(sent) == n + 2 and sent[-1].param2 == sent[-2].param2 == 20.0
+    while c.copies < 3:
+        t += 0.1
+        c.retry(t)
+    # Acknowledged again: back to single commands, and the round trip is measured.
+    for k in range(60):
+        t += 0.1
+        c.set_speed(t, 20.0 + (k % 2))
+        c.on_ack(t + 0.04, Ack(M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_RESULT_ACCEPTED))
+    assert c.copies == 1 and abs(c.rtt_s - 0.04) < 0.005

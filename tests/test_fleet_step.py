@@ -86,26 +86,34 @@ def test_a_silent_vehicle_is_lost_after_3_s_kept_alive_and_recovered() -> None:
     alive (the uplink may work); when telemetry returns the link recovers and the
     vehicle is guided again at once."""
     st, rec = _station()
+    acked = 0
     for k in range(120):
         t = k * 0.1
-        for v in st.sc.vehicles:
-            if v.id != 3 or t < 2.0 or t >= 8.0:
-                st.deliver(v.id, _ideal_fix(st, v.id, t))
+        heard = {v.id for v in st.sc.vehicles if v.id != 3 or t < 2.0 or t >= 8.0}
+        for sid in heard:
+            st.deliver(sid, _ideal_fix(st, sid, t))
+        for sid, m in rec.sent[acked:]:  # a healthy link acknowledges what reaches it
+            if sid in heard:
+                st.deliver(sid, Ack(m.command, M.MAV_RESULT_ACCEPTED))
         st.step(t)
+        acked = len(rec.sent)
         if k == 50:
             n_lost = len(rec.sent)
         if k == 79:
             lost_cmds = [m for sid, m in rec.sent[n_lost:] if sid == 3]
+            copies = st.commanders[3].copies
     lost = [e for e in st.report.events if e.event == "link_lost"]
     assert [(e.vehicle, e.detail["silent_s"]) for e in lost] == [(3, 3.1)]
     assert abs(lost[0].t_s - 5.0) < 1e-9  # last fix at 1.9 s, silent more than 3 s
     back = [e for e in st.report.events if e.event == "link_recovered"]
     assert [(e.vehicle, e.t_s, e.detail["lost_s"]) for e in back] == [(3, 8.0, 3.0)]
-    # While lost (5.1 to 7.9 s): only keep-alives of the last setpoint, once a second.
+    # While lost (5.1 to 7.9 s): only keep-alives of the last setpoint, once a second;
+    # unanswered commands before that made the link count as lossy: 3 copies each.
+    assert copies == 3
     speeds = [m.param2 for m in lost_cmds if m.command == M.MAV_CMD_GUIDED_CHANGE_SPEED]
     courses = [m.param2 for m in lost_cmds if m.command == M.MAV_CMD_GUIDED_CHANGE_HEADING]
-    assert len(speeds) in (2, 3) and len(set(speeds)) == 1
-    assert len(courses) in (2, 3) and len(set(courses)) == 1
+    assert len(speeds) in (2 * copies, 3 * copies) and len(set(speeds)) == 1
+    assert len(courses) in (2 * copies, 3 * copies) and len(set(courses)) == 1
     assert st.commanders[3].speed_sent_t_s >= 8.0  # commanded afresh once recovered
     assert st.report.separation_estimate.minimum is not None
 

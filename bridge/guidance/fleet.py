@@ -11,8 +11,9 @@ No sockets, no pymavlink, no clock: the station loop calls ``step`` once a frame
 
 from __future__ import annotations
 
+import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
@@ -38,6 +39,7 @@ from bridge.guidance.path_following import (
 )
 from bridge.guidance.planner import Decision, PlannerConfig, plan_in_fleet
 from bridge.guidance.prediction import RouteVehicle, with_merge_transition
+from units import wrap_pi
 
 JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
@@ -49,6 +51,11 @@ DECIDE_ACROSS_TOL_M = 5.0
 its plan starts where it is; across, the branch would not start on its line)."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
+GUARD_FLOOR_M = 0.25
+"""The spacing guard holds main-lane pairs at d_s plus this, at least."""
+GUARD_DECEL_SHARE = 1.0
+GUARD_GAIN_1_S = 0.5
+"""Under the floor: the follower flies this much per metre slower than its leader."""
 OFF_PLAN_M = 5.0
 """A leaver this far along the route from its plan's position is reported
 (``off_plan``), and again when back within half of it (``on_plan``)."""
@@ -103,13 +110,27 @@ class Estimate:
     lost: bool = False
     commandable: bool = True
     """False while the vehicle cannot take setpoints (not in GUIDED, not yet checked)."""
+    turn_rate_rad_s: float = 0.0
+    """Counter-clockwise, from the last fixes: a fix that arrives late is carried along
+    the arc the vehicle is turning on, not the tangent."""
 
     def at(self, t_s: float) -> tuple[float, float]:
         dt = t_s - self.t_s
+        v, c, w = self.speed_m_s, self.course_rad, self.turn_rate_rad_s
+        if abs(w * dt) < 1e-6:
+            return (self.x_m + v * math.cos(c) * dt, self.y_m + v * math.sin(c) * dt)
         return (
-            self.x_m + self.speed_m_s * math.cos(self.course_rad) * dt,
-            self.y_m + self.speed_m_s * math.sin(self.course_rad) * dt,
+            self.x_m + v / w * (math.sin(c + w * dt) - math.sin(c)),
+            self.y_m - v / w * (math.cos(c + w * dt) - math.cos(c)),
         )
+
+    def advanced(self, t_s: float) -> Estimate:
+        """The estimate carried to ``t_s``: position and course."""
+        if t_s == self.t_s:
+            return self
+        x, y = self.at(t_s)
+        course = wrap_pi(self.course_rad + self.turn_rate_rad_s * (t_s - self.t_s))
+        return replace(self, t_s=t_s, x_m=x, y_m=y, course_rad=course)
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,6 +215,7 @@ class FleetGuidance:
         self._events: list[Event] = []
         self._decisions: list[Decision] = []
         self._prev_t_s: float | None = None
+        self._guarded: set[int] = set()
 
     def _event(self, t_s: float, vehicle: int, event: str, **detail: Any) -> None:
         self._events.append(Event(t_s, vehicle, event, detail))
@@ -215,7 +237,8 @@ class FleetGuidance:
             if est.lost or not est.commandable:
                 continue
             plan = self.plans[sid]
-            x, y = est.at(t_s)
+            est = est.advanced(t_s)
+            x, y = est.x_m, est.y_m
             accel = 0.0
             if plan.phase is JOIN:
                 cmd, speed = self._join(plan, est, t_s, x, y)
@@ -457,10 +480,21 @@ class FleetGuidance:
         if s >= self.corridor.outgoing_path_m:
             plan.phase = MAIN
             return self._follow(Lane.MAIN, x, y, est), self._keep_to_plan(plan, t_s, s), 0.0
+        speed = self._keep_to_plan(plan, t_s, s)
+        # On an arc while the speed changes, the feed-forward V^2/R is for the speed the
+        # vehicle will have halfway through the frame, not the one it had.
+        step = 0.5 * self.planner.accel_m_s2 * self.frame_s
+        v_ff = min(max(speed, est.speed_m_s - step), est.speed_m_s + step)
         cmd = follow(
-            route.segments[plan.out_segment], x, y, est.course_rad, est.speed_m_s, self.gains
+            route.segments[plan.out_segment],
+            x,
+            y,
+            est.course_rad,
+            est.speed_m_s,
+            self.gains,
+            ff_speed_m_s=v_ff,
         )
-        return cmd, self._keep_to_plan(plan, t_s, s), 0.0
+        return cmd, speed, 0.0
 
     def _keep_to_plan(self, plan: VehiclePlan, t_s: float, s_m: float) -> float:
         """Plan keeping: the plan's speed half a frame ahead (the command holds for the
@@ -482,6 +516,33 @@ class FleetGuidance:
         return min(max(v_plan + fix, self.v_lo), self.v_hi)
 
     # -- making room -------------------------------------------------------------------
+    def _spacing_guard(
+        self, t_s: float, fleet: dict[int, Estimate], main: list[int], out: dict[int, float]
+    ) -> set[int]:
+        """The safety net under every plan: no main-lane UAV closes on the one ahead
+        faster than it could stop closing before ``GUARD_FLOOR_M`` above d_s (braking at
+        ``GUARD_DECEL_SHARE`` of the planner's acceleration). Inactive while plans hold;
+        it acts when a vehicle is off its plan (commands late or lost, a slow leader).
+        The guarded vehicles' commands are capped in ``out``."""
+        floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
+        decel = GUARD_DECEL_SHARE * self.planner.accel_m_s2
+        ahead = sorted(main, key=lambda sid: -fleet[sid].at(t_s)[0])
+        guarded: set[int] = set()
+        for leader, sid in itertools.pairwise(ahead):
+            lead, me = fleet[leader], fleet[sid]
+            gap = lead.at(t_s)[0] - me.at(t_s)[0]
+            if gap >= floor:
+                allowed = lead.speed_m_s + math.sqrt(2.0 * decel * (gap - floor))
+            else:
+                allowed = lead.speed_m_s - GUARD_GAIN_1_S * (floor - gap)
+            if out[sid] > allowed and me.speed_m_s > allowed:
+                out[sid] = max(allowed, self.v_lo)
+                guarded.add(sid)
+                if sid not in self._guarded:
+                    self._event(t_s, sid, "spacing_guard", ahead=leader, gap_m=round(gap, 2))
+        self._guarded = guarded
+        return guarded
+
     def _main_lane_speeds(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, float]:
         p = self.design.params
         v_m = p.main_lane_speed_m_s
@@ -505,8 +566,9 @@ class FleetGuidance:
             if t_s < plan.keep_until_t_s and plan.committed is not None:
                 kept.add(sid)
                 out[sid] = self._keep_to_plan(plan, t_s, length + fleet[sid].at(t_s)[0] - q_x)
+        guarded = self._spacing_guard(t_s, fleet, main, out)
         for sid, v in out.items():
-            if sid in kept:
+            if sid in kept or sid in guarded:
                 continue
             before = self.last_main_cmd.get(sid, v_m)
             if v == before:

@@ -5,8 +5,8 @@ commanded course with its lateral acceleration capped at the command's limit p3.
 
 - On a line: course = line course - atan(e / L), with e the cross-track error (left
   positive) and a look-ahead L proportional to speed; a moderate limit.
-- On an arc: a course well into the turn (up to 60 degrees ahead of the tangent, never
-  past the arc's exit course), with the limit set to the arc's feed-forward V^2/R
+- On an arc: a course well into the turn (60 degrees ahead of the tangent, to the
+  arc's end), with the limit set to the arc's feed-forward V^2/R
   corrected by the radial error and rate, so the autopilot turns at exactly the
   acceleration that flies the arc.
 """
@@ -49,9 +49,13 @@ def follow(
     course_rad: float,
     speed_m_s: float,
     gains: FollowerGains = FollowerGains(),
+    ff_speed_m_s: float | None = None,
 ) -> CourseCommand:
+    """``ff_speed_m_s``: the speed an arc's feed-forward V^2/R is computed with (the
+    speed the vehicle will have over the command's frame, when it is accelerating);
+    the measured speed when None."""
     if isinstance(seg, Arc):
-        return follow_arc(seg, x_m, y_m, course_rad, speed_m_s, gains)
+        return follow_arc(seg, x_m, y_m, course_rad, speed_m_s, gains, ff_speed_m_s)
     if isinstance(seg, Line):
         return follow_line(seg, x_m, y_m, speed_m_s, gains)
     raise TypeError(f"cannot follow {type(seg).__name__}")
@@ -73,22 +77,24 @@ def follow_arc(
     course_rad: float,
     speed_m_s: float,
     gains: FollowerGains = FollowerGains(),
+    ff_speed_m_s: float | None = None,
 ) -> CourseCommand:
     proj = seg.project(x_m, y_m)
     s = proj.along_m
     d = seg.direction
     tangent = seg.course_rad(min(max(s, 0.0), seg.length_m))
-    if seg.is_full_circle:
-        lead = gains.arc_lead_rad
-    else:
-        remaining = max(seg.length_m - s, 0.0) / seg.radius
-        lead = min(gains.arc_lead_rad, remaining)
+    # The lead holds to the arc's end (past its exit course): the autopilot's turn rate
+    # falls with its course error, so a lead cut to the angle left would fly the end of
+    # a tight, fast arc wide; the limit p3 keeps the turn at the arc's own rate, and the
+    # next segment's law takes over at the exit.
+    lead = gains.arc_lead_rad
     course = wrap_pi(tangent + d * lead)
     r = math.hypot(x_m - seg.center[0], y_m - seg.center[1])
     outward = r - seg.radius
     delta = wrap_pi(course_rad - tangent)
     radial_rate = -d * speed_m_s * math.sin(delta)
-    v2r = speed_m_s * speed_m_s / seg.radius
+    v_ff = speed_m_s if ff_speed_m_s is None else ff_speed_m_s
+    v2r = v_ff * v_ff / seg.radius
     a = v2r + gains.radial_k1_s2 * outward + gains.radial_k2_s * radial_rate
     a = min(max(a, 0.3 * v2r), gains.accel_max_m_s2)
     return CourseCommand(course, a, proj.cross_m, s)

@@ -16,9 +16,9 @@ import math
 import sys
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO
 
 from bridge.clock import wall_monotonic_s
 from bridge.runner import Loop, RunOptions, run_scenario
@@ -169,7 +169,7 @@ def failed(row: dict[str, Any]) -> bool:
 @dataclass
 class Progress:
     total: int
-    out: TextIO = sys.stderr
+    out: TextIO = field(default_factory=lambda: sys.stderr)
     done: int = 0
     failures: int = 0
     started_s: float = 0.0
@@ -203,7 +203,7 @@ def run_campaign(
     paper: bool = True,
     scheduler: str | None = None,
     workers: int | None = None,
-    progress: TextIO | None = sys.stderr,
+    progress: TextIO | Literal["stderr"] | None = "stderr",
     on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Every draw on dask.distributed; writes ``results.parquet``, ``summary.png`` and
@@ -228,7 +228,8 @@ def run_campaign(
     else:
         client = dist.Client(scheduler)
     rows: list[dict[str, Any]] = []
-    bar = Progress(n, progress) if progress is not None else None
+    out = sys.stderr if progress == "stderr" else progress  # the stream of the moment
+    bar = Progress(n, out) if out is not None else None
     if bar is not None:
         bar.started_s = wall_monotonic_s()
     try:

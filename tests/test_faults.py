@@ -1,0 +1,151 @@
+"""The seeded fault layer, and the guidance flying through it: loss, duplication,
+reordering, delay and jitter each way, and blackouts, with separation measured on the
+simulator's truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from bridge.edge import command_long
+from bridge.runner import Loop, RunOptions, run_scenario
+from bridge.scenario import load_scenario
+from mavcodec import FrameReader
+from transport import loopback_pair
+from transport.faults import FaultSpecError, FaultyTransport, parse_faults
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+
+
+def _frame(sysid: int, msg: object, seq: int = 0) -> bytes:
+    mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    mav.seq = seq
+    data: bytes = msg.pack(mav)  # type: ignore[attr-defined]
+    return data
+
+
+def _gpi(sysid: int, t_ms: int) -> bytes:
+    return _frame(sysid, M.MAVLink_global_position_int_message(t_ms, 0, 0, 0, 0, 0, 0, 0, 0))
+
+
+class Now:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_spec_text_round_trips_and_bad_keys_are_named() -> None:
+    spec = parse_faults("loss=0.3,jitter_ms=200,blackout=5:20-25;6:1-2,seed=7,up.duplicate=0.1")
+    assert spec.up.loss == spec.down.loss == 0.3
+    assert spec.up.duplicate == 0.1 and spec.down.duplicate == 0.0
+    assert [(b.vehicle, b.start_s, b.end_s) for b in spec.blackouts] == [(5, 20, 25), (6, 1, 2)]
+    assert parse_faults(str(spec)) == spec
+    for bad, message in [
+        ("loss=1.5", "loss: expected a number in [0, 1]"),
+        ("loss=nan", "loss: expected a number in [0, 1]"),
+        ("sideways.loss=0.1", "unknown key 'sideways.loss'"),
+        ("blackout=5:25-20", "blackout: expected VEHICLE:START-END"),
+        ("jitter", "expected KEY=VALUE"),
+        ("seed=x", "seed: expected a whole number"),
+    ]:
+        with pytest.raises(FaultSpecError, match=message.replace("[", r"\[").replace("]", r"\]")):
+            parse_faults(bad)
+
+
+def test_loss_duplication_and_delay_are_seeded_and_near_their_rates() -> None:
+    counts = []
+    for _ in range(2):
+        station, vehicle = loopback_pair("f")
+        now = Now()
+        link = FaultyTransport(station, parse_faults("down.loss=0.3,duplicate=0.1,seed=3"), now)
+        got = 0
+        for k in range(5000):
+            vehicle.send(_gpi(1, k))
+            got += len(link.receive())
+        counts.append((got, link.dropped["down"]))
+    assert counts[0] == counts[1]  # the same seed, the same faults
+    got, dropped = counts[0]
+    assert 1350 < dropped < 1650  # 30 % of 5000
+    assert 3700 < got < 3950  # 70 % arrive, a tenth of them twice
+
+    station, vehicle = loopback_pair("d")
+    now = Now()
+    link = FaultyTransport(station, parse_faults("down.delay_ms=250"), now)
+    vehicle.send(_gpi(1, 0))
+    assert link.receive() == [] and not link.pending
+    now.t = 0.249
+    assert link.receive() == []
+    now.t = 0.25
+    assert link.pending and len(link.receive()) == 1
+
+
+def test_jitter_reorders_and_the_lockstep_clock_crosses_untouched() -> None:
+    station, vehicle = loopback_pair("j")
+    now = Now()
+    link = FaultyTransport(station, parse_faults("loss=0.9,jitter_ms=500,seed=1"), now)
+    for k in range(200):
+        vehicle.send(_gpi(1, k))
+    marker = _frame(1, M.MAVLink_timesync_message(0, 5))
+    vehicle.send(marker)
+    first = link.receive()
+    assert [d.data for d in first] == [marker]  # the clock is not radio traffic
+    now.t = 1.0
+    times = []
+    reader = FrameReader()
+    for d in link.receive():
+        for f in reader.frames(d.data, 0):
+            times.append(reader.decode(f).time_boot_ms)
+    assert 5 < len(times) < 40 and times != sorted(times)
+
+
+def test_a_blackout_cuts_one_vehicle_both_ways_for_its_window() -> None:
+    station, vehicle = loopback_pair("b")
+    now = Now()
+    link = FaultyTransport(station, parse_faults("blackout=2:10-15"), now)
+    cmd = command_long(2, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 25.0, 0.0)
+    other = command_long(3, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 25.0, 0.0)
+    for t, through in [(9.9, True), (10.0, False), (14.99, False), (15.0, True)]:
+        now.t = t
+        vehicle.send(_gpi(2, int(t * 1000)))
+        vehicle.send(_gpi(3, int(t * 1000)))
+        got = link.receive()
+        assert len(got) == (2 if through else 1), t
+        link.send(_frame(255, cmd))
+        link.send(_frame(255, other))
+        assert len(vehicle.receive()) == (2 if through else 1), t
+    assert link.blacked_out == {"up": 2, "down": 2}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("scenario", "faults"),
+    [
+        ("paper_case1.yaml", "loss=0.3,jitter_ms=200,seed=1"),
+        ("two_leaving.yaml", "loss=0.3,jitter_ms=200,seed=2"),
+        ("outside_neighbour.yaml", "loss=0.3,jitter_ms=200,duplicate=0.05,seed=3"),
+        ("paper_case1.yaml", "blackout=3:10-15,seed=4"),
+        ("two_leaving.yaml", "blackout=2:20-25,loss=0.1,seed=5"),
+    ],
+)
+def test_scenarios_keep_separation_through_faults_in_lockstep(scenario: str, faults: str) -> None:
+    """30 % loss and 0-200 ms jitter each way, or a 5 s blackout of a main-lane UAV:
+    no separation lost (a deferral is allowed), a blackout detected within 3 s and
+    recovered."""
+    sc = load_scenario(SCENARIOS / scenario)
+    spec = parse_faults(faults)
+    res = run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, quiet=True, faults=spec))
+    r = res.results
+    d_s = sc.design.params.safety_distance_m
+    assert r["min_separation"]["m"] >= d_s - 0.5, r["min_separation"]
+    assert r["ok"], r["problems"]
+    assert not r["refusals"]
+    for b in spec.blackouts:
+        lost = [e for e in r["events"] if e["event"] == "link_lost" and e["vehicle"] == b.vehicle]
+        back = [e for e in r["events"] if e["event"] == "link_recovered"]
+        assert len(lost) == 1 and b.start_s < lost[0]["t_s"] <= b.start_s + 3.2
+        assert len(back) == 1 and b.end_s <= back[0]["t_s"] <= b.end_s + 0.5
