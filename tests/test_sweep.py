@@ -41,6 +41,8 @@ def test_shipped_sweeps_parse_and_their_draws_are_scenarios(path: Path) -> None:
         ("name: x\ndraws: 3\nfamilies: [{name: a, colour: red}]\n", "families[0]"),
         ("name: x\ndraws: 3\nfamilies: [{name: a, leavers: [5, 5], slots: [4, 4]}]\n", "leavers"),
         ("name: x\ndraw: 3\nfamilies: [{name: a}]\n", "unknown key"),
+        ("name: x\ndraws: 3\nfamilies: [{name: a, faults: 'loss=2'}]\n", "families[0].faults"),
+        ("name: x\ndraws: 3\nfamilies: [{name: a, faults: 'seed=3'}]\n", "no seed here"),
     ],
 )
 def test_bad_specs_name_the_file_and_the_key(text: str, where: str) -> None:
@@ -109,3 +111,16 @@ def test_a_sweep_runs_the_same_on_an_external_scheduler(tmp_path: Path) -> None:
             if p is not None:
                 p.terminate()
                 p.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_a_family_with_faults_flies_its_draws_through_them() -> None:
+    from bridge.sweep.campaign import run_draw
+
+    spec = load_sweep(ROOT / "scenarios" / "sweeps" / "faults.yaml")
+    d = draw(spec, 3)
+    assert d.faults is not None and d.faults.seed == spec.seed * 1_000_003 + 3
+    assert f"--faults {d.faults}" in d.text  # the replay line
+    row = run_draw(spec, 3, paper=False)
+    assert row["loop"] == "loopback" and row["faults"] == str(d.faults)
+    assert row["error"] == "" and not row["lost"], row

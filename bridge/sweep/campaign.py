@@ -24,6 +24,7 @@ from bridge.clock import wall_monotonic_s
 from bridge.runner import Loop, RunOptions, run_scenario
 from bridge.scenario import Scenario, parse_scenario
 from bridge.sweep.families import SweepSpec, draw
+from transport.faults import FaultSpec
 
 LOSS_ALLOWANCE_M = 0.5
 """A draw loses separation when its truth minimum is under d_s - this."""
@@ -43,9 +44,14 @@ def _phase_at(events: list[dict[str, Any]], vehicle: int, lane: str, t_s: float)
     return "main"
 
 
-def _fly(sc: Scenario, mavlink: bool) -> tuple[dict[str, Any], float]:
+def _fly(
+    sc: Scenario, mavlink: bool, faults: FaultSpec | None = None
+) -> tuple[dict[str, Any], float]:
+    """Over UDP (``mavlink``), else in process; a draw with faults needs MAVLink bytes,
+    so without ``mavlink`` it flies over loopback transports."""
     t0 = wall_monotonic_s()
-    res = run_scenario(sc, RunOptions(loop=Loop.UDP if mavlink else Loop.IN_PROCESS, quiet=True))
+    loop = Loop.UDP if mavlink else Loop.IN_PROCESS if faults is None else Loop.LOOPBACK
+    res = run_scenario(sc, RunOptions(loop=loop, quiet=True, faults=faults))
     results = {k: v for k, v in res.results.items() if k != "run"}
     return results, wall_monotonic_s() - t0
 
@@ -66,13 +72,14 @@ def run_draw(
         "family": d.family,
         "traffic": d.traffic,
         "leavers": d.leavers,
-        "loop": "mavlink" if mavlink else "in-process",
+        "loop": "mavlink" if mavlink else "in-process" if d.faults is None else "loopback",
+        "faults": "" if d.faults is None else str(d.faults),
         **{k: v for k, v in d.params.items()},
         "vehicles": len(sc.vehicles),
         "duration_s": sc.duration_s,
     }
     try:
-        res, wall = _fly(sc, mavlink)
+        res, wall = _fly(sc, mavlink, d.faults)
     except Exception as exc:  # a crash is a failing draw, with its reason
         row.update(ok=False, lost=True, error=f"{type(exc).__name__}: {exc}", wall_s=0.0)
         row.update(_empty_outcome())

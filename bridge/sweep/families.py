@@ -31,7 +31,7 @@ is drawn again from the next sub-seed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,7 @@ from bridge.corridor import CorridorParams, design_corridor
 from bridge.corridor.design import DesignError
 from bridge.scenario import ScenarioError, parse_scenario
 from inputs import InputFileError, load, read_text
+from transport.faults import FaultSpec, FaultSpecError, parse_faults
 
 TRAFFIC_MODES = ("sparse", "dense", "packed", "gap")
 """Main-lane spacing: 1.6-3 d_s; d_s + 0.5 m to 1.6 d_s; d_s + 0.5 to 4 m; dense with
@@ -91,6 +92,8 @@ class Family:
     off_speed_m_s: float
     ahead_m: float
     behind_m: float
+    faults: FaultSpec | None = None
+    """A fault layer every draw of the family flies through (its seed: the draw's)."""
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,7 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
         where = f"families[{k}]"
         if not isinstance(f, dict) or not isinstance(f.get("name"), str):
             raise SweepSpecError(f"{file}: {where}: expected a mapping with a name")
-        bad = set(f) - set(DEFAULTS) - {"name"}
+        bad = set(f) - set(DEFAULTS) - {"name", "faults"}
         if bad:
             raise SweepSpecError(f"{file}: {where}: unknown key(s) {sorted(bad)}")
         merged = {**DEFAULTS, **f}
@@ -175,11 +178,26 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
                 nums["off_speed_m_s"],
                 nums["ahead_m"],
                 nums["behind_m"],
+                _faults(file, f"{where}.faults", f.get("faults")),
             )
         )
     if sum(f.weight for f in out) <= 0:
         raise SweepSpecError(f"{file}: families: the weights sum to 0")
     return SweepSpec(name, seed, draws, tuple(out), path)
+
+
+def _faults(file: str, where: str, value: Any) -> FaultSpec | None:
+    if value is None:
+        return None
+    if not isinstance(value, str):
+        raise SweepSpecError(f"{file}: {where}: expected a fault spec such as 'loss=0.3'")
+    try:
+        spec = parse_faults(value)
+    except FaultSpecError as exc:
+        raise SweepSpecError(f"{file}: {where}: {exc}") from None
+    if "seed=" in value:
+        raise SweepSpecError(f"{file}: {where}: no seed here: each draw's is its own")
+    return spec
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -201,6 +219,8 @@ class Draw:
     leavers: int
     text: str
     params: dict[str, float]
+    faults: FaultSpec | None = None
+    """The family's fault layer with this draw's seed."""
 
 
 def _u(rng: np.random.Generator, lo_hi: tuple[float, float], nd: int = 3) -> float:
@@ -327,10 +347,13 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         "vehicles": vehicles,
         "requests": requests,
     }
+    faults = None if fam.faults is None else replace(fam.faults, seed=spec.seed * 1_000_003 + index)
     header = (
         f"# sweep {spec.name}, draw {index}: family {fam.name}, {mode} traffic, "
         f"{n_leave} leaver(s)\n"
     )
+    if faults is not None:
+        header += f"# flown through faults: loiter-sitl run FILE --loopback --faults {faults}\n"
     text = header + yaml.safe_dump(doc, sort_keys=False)
     numbers = {
         "slots": float(slots),
@@ -341,4 +364,4 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         "patch_length_m": patch,
         "main_lane_vehicles": float(len(ups)),
     }
-    return Draw(index, fam.name, mode, n_leave, text, numbers)
+    return Draw(index, fam.name, mode, n_leave, text, numbers, faults)
