@@ -571,6 +571,7 @@ class MavlinkStation:
         )
         self._hb_t = -math.inf
         self._marker_link: Link | None = None
+        self._foreign_seen: set[int] = set()
 
     def _scenario_now_s(self) -> float:
         st = self.station
@@ -625,6 +626,7 @@ class MavlinkStation:
         while alive() and st.t < until_s - 1e-9:
             self.heartbeat()
             st.check_params()
+            self.check_peers()
             now = self.clock.monotonic_s()
             if st.lockstep:
                 self.poll(now + 0.05)
@@ -649,6 +651,18 @@ class MavlinkStation:
                     next_step += st.frame_s
                     if next_step < t:  # fell behind: do not try to catch up
                         next_step = t + st.frame_s
+
+    def check_peers(self) -> None:
+        """Datagrams from an address other than a link's vehicle are dropped by the
+        transport; the first on each link is an event (``foreign_datagrams``)."""
+        for link in self.net.links:
+            inner = getattr(link.transport, "inner", link.transport)
+            n = int(getattr(inner, "foreign_datagrams", 0))
+            if n and id(link) not in self._foreign_seen:
+                self._foreign_seen.add(id(link))
+                sid = next(s for s, lk in self.net.by_vehicle.items() if lk is link)
+                st = self.station
+                st._event(Event(st.t, sid, "foreign_datagrams", {"link": link.connection}))
 
     def _flown(self, now_s: float) -> None:
         if self.flight_started_s is None:

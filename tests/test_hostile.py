@@ -159,3 +159,42 @@ def test_a_simulator_killed_mid_run_is_never_reported_ok() -> None:
     killer.join()
     assert not res.ok
     assert any("simulator" in p for p in res.results["problems"]), res.results["problems"]
+
+
+def test_traffic_from_another_address_is_dropped_and_reported_once() -> None:
+    """The station's link to a vehicle takes its vehicle's address only; the first
+    datagram from elsewhere is an event."""
+    import socket
+
+    from bridge.station import MavlinkStation
+    from transport import UdpClient, UdpServer
+    from transport.connection import parse_connection
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    vehicle = UdpServer(("127.0.0.1", 0))
+    port = vehicle.sockets()[0].getsockname()[1]
+    link = UdpClient(parse_connection(f"udpout:127.0.0.1:{port}"))
+    gcs = MavlinkStation(
+        sc, {v.id: link for v in sc.vehicles}, clock=SteppedClock(), log=io.StringIO()
+    )
+    try:
+        link.send(b"hello")
+        while not vehicle.receive():
+            pass
+        forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        hb = _pack(M.MAVLink_heartbeat_message(1, 3, 0, 15, 4, 3), sysid=1)
+        for _ in range(3):
+            forger.sendto(hb, link.sockets()[0].getsockname())
+        for _ in range(200):
+            gcs.poll(-1.0)
+            if link.foreign_datagrams == 3:
+                break
+            threading.Event().wait(0.01)
+        gcs.check_peers()
+        gcs.check_peers()
+        events = [e for e in gcs.station.report.events if e.event == "foreign_datagrams"]
+        assert len(events) == 1 and not gcs.station.links[1].discovered
+        forger.close()
+    finally:
+        gcs.close()
+        vehicle.close()
