@@ -186,21 +186,35 @@ def write_plots(res: RunResult, out_dir: Path) -> list[Path]:
             continue
         axes[0].plot(tt, speed, label=f"UAV {vid}")
         axes[1].plot(tt, lat, label=f"UAV {vid}")
-        course = np.degrees(np.unwrap(np.arctan2(np.gradient(ys), np.gradient(xs))))
-        axes[2].plot(tt, course, label=f"UAV {vid}")
+        # The course angle as the paper's flight-path angle: wrapped to (-180, 180].
+        course = np.degrees(np.arctan2(np.gradient(ys), np.gradient(xs)))
+        jumps = np.abs(np.diff(course, prepend=course[:1])) > 180.0
+        axes[2].plot(tt, np.where(jumps, np.nan, course), label=f"UAV {vid}")
     p = res.scenario.design.params
     axes[0].axhline(p.speed_min_m_s, color="0.6", ls=":", lw=0.8)
     axes[0].axhline(p.speed_max_m_s, color="0.6", ls=":", lw=0.8)
     axes[0].set_ylabel("speed (m/s)")
     axes[1].set_ylabel("lateral accel. (m/s^2)")
     axes[2].set_ylabel("flight-path angle (deg)")
-    on_main = np.abs(y - res.scenario.corridor.main_lane_y_m) < 5.0
+    axes[2].set_ylim(-185, 185)
+    # External vehicles (no truth) by the service's estimates, on the same time grid.
+    gx, gy, gids = x, y, list(ids)
+    for vid, tr in external.items():
+        if vid in ids or len(tr) < 2:
+            continue
+        inside = (t >= tr[0, 0]) & (t <= tr[-1, 0])
+        ex = np.where(inside, np.interp(t, tr[:, 0], tr[:, 1]), np.nan)
+        ey = np.where(inside, np.interp(t, tr[:, 0], tr[:, 2]), np.nan)
+        gx, gy, gids = np.column_stack([gx, ex]), np.column_stack([gy, ey]), [*gids, vid]
+    with np.errstate(invalid="ignore"):
+        on_main = np.abs(gy - res.scenario.corridor.main_lane_y_m) < 5.0
     gaps: dict[tuple[int, int], list[tuple[float, float]]] = {}
     for k in range(0, t.size, 5):
-        members = [j for j in range(len(ids)) if on_main[k, j]]
-        members.sort(key=lambda j: -x[k, j])
+        members = [j for j in range(len(gids)) if on_main[k, j]]
+        members.sort(key=lambda j: -gx[k, j])
         for a, b in itertools.pairwise(members):
-            gaps.setdefault((ids[a], ids[b]), []).append((float(t[k]), float(x[k, a] - x[k, b])))
+            gap = float(gx[k, a] - gx[k, b])
+            gaps.setdefault((gids[a], gids[b]), []).append((float(t[k]), gap))
     for (a, b), series in gaps.items():
         arr = np.array(series)
         axes[3].plot(arr[:, 0], arr[:, 1], lw=1.0, label=f"{a}-{b}")

@@ -28,6 +28,7 @@ import numpy as np
 
 from bridge.clock import Clock, Pacer, WallClock
 from bridge.edge import (
+    CMD_HEADING,
     CMD_SET_MESSAGE_INTERVAL,
     MODE_GUIDED,
     UNREAD_STREAMS,
@@ -61,6 +62,8 @@ from transport.faults import FaultSpec, FaultyTransport, with_faults
 from units import G_M_S2, wrap_pi
 
 LOST_AFTER_S = 3.0
+RELEASE_WAIT_S = 3.0
+RELEASE_RETRY_S = 0.5
 MARKER_LEAD_FRAMES = 1.5
 """A TIMESYNC frame marker more than this many frames past the last one is refused."""
 CLOCK_CREEP = 2e-3
@@ -168,6 +171,9 @@ class Station:
         self.t = 0.0
         self.steps = 0
         self.marker: int | None = None
+        self.release_pending: set[int] | None = None
+        """External vehicles sent the heading-hold release and not yet acknowledging it
+        (None before the end)."""
         self.marker_repeat = False
         """The simulator sent the last frame's marker again (our answer was lost)."""
         self.last_marker_ns: int | None = None
@@ -271,6 +277,11 @@ class Station:
                 return
             self._heartbeat(ls, value)
         elif isinstance(value, Ack):
+            pending = self.release_pending
+            if pending is not None and sysid in pending and value.command == CMD_HEADING:
+                pending.discard(sysid)
+                self.say(f"vehicle {sysid}: heading hold released (result {value.result})")
+                return
             if value.command == CMD_SET_MESSAGE_INTERVAL:
                 if not value.accepted:
                     self.say(f"vehicle {sysid}: SET_MESSAGE_INTERVAL refused ({value.result})")
@@ -454,13 +465,19 @@ class Station:
     def commands_sent(self) -> int:
         return sum(c.sent for c in self.commanders.values())
 
-    def release_external(self) -> None:
+    def release_external(self) -> set[int]:
         """An ArduPlane holds the last 43002 course until released: release the external
-        vehicles so they go back to circling in GUIDED instead of flying off."""
-        for ls in self.links.values():
-            if ls.external and ls.mode == MODE_GUIDED and not ls.lost:
-                self.uplink.send(ls.sysid, release_heading(ls.sysid))
-                self.say(f"vehicle {ls.sysid}: heading hold released")
+        vehicles still unacknowledged (all, the first time) so they go back to circling
+        in GUIDED instead of flying off. The vehicles it was sent to."""
+        if self.release_pending is None:
+            self.release_pending = {
+                ls.sysid
+                for ls in self.links.values()
+                if ls.external and ls.mode == MODE_GUIDED and not ls.lost
+            }
+        for sid in sorted(self.release_pending):
+            self.uplink.send(sid, release_heading(sid))
+        return set(self.release_pending)
 
 
 class MavlinkUplink:
@@ -678,6 +695,19 @@ class MavlinkStation:
         return self.flight_ended_s - self.flight_started_s
 
     def close(self) -> None:
+        """Release the external vehicles, each until it acknowledges (retried every
+        ``RELEASE_RETRY_S``, at most ``RELEASE_WAIT_S``), then close the links: ArduPlane
+        SITL reads nothing from a client once it has gone, so the release must have
+        arrived first. A vehicle that never acknowledges is reported."""
+        st = self.station
         with contextlib.suppress(OSError):
-            self.station.release_external()
+            pending = st.release_external()
+            deadline = self.clock.monotonic_s() + RELEASE_WAIT_S
+            while pending and self.clock.monotonic_s() < deadline:
+                retry_at = min(self.clock.monotonic_s() + RELEASE_RETRY_S, deadline)
+                while st.release_pending and self.clock.monotonic_s() < retry_at:
+                    self.poll(retry_at)
+                pending = st.release_external() if st.release_pending else set()
+            for sid in sorted(st.release_pending or ()):
+                st._event(Event(st.t, sid, "release_unacknowledged"))
         self.net.close()

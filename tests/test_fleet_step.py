@@ -192,3 +192,64 @@ def test_a_skipped_pass_of_d_is_reported_as_a_missed_decision_window() -> None:
     r = build_results(st.sc, st.report, st.phases, 0, None)
     assert not r["ok"]
     assert any("the pass of D at 12.32 s had no decision" in p for p in r["problems"])
+
+
+class _AckingVehicle:
+    """A transport whose vehicle acknowledges the heading-hold release from the
+    ``ack_from``-th one on (0: never)."""
+
+    def __init__(self, ack_from: int) -> None:
+        self.ack_from = ack_from
+        self.releases = 0
+        self.inbox: list[bytes] = []
+        self.closed_after: int | None = None
+        self.mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    name = "fake:1"
+    pending = property(lambda self: bool(self.inbox))
+
+    def send(self, data: bytes) -> None:
+        from mavcodec import FrameReader
+
+        for m in FrameReader().datagram(data):
+            if m.get_type() == "COMMAND_LONG" and m.command == 43002 and m.param1 == 2:
+                self.releases += 1
+                if self.ack_from and self.releases >= self.ack_from:
+                    self.inbox.append(M.MAVLink_command_ack_message(43002, 0).pack(self.mav))
+
+    def receive(self) -> list[Any]:
+        from transport import Datagram
+
+        out, self.inbox = [Datagram(d) for d in self.inbox], []
+        return out
+
+    def sockets(self) -> list[Any]:
+        return []
+
+    def close(self) -> None:
+        self.closed_after = self.releases
+
+
+def test_closing_releases_external_vehicles_until_they_acknowledge() -> None:
+    from bridge.station import MavlinkStation
+
+    sc = load_scenario(ROOT / "scenarios" / "sitl_arduplane.yaml")
+    ext = sc.external[0].id
+    for ack_from, released in [(2, True), (0, False)]:
+        vehicle = _AckingVehicle(ack_from)
+        gcs = MavlinkStation(
+            sc, {ext: vehicle}, lockstep=False, clock=SteppedClock(), log=io.StringIO(), warm=False
+        )  # type: ignore[dict-item]
+        st = gcs.station
+        st.deliver(
+            ext, Heartbeat(MODE_GUIDED, M.MAV_AUTOPILOT_ARDUPILOTMEGA, M.MAV_TYPE_FIXED_WING)
+        )
+        st.deliver(ext, Fix(0.0, 0.0, 100.0, 0.0, 25.0, 0.0))
+        gcs.close()
+        unacked = [e for e in st.report.events if e.event == "release_unacknowledged"]
+        if released:
+            # The first release was lost; the second was acknowledged; then it closed.
+            assert vehicle.closed_after == 2 and not unacked
+        else:
+            assert vehicle.releases >= 6 and vehicle.closed_after == vehicle.releases
+            assert [e.vehicle for e in unacked] == [ext]
