@@ -49,6 +49,7 @@ class SeparationMonitor:
 
     def __init__(self) -> None:
         self.minimum: MinSeparation | None = None
+        self._pairs: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
 
     def update(
         self,
@@ -60,7 +61,10 @@ class SeparationMonitor:
         n = len(ids)
         if n < 2:
             return
-        iu, ju = np.triu_indices(n, k=1)
+        pairs = self._pairs.get(n)
+        if pairs is None:
+            pairs = self._pairs[n] = np.triu_indices(n, k=1)
+        iu, ju = pairs
         d = np.hypot(x_m[iu] - x_m[ju], y_m[iu] - y_m[ju])
         k = int(np.argmin(d))
         if self.minimum is None or d[k] < self.minimum.m:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -129,8 +129,9 @@ class Estimate:
         if t_s == self.t_s:
             return self
         x, y = self.at(t_s)
-        course = wrap_pi(self.course_rad + self.turn_rate_rad_s * (t_s - self.t_s))
-        return replace(self, t_s=t_s, x_m=x, y_m=y, course_rad=course)
+        w = self.turn_rate_rad_s
+        course = self.course_rad if w == 0.0 else wrap_pi(self.course_rad + w * (t_s - self.t_s))
+        return Estimate(t_s, x, y, self.speed_m_s, course, self.lost, self.commandable, w)
 
 
 @dataclass(frozen=True, slots=True)
@@ -526,11 +527,12 @@ class FleetGuidance:
         The guarded vehicles' commands are capped in ``out``."""
         floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
         decel = GUARD_DECEL_SHARE * self.planner.accel_m_s2
-        ahead = sorted(main, key=lambda sid: -fleet[sid].at(t_s)[0])
+        x = {sid: fleet[sid].at(t_s)[0] for sid in main}
+        ahead = sorted(main, key=lambda sid: -x[sid])
         guarded: set[int] = set()
         for leader, sid in itertools.pairwise(ahead):
             lead, me = fleet[leader], fleet[sid]
-            gap = lead.at(t_s)[0] - me.at(t_s)[0]
+            gap = x[leader] - x[sid]
             if gap >= floor:
                 allowed = lead.speed_m_s + math.sqrt(2.0 * decel * (gap - floor))
             else:
