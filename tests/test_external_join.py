@@ -133,3 +133,42 @@ def test_limits_that_do_not_fit_the_corridor_stop_the_run(tmp_path: Path) -> Non
         "vehicle 1: the corridor's speeds [15, 35] m/s do not fit its "
         "AIRSPEED_MIN..AIRSPEED_MAX = 10..30 m/s"
     ) in res.results["problems"][0]
+
+
+def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flips(
+    tmp_path: Path,
+) -> None:
+    """ArduPlane entering GUIDED circles clockwise where it is; here that is the loiter
+    centre. The join turns it to the corridor's direction and into its slot (the slot
+    error kept continuous, so the speed does not flip between the limits as it wraps),
+    and it is reinserted."""
+    fleet = tmp_path / "centre.yaml"
+    fleet.write_text(
+        yaml.safe_dump(
+            {
+                "origin": {"lat_deg": 21.25, "lon_deg": 81.63, "alt_m": 100},
+                "vehicles": [
+                    {
+                        "sysid": 1,
+                        "east_m": 0.0,
+                        "north_m": 0.0,
+                        "speed_m_s": 25.0,
+                        "heading_deg": 0.0,
+                    }
+                ],
+            }
+        )
+    )
+    args = external_sim_args(tmp_path, tcp=True)
+    args[args.index("--fleet") + 1] = str(fleet)
+    with running_sim(args, count=1) as ext:
+        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    r = res.results
+    assert r["ok"], r["problems"]
+    (join,) = r["joins"]
+    assert join["took_s"] < 90.0
+    assert abs(join["along_error_m"]) < 10.0 and abs(join["cross_track_m"]) < 10.0
+    merged = [e for e in r["events"] if e["vehicle"] == 1 and e["event"] == "merged"]
+    assert merged, r["events"]
+    assert not r["refusals"]

@@ -56,6 +56,11 @@ GUARD_FLOOR_M = 0.25
 GUARD_DECEL_SHARE = 1.0
 GUARD_GAIN_1_S = 0.5
 """Under the floor: the follower flies this much per metre slower than its leader."""
+MERGE_CROSS_TOL_M = 5.0
+MERGE_HEADING_TOL_DEG = 15.0
+"""A merge is on the main lane: this close to it across and to its course."""
+JOIN_CIRCLE_TOL_M = 20.0
+"""Joining a slot: the slot speed is held until the vehicle is this close to the circle."""
 OFF_PLAN_M = 5.0
 """A leaver this far along the route from its plan's position is reported
 (``off_plan``), and again when back within half of it (``on_plan``)."""
@@ -174,6 +179,10 @@ class VehiclePlan:
     out_s_t_s: float = 0.0
     join_started_t_s: float | None = None
     settled_since_t_s: float | None = None
+    merge_pending: bool = False
+    """Past Q but not yet on the main lane within the merge tolerances."""
+    join_slot_error_m: float | None = None
+    """Joining a slot: its along-track error, kept continuous across the wrap."""
 
 
 @dataclass
@@ -244,6 +253,8 @@ class FleetGuidance:
             if plan.phase is JOIN:
                 cmd, speed = self._join(plan, est, t_s, x, y)
             elif plan.phase is MAIN:
+                if plan.merge_pending:
+                    self._merge_check(plan, est, t_s, y)
                 cmd = self._follow(Lane.MAIN, x, y, est)
                 speed = main_speeds.get(sid, self.design.params.main_lane_speed_m_s)
             elif plan.phase is LOITER:
@@ -325,6 +336,18 @@ class FleetGuidance:
         cmd = self._follow(Lane.LOITER, x, y, est)
         assert plan.slot is not None
         err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
+        if plan.phase is JOIN:
+            # Joining from anywhere: the slot error is a wrapped angle, and half a lap
+            # away its sign flips from one frame to the next (the speed would flip from
+            # one limit to the other). Keep it continuous while the vehicle closes on
+            # its slot, and hold the slot speed until it is on the circle.
+            lap = 2.0 * math.pi * self.design.loiter_radius_m
+            prev = plan.join_slot_error_m
+            if prev is not None:
+                err += lap * round((prev - err) / lap)
+            plan.join_slot_error_m = err
+            if abs(cmd.cross_track_m) > JOIN_CIRCLE_TOL_M:
+                return cmd, p.slot_speed_m_s
         # No faster than the circle can be held (90 % of the lateral-acceleration limit).
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
         speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn))
@@ -471,10 +494,11 @@ class FleetGuidance:
             if plan.out_s_m < mark <= s:
                 frac = (mark - plan.out_s_m) / max(s - plan.out_s_m, 1e-9)
                 t_cross = plan.out_s_t_s + frac * (t_s - plan.out_s_t_s)
-                detail: dict[str, Any] = {}
-                if name == "merged" and plan.decision is not None and plan.decision.merge_t_s:
-                    detail["planned_t_s"] = round(plan.decision.merge_t_s, 3)
-                self._event(t_cross, plan.sysid, name, **detail)
+                if name == "merged":
+                    plan.merge_pending = True
+                    self._merge_check(plan, est, t_cross, y)
+                else:
+                    self._event(t_cross, plan.sysid, name)
         plan.out_s_m, plan.out_s_t_s = s, t_s
         while plan.out_segment < len(route.segments) - 1 and s >= offsets[plan.out_segment + 1]:
             plan.out_segment += 1
@@ -496,6 +520,22 @@ class FleetGuidance:
             ff_speed_m_s=v_ff,
         )
         return cmd, speed, 0.0
+
+    def _merge_check(self, plan: VehiclePlan, est: Estimate, t_s: float, y_m: float) -> None:
+        """A leaver past Q has merged once it is on the main lane: within
+        ``MERGE_CROSS_TOL_M`` of it and ``MERGE_HEADING_TOL_DEG`` of its course. The
+        event carries its cross-track and heading errors at that moment."""
+        cross = y_m - self.corridor.main_lane_y_m
+        heading = math.degrees(wrap_pi(est.course_rad))
+        if abs(cross) > MERGE_CROSS_TOL_M or abs(heading) > MERGE_HEADING_TOL_DEG:
+            return
+        plan.merge_pending = False
+        detail: dict[str, Any] = {}
+        if plan.decision is not None and plan.decision.merge_t_s:
+            detail["planned_t_s"] = round(plan.decision.merge_t_s, 3)
+        detail["cross_track_m"] = round(cross, 2)
+        detail["heading_error_deg"] = round(heading, 1)
+        self._event(t_s, plan.sysid, "merged", **detail)
 
     def _keep_to_plan(self, plan: VehiclePlan, t_s: float, s_m: float) -> float:
         """Plan keeping: the plan's speed half a frame ahead (the command holds for the

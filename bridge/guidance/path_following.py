@@ -89,6 +89,12 @@ def follow_arc(
     # next segment's law takes over at the exit.
     lead = gains.arc_lead_rad
     course = wrap_pi(tangent + d * lead)
+    turn = wrap_pi(course - course_rad)
+    if d * turn < -0.5 * math.pi:
+        # Flying the arc the wrong way round: the autopilot turns the short way, which
+        # would hold it on the circle backwards. Ask for a right angle towards the arc's
+        # own turning direction until it faces the right way.
+        course = wrap_pi(course_rad + d * 0.5 * math.pi)
     r = math.hypot(x_m - seg.center[0], y_m - seg.center[1])
     outward = r - seg.radius
     delta = wrap_pi(course_rad - tangent)
