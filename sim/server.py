@@ -120,6 +120,7 @@ class Simulator:
         self.packets_in = 0
         self.bad_messages = 0
         """Messages whose handling raised (logged, dropped, never fatal)."""
+        self._bad_kinds: set[tuple[str, str]] = set()
         self._closed = False
         warm_up()  # the compiled tick ready before the clock starts
         try:
@@ -199,11 +200,14 @@ class Simulator:
             self.mav.handle(msg, self._served_by[id(port)])
         except Exception as exc:  # one bad message never stops the simulator
             self.bad_messages += 1
-            if self.bad_messages <= 10 or self.bad_messages % 1000 == 0:
+            kind = (msg.get_type(), type(exc).__name__)
+            if kind not in self._bad_kinds:  # logged once per kind, all counted
+                self._bad_kinds.add(kind)
                 print(
                     f"[sim t={self.clock.t_s:8.2f}s] dropped {msg.get_type()} from system "
                     f"{msg.get_srcSystem()} on {port.transport.name}: "
-                    f"{type(exc).__name__}: {exc} ({self.bad_messages} dropped so far)",
+                    f"{type(exc).__name__}: {exc} ({self.bad_messages} dropped so far; "
+                    "said once per message and error)",
                     file=self.log,
                     flush=True,
                 )
