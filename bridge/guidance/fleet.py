@@ -59,8 +59,6 @@ GUARD_GAIN_1_S = 0.5
 MERGE_CROSS_TOL_M = 5.0
 MERGE_HEADING_TOL_DEG = 15.0
 """A merge is on the main lane: this close to it across and to its course."""
-JOIN_CIRCLE_TOL_M = 20.0
-"""Joining a slot: the slot speed is held until the vehicle is this close to the circle."""
 OFF_PLAN_M = 5.0
 """A leaver this far along the route from its plan's position is reported
 (``off_plan``), and again when back within half of it (``on_plan``)."""
@@ -340,14 +338,12 @@ class FleetGuidance:
             # Joining from anywhere: the slot error is a wrapped angle, and half a lap
             # away its sign flips from one frame to the next (the speed would flip from
             # one limit to the other). Keep it continuous while the vehicle closes on
-            # its slot, and hold the slot speed until it is on the circle.
+            # its slot.
             lap = 2.0 * math.pi * self.design.loiter_radius_m
             prev = plan.join_slot_error_m
             if prev is not None:
                 err += lap * round((prev - err) / lap)
             plan.join_slot_error_m = err
-            if abs(cmd.cross_track_m) > JOIN_CIRCLE_TOL_M:
-                return cmd, p.slot_speed_m_s
         # No faster than the circle can be held (90 % of the lateral-acceleration limit).
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
         speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn))
