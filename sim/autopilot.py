@@ -78,6 +78,13 @@ PARAMS: dict[str, ParamSpec] = {
     "WP_LOITER_RAD": ParamSpec(80.0, 10, 1000, "loiter radius, m"),
     "SIM_ACCEL_MAX": ParamSpec(3.0, 0.1, 20, "simulator: speed change limit, m/s^2"),
     "SIM_HDG_TAU": ParamSpec(1.0, 0.1, 10, "simulator: course loop time constant, s"),
+    "SIM_LAT_RATIO": ParamSpec(
+        1.0, 0.3, 1.0, "simulator: achieved / demanded lateral acceleration (sideslip)"
+    ),
+    "SIM_ROLL_TAU": ParamSpec(0.0, 0.0, 5.0, "simulator: roll (bank) time constant, s (0 off)"),
+    "SIM_THR_VMAX": ParamSpec(
+        0.0, 0.0, 100.0, "simulator: top speed at full throttle, m/s (0: AIRSPEED_MAX)"
+    ),
     "SIM_SP_TIMEOUT": ParamSpec(5.0, 0, 600, "simulator: GUIDED setpoint timeout, s (0 off)"),
     "SIM_SP_HOLD": ParamSpec(10.0, 0, 600, "simulator: hold before circling, s"),
     "TKOFF_ALT": ParamSpec(50.0, 5, 1000, "takeoff altitude above home, m"),
@@ -210,6 +217,9 @@ class Fleet:
         self.limits.speed_max_m_s[i] = max(p["AIRSPEED_MAX"], p["AIRSPEED_MIN"] + 0.1)
         self.limits.accel_max_m_s2[i] = p["SIM_ACCEL_MAX"]
         self.limits.lat_accel_max_m_s2[i] = G_M_S2 * math.tan(math.radians(p["ROLL_LIMIT_DEG"]))
+        self.limits.lat_ratio[i] = p["SIM_LAT_RATIO"]
+        self.limits.roll_tau_s[i] = p["SIM_ROLL_TAU"]
+        self.limits.throttle_speed_max_m_s[i] = p["SIM_THR_VMAX"]
 
     def param_array(self, name: str) -> FloatArray:
         """One parameter for every vehicle (cached until a parameter is set)."""
@@ -450,5 +460,6 @@ class Fleet:
             self.nav_east, self.nav_north,
             self.target_speed, self.min_groundspeed, self.speed_accel,
             lim.speed_min_m_s, lim.speed_max_m_s, lim.accel_max_m_s2, lim.lat_accel_max_m_s2,
-            self.param_array("WP_LOITER_RAD"), self.param_array("SIM_HDG_TAU"), dt_s,
+            self.param_array("WP_LOITER_RAD"), self.param_array("SIM_HDG_TAU"),
+            lim.lat_ratio, lim.roll_tau_s, lim.throttle_speed_max_m_s, dt_s,
         )  # fmt: skip

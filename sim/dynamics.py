@@ -16,7 +16,7 @@ that motion when V is constant (arc of a circle), with a midpoint rule otherwise
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -77,6 +77,22 @@ class Limits:
     speed_max_m_s: FloatArray
     accel_max_m_s2: FloatArray
     lat_accel_max_m_s2: FloatArray
+    lat_ratio: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """Achieved over demanded lateral acceleration (1: a coordinated turn; ArduPlane
+    SITL's default plane sideslips to about 0.73)."""
+    roll_tau_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """First-order lag of the lateral acceleration (bank) behind its demand; 0: none."""
+    throttle_speed_max_m_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """The top speed full throttle reaches (0: AIRSPEED_MAX is reached)."""
+
+    def __post_init__(self) -> None:
+        n = self.speed_min_m_s.size
+        if self.lat_ratio.size != n:
+            self.lat_ratio = np.ones(n)
+        if self.roll_tau_s.size != n:
+            self.roll_tau_s = np.zeros(n)
+        if self.throttle_speed_max_m_s.size != n:
+            self.throttle_speed_max_m_s = np.zeros(n)
 
     @classmethod
     def uniform(
@@ -144,7 +160,8 @@ def step(
         sp.speed_m_s, sp.speed_accel_m_s2, sp.course_rad, sp.lat_accel_limit_m_s2,
         sp.turn_rate_rad_s,
         limits.speed_min_m_s, limits.speed_max_m_s, limits.accel_max_m_s2,
-        limits.lat_accel_max_m_s2, tau, dt_s,
+        limits.lat_accel_max_m_s2, tau,
+        limits.lat_ratio, limits.roll_tau_s, limits.throttle_speed_max_m_s, dt_s,
     )  # fmt: skip
 
 

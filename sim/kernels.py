@@ -54,11 +54,16 @@ def _unicycle(
     accel_max: float,
     lat_accel_max: float,
     tau: float,
+    lat_ratio: float,
+    roll_tau: float,
+    thr_vmax: float,
     dt: float,
 ) -> None:
     """Vehicle ``i`` by ``dt`` (``sim.dynamics.step`` for one vehicle)."""
     v0 = speed[i]
     target = min(max(sp_speed, speed_min), speed_max)
+    if thr_vmax > 0.0:
+        target = min(target, thr_vmax)
     rate = sp_accel if (sp_accel > 0.0 and sp_accel < accel_max) else accel_max
     v1 = v0 + min(max(target - v0, -rate * dt), rate * dt)
     v_mid = 0.5 * (v0 + v1)
@@ -69,6 +74,14 @@ def _unicycle(
     w = min(max(sp_turn_rate + err / tau, -w_max), w_max)
     if sp_turn_rate == 0.0 and abs(w * dt) > abs(err):
         w = err / dt
+    if lat_ratio != 1.0 or roll_tau > 0.0:
+        # The airframe: a share of the demanded lateral acceleration (it sideslips),
+        # reached through first-order roll dynamics.
+        v_eff = max(v_mid, 1e-3)
+        a = v_eff * w * lat_ratio
+        if roll_tau > 0.0:
+            a = lat_accel[i] + (a - lat_accel[i]) * (dt / (roll_tau + dt))
+        w = a / v_eff
     dth = w * dt
     factor = 1.0
     if abs(dth) >= 1e-9:
@@ -99,6 +112,9 @@ def unicycle_step(
     accel_max: np.ndarray,
     lat_accel_max: np.ndarray,
     tau: np.ndarray,
+    lat_ratio: np.ndarray,
+    roll_tau: np.ndarray,
+    thr_vmax: np.ndarray,
     dt: float,
 ) -> None:
     """Every vehicle by ``dt`` under explicit setpoints, in place."""
@@ -106,7 +122,8 @@ def unicycle_step(
         _unicycle(
             i, east, north, speed, course, lat_accel,
             sp_speed[i], sp_accel[i], sp_course[i], sp_lat_limit[i], sp_turn_rate[i],
-            speed_min[i], speed_max[i], accel_max[i], lat_accel_max[i], tau[i], dt,
+            speed_min[i], speed_max[i], accel_max[i], lat_accel_max[i], tau[i],
+            lat_ratio[i], roll_tau[i], thr_vmax[i], dt,
         )  # fmt: skip
 
 
@@ -133,6 +150,9 @@ def fleet_tick(
     lat_accel_max: np.ndarray,
     loiter_radius: np.ndarray,
     tau: np.ndarray,
+    lat_ratio: np.ndarray,
+    roll_tau: np.ndarray,
+    thr_vmax: np.ndarray,
     dt: float,
 ) -> None:
     """One tick of the autopilot's setpoint law and the dynamics for every vehicle, in
@@ -165,7 +185,8 @@ def fleet_tick(
             i, east, north, speed, course, lat_accel,
             max(target_speed[i], min_groundspeed[i]), speed_accel[i], _wrap_pi(sp_course),
             lat_limit, turn_rate,
-            speed_min[i], speed_max[i], accel_max[i], lat_accel_max[i], tau[i], dt,
+            speed_min[i], speed_max[i], accel_max[i], lat_accel_max[i], tau[i],
+            lat_ratio[i], roll_tau[i], thr_vmax[i], dt,
         )  # fmt: skip
 
 

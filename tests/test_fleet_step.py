@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import MODE_GUIDED, Ack, Fix, Heartbeat
@@ -253,3 +254,55 @@ def test_closing_releases_external_vehicles_until_they_acknowledge() -> None:
         else:
             assert vehicle.releases >= 6 and vehicle.closed_after == vehicle.releases
             assert [e.vehicle for e in unacked] == [ext]
+
+
+def test_an_airframe_that_sideslips_is_identified_and_still_flies_its_lanes(
+    monkeypatch: Any,
+) -> None:
+    """ArduPlane SITL's plane turns with about 0.73 of the lateral acceleration asked
+    for, through roll dynamics; the simulator can fly so (SIM_LAT_RATIO, SIM_ROLL_TAU).
+    The guidance identifies the ratio from telemetry and asks for that much more: the
+    merge is on time and on the lane."""
+    import bridge.in_process as ip
+    from bridge.runner import Loop, RunOptions, run_scenario
+
+    base = ip.sim_params
+
+    def sideslipping(sc: Any) -> dict[str, float]:
+        return {**base(sc), "SIM_LAT_RATIO": 0.73, "SIM_ROLL_TAU": 0.5}
+
+    monkeypatch.setattr(ip, "sim_params", sideslipping)
+    sc = load_scenario(CASE1)
+    res = run_scenario(sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True, truth_path=None))
+    r = res.results
+    assert r["ok"], r["problems"]
+    (merged,) = [e for e in r["events"] if e["event"] == "merged"]
+    assert abs(merged["t_s"] - merged["planned_t_s"]) < 0.2
+    assert abs(merged["cross_track_m"]) < 2.0
+    assert r["min_separation"]["m"] >= 50.0
+
+
+def test_the_sideslip_seen_from_the_lanes(monkeypatch: Any, tmp_path: Path) -> None:
+    import bridge.in_process as ip
+    from bridge.report import truth_arrays
+    from bridge.runner import Loop, RunOptions, run_scenario
+
+    base = ip.sim_params
+    for ratio, worst in [(1.0, 1.0), (0.73, 4.0)]:
+        monkeypatch.setattr(
+            ip,
+            "sim_params",
+            lambda sc, r=ratio: {**base(sc), "SIM_LAT_RATIO": r, "SIM_ROLL_TAU": 0.5},
+        )
+        sc = load_scenario(CASE1)
+        res = run_scenario(
+            sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True, truth_path=tmp_path / "t.truth")
+        )
+        t, ids, east, north = truth_arrays(res.header, res.truth)
+        j = ids.index(7)
+        xy = np.array(
+            [sc.anchor.en_to_corridor(a, b) for a, b in zip(east[:, j], north[:, j], strict=True)]
+        )
+        steady = (t > 9.0) & (t < 12.0)  # on the circle, the ratio identified
+        err = np.abs(np.hypot(xy[steady, 0], xy[steady, 1]) - sc.design.loiter_radius_m)
+        assert err.max() < worst, (ratio, err.max())

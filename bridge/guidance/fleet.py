@@ -56,6 +56,13 @@ GUARD_FLOOR_M = 0.25
 GUARD_DECEL_SHARE = 1.0
 GUARD_GAIN_1_S = 0.5
 """Under the floor: the follower flies this much per metre slower than its leader."""
+LAT_RATIO_GAIN = 0.05
+LAT_RATIO_MIN = 0.4
+LAT_RATIO_MIN_ERROR_DEG = 25.0
+LAT_RATIO_DEADBAND = 0.95
+"""A vehicle's lateral-acceleration ratio is identified from frames spent at its limit
+(course error over 25 degrees), smoothed over about 20 of them; under 0.95 its commands
+are scaled up by it."""
 MERGE_CROSS_TOL_M = 5.0
 MERGE_HEADING_TOL_DEG = 15.0
 """A merge is on the main lane: this close to it across and to its course."""
@@ -224,6 +231,8 @@ class FleetGuidance:
         self._decisions: list[Decision] = []
         self._prev_t_s: float | None = None
         self._guarded: set[int] = set()
+        self._lat_ratio: dict[int, float] = {}
+        self._last_setpoint: dict[int, Setpoint] = {}
 
     def _event(self, t_s: float, vehicle: int, event: str, **detail: Any) -> None:
         self._events.append(Event(t_s, vehicle, event, detail))
@@ -259,8 +268,35 @@ class FleetGuidance:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
             else:
                 cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
-            setpoints[sid] = Setpoint(cmd.course_rad, cmd.lat_accel_m_s2, speed, accel)
+            lat = cmd.lat_accel_m_s2
+            ratio = self._lateral_ratio(sid, est)
+            if ratio < LAT_RATIO_DEADBAND:
+                # The airframe turns with only part of the lateral acceleration asked
+                # for (it sideslips): ask for that much more, within its bank limit.
+                lat = min(lat / ratio, self.gains.accel_max_m_s2)
+            sp = Setpoint(cmd.course_rad, lat, speed, accel)
+            self._last_setpoint[sid] = sp
+            setpoints[sid] = sp
         return StepResult(setpoints, self._events, self._decisions)
+
+    def _lateral_ratio(self, sid: int, est: Estimate) -> float:
+        """Each vehicle's achieved over commanded lateral acceleration, identified from
+        its telemetry: a sample each frame in which the last command held it at its
+        limit (a course error over ``LAT_RATIO_MIN_ERROR_DEG``), smoothed."""
+        ratio = self._lat_ratio.get(sid, 1.0)
+        prev = self._last_setpoint.get(sid)
+        if (
+            prev is not None
+            and prev.lat_accel_m_s2 > 2.0
+            and est.speed_m_s > 5.0
+            and abs(wrap_pi(prev.course_rad - est.course_rad))
+            > math.radians(LAT_RATIO_MIN_ERROR_DEG)
+        ):
+            sample = abs(est.speed_m_s * est.turn_rate_rad_s) / prev.lat_accel_m_s2
+            sample = min(max(sample, LAT_RATIO_MIN), 1.2)
+            ratio += LAT_RATIO_GAIN * (sample - ratio)
+            self._lat_ratio[sid] = ratio
+        return ratio
 
     def _follow(self, lane: Lane, x: float, y: float, est: Estimate) -> CourseCommand:
         return follow(self.corridor.segments[lane], x, y, est.course_rad, est.speed_m_s, self.gains)
