@@ -102,9 +102,7 @@ def read_connections(proc: subprocess.Popen[str], count: int) -> dict[int, str]:
             err = (proc.stderr.read() if proc.stderr else "").strip()
             code = proc.wait()
             how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
-            raise RuntimeError(
-                f"the simulator did not start ({how})" + (f": {err}" if err else "")
-            )
+            raise RuntimeError(f"the simulator did not start ({how})" + (f": {err}" if err else ""))
         m = re.match(r"vehicle (\d+): (\S+)", line)
         if m:
             conns[int(m.group(1))] = m.group(2)

@@ -76,7 +76,7 @@ FIX_AHEAD_S = 1.0
 DRAIN_ROUNDS = 8
 """Reads of every link per lockstep frame before the frame is stepped regardless (a
 flood cannot stall the loop; what is left is read in the next frame)."""
-PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX")
+PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
 
 
 class ServiceAbort(RuntimeError):
@@ -460,7 +460,19 @@ class Station:
                     f"{lo:g}..{hi:g} m/s; set AIRSPEED_MIN <= {p.speed_min_m_s:g} and "
                     f"AIRSPEED_MAX >= {p.speed_max_m_s:g} on the vehicle"
                 )
-            self.say(f"vehicle {ls.sysid}: AIRSPEED_MIN..MAX {lo:g}..{hi:g} m/s fit the corridor")
+            roll = ls.params["ROLL_LIMIT_DEG"]
+            need = self.sc.bank_needed_deg
+            if roll + 1e-6 < need:
+                raise ServiceAbort(
+                    f"vehicle {ls.sysid}: the corridor's lanes need {need:.1f} deg of bank (the "
+                    f"{p.transit_link_radius_m:g} m transit links at {p.speed_max_m_s:g} m/s, "
+                    f"the loiter circle at the slot speed + 2 m/s); its ROLL_LIMIT_DEG is "
+                    f"{roll:g}; set ROLL_LIMIT_DEG >= {math.ceil(need)} on the vehicle"
+                )
+            self.say(
+                f"vehicle {ls.sysid}: AIRSPEED_MIN..MAX {lo:g}..{hi:g} m/s and ROLL_LIMIT_DEG "
+                f"{roll:g} fit the corridor"
+            )
 
     def commands_sent(self) -> int:
         return sum(c.sent for c in self.commanders.values())

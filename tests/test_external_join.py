@@ -172,3 +172,17 @@ def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flip
     merged = [e for e in r["events"] if e["vehicle"] == 1 and e["event"] == "merged"]
     assert merged, r["events"]
     assert not r["refusals"]
+
+
+def test_a_bank_limit_that_does_not_fit_the_corridor_stops_the_run(tmp_path: Path) -> None:
+    params = ("AIRSPEED_MIN=14", "AIRSPEED_MAX=36", "ROLL_LIMIT_DEG=45")  # ArduPlane's default
+    args = external_sim_args(tmp_path, tcp=True, params=params)
+    with running_sim(args, count=1) as ext:
+        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    assert not res.ok
+    assert (
+        "vehicle 1: the corridor's lanes need 57.4 deg of bank (the 80 m transit links at "
+        "35 m/s, the loiter circle at the slot speed + 2 m/s); its ROLL_LIMIT_DEG is 45; set "
+        "ROLL_LIMIT_DEG >= 58 on the vehicle"
+    ) in res.results["problems"][0]
