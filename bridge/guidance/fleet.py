@@ -56,6 +56,10 @@ GUARD_FLOOR_M = 0.25
 GUARD_DECEL_SHARE = 1.0
 GUARD_GAIN_1_S = 0.5
 """Under the floor: the follower flies this much per metre slower than its leader."""
+TRIM_GAIN_1_S = 0.1
+TRIM_STEADY_S = 3.0
+TRIM_MAX_M_S = 2.0
+ACCEL_GAIN = 0.1
 LAT_RATIO_GAIN = 0.05
 LAT_RATIO_MIN = 0.4
 LAT_RATIO_MIN_ERROR_DEG = 25.0
@@ -184,6 +188,10 @@ class VehiclePlan:
     out_s_t_s: float = 0.0
     join_started_t_s: float | None = None
     settled_since_t_s: float | None = None
+    speed_trim_m_s: float = 0.0
+    """An external vehicle's main-lane speed trim (its airspeed-hold bias)."""
+    trim_for_m_s: float | None = None
+    trim_since_t_s: float = 0.0
     merge_pending: bool = False
     """Past Q but not yet on the main lane within the merge tolerances."""
     join_slot_error_m: float | None = None
@@ -232,6 +240,8 @@ class FleetGuidance:
         self._prev_t_s: float | None = None
         self._guarded: set[int] = set()
         self._lat_ratio: dict[int, float] = {}
+        self._accel: dict[int, float] = {}
+        self._last_speed: dict[int, tuple[float, float]] = {}
         self._last_setpoint: dict[int, Setpoint] = {}
 
     def _event(self, t_s: float, vehicle: int, event: str, **detail: Any) -> None:
@@ -268,6 +278,7 @@ class FleetGuidance:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
             else:
                 cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
+            self._longitudinal_accel(sid, est)
             lat = cmd.lat_accel_m_s2
             ratio = self._lateral_ratio(sid, est)
             if ratio < LAT_RATIO_DEADBAND:
@@ -598,13 +609,13 @@ class FleetGuidance:
         it acts when a vehicle is off its plan (commands late or lost, a slow leader).
         The guarded vehicles' commands are capped in ``out``."""
         floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
-        decel = GUARD_DECEL_SHARE * self.planner.accel_m_s2
         x = {sid: fleet[sid].at(t_s)[0] for sid in main}
         ahead = sorted(main, key=lambda sid: -x[sid])
         guarded: set[int] = set()
         for leader, sid in itertools.pairwise(ahead):
             lead, me = fleet[leader], fleet[sid]
             gap = x[leader] - x[sid]
+            decel = GUARD_DECEL_SHARE * min(self.planner.accel_m_s2, self._accel.get(sid, 1e9))
             if gap >= floor:
                 allowed = lead.speed_m_s + math.sqrt(2.0 * decel * (gap - floor))
             else:
@@ -616,6 +627,33 @@ class FleetGuidance:
                     self._event(t_s, sid, "spacing_guard", ahead=leader, gap_m=round(gap, 2))
         self._guarded = guarded
         return guarded
+
+    def _trimmed(self, plan: VehiclePlan, est: Estimate, t_s: float, cmd: float) -> float:
+        """An autopilot holds its airspeed with a bias (ArduPlane SITL flies about
+        0.5 m/s over a 25 m/s command): on the main lane, where nothing else closes the
+        loop, an external vehicle's command is trimmed by the integral of its speed
+        error, once the command has held ``TRIM_STEADY_S`` (at most ``TRIM_MAX_M_S``)."""
+        if plan.trim_for_m_s != cmd:
+            plan.trim_for_m_s, plan.trim_since_t_s = cmd, t_s
+        elif t_s - plan.trim_since_t_s >= TRIM_STEADY_S:
+            plan.speed_trim_m_s += TRIM_GAIN_1_S * (cmd - est.speed_m_s) * self.frame_s
+            plan.speed_trim_m_s = min(max(plan.speed_trim_m_s, -TRIM_MAX_M_S), TRIM_MAX_M_S)
+        return min(max(cmd + plan.speed_trim_m_s, self.v_lo), self.v_hi)
+
+    def _longitudinal_accel(self, sid: int, est: Estimate) -> float:
+        """Each vehicle's speed-change rate, identified from its telemetry while its
+        speed is well off its command (the autopilot then changes it at its limit)."""
+        accel = self._accel.get(sid, self.planner.accel_m_s2)
+        last = self._last_speed.get(sid)
+        self._last_speed[sid] = (est.t_s, est.speed_m_s)
+        prev = self._last_setpoint.get(sid)
+        if last is None or prev is None or not 0.0 < est.t_s - last[0] <= 0.5:
+            return accel
+        if abs(prev.speed_m_s - est.speed_m_s) > 1.5:
+            sample = abs(est.speed_m_s - last[1]) / (est.t_s - last[0])
+            accel += ACCEL_GAIN * (min(sample, self.planner.accel_m_s2) - accel)
+            self._accel[sid] = accel
+        return accel
 
     def _main_lane_speeds(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, float]:
         p = self.design.params
@@ -640,6 +678,10 @@ class FleetGuidance:
             if t_s < plan.keep_until_t_s and plan.committed is not None:
                 kept.add(sid)
                 out[sid] = self._keep_to_plan(plan, t_s, length + fleet[sid].at(t_s)[0] - q_x)
+        for sid in main:
+            plan = self.plans[sid]
+            if plan.external and sid not in kept:
+                out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
         guarded = self._spacing_guard(t_s, fleet, main, out)
         for sid, v in out.items():
             if sid in kept or sid in guarded:
