@@ -306,3 +306,15 @@ def test_the_sideslip_seen_from_the_lanes(monkeypatch: Any, tmp_path: Path) -> N
         steady = (t > 9.0) & (t < 12.0)  # on the circle, the ratio identified
         err = np.abs(np.hypot(xy[steady, 0], xy[steady, 1]) - sc.design.loiter_radius_m)
         assert err.max() < worst, (ratio, err.max())
+
+
+def test_an_external_vehicle_is_planned_with_its_own_speed_change_rate() -> None:
+    sc = load_scenario(ROOT / "scenarios" / "sitl_arduplane.yaml")
+    st = Station(sc, Recorder(), clock=SteppedClock(), log=io.StringIO())
+    g = st.guidance
+    ext, sim = sc.external[0].id, sc.simulated[0].id
+    assert g._planner_for(g.plans[ext]) is g.planner  # nothing identified yet
+    g._accel[ext] = g._accel[sim] = 0.8  # as ArduPlane SITL changes speed
+    slow = g._planner_for(g.plans[ext])
+    assert slow.accel_m_s2 == 0.8 and slow.approach_accel_m_s2 == 0.8
+    assert g._planner_for(g.plans[sim]) is g.planner  # the simulator's are the corridor's

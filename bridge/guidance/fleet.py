@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
@@ -396,6 +396,19 @@ class FleetGuidance:
         speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn))
         return cmd, speed
 
+    def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
+        """An external vehicle is planned with the speed-change rate identified from
+        its telemetry when that is below the planner's (ArduPlane changes speed at
+        about 0.8 m/s2, not the 3 a corridor assumes): a profile it cannot fly is not
+        chosen for it."""
+        accel = self._accel.get(plan.sysid)
+        if not plan.external or accel is None or accel >= self.planner.accel_m_s2 - 0.05:
+            return self.planner
+        a = max(accel, 0.2)
+        return replace(
+            self.planner, accel_m_s2=a, approach_accel_m_s2=min(a, self.planner.approach_accel_m_s2)
+        )
+
     def _missed_pass(self, plan: VehiclePlan, prev_t_s: float, t_s: float) -> None:
         """A step came more than a frame after the last one: a requested pass of D
         between them had no decision (a free-running loop that fell behind)."""
@@ -452,12 +465,13 @@ class FleetGuidance:
                 f"across): a plan from there would not be true",
             )
             return
+        planner = self._planner_for(plan)
         decision = plan_in_fleet(
             self.corridor,
             self._plan_state(plan, fleet, t_pass),
             plan.sysid,
             fleet[plan.sysid].speed_m_s,
-            self.planner,
+            planner,
             outgoing_s_m=along,
         )
         self._decisions.append(decision)
@@ -468,7 +482,7 @@ class FleetGuidance:
         assert decision.profile is not None
         assert decision.merge_t_s is not None
         flown = with_merge_transition(
-            decision.profile, self.design.params.main_lane_speed_m_s, self.planner.accel_m_s2
+            decision.profile, self.design.params.main_lane_speed_m_s, planner.accel_m_s2
         )
         plan.committed = Leaver(
             plan.sysid, flown, decision.t_s, decision.merge_t_s, decision.start_s_m
