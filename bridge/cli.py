@@ -318,6 +318,8 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
     draws = ns.draws or spec.draws
     where = ns.scheduler or f"a local cluster of {ns.workers} worker process(es)"
     loop = "full MAVLink lockstep" if ns.mavlink else "in process"
+    if not ns.mavlink and any(f.faults is not None for f in spec.families):
+        loop += " (families with faults over loopback transports)"
     print(f"sweep {spec.name}: {draws} draws {loop} on {where}; results in {out}/")
     try:
         rows = run_campaign(
