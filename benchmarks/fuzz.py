@@ -19,7 +19,6 @@ batch that takes more than 1 s.
 from __future__ import annotations
 
 import argparse
-import io
 import random
 import socket
 import subprocess
@@ -32,16 +31,16 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bridge.scenario import load_scenario  # noqa: E402
-from bridge.station import MavlinkStation  # noqa: E402
 from mavcodec import FrameReader  # noqa: E402
-from sim.autopilot import VehicleInit  # noqa: E402
-from sim.clock import ClockMode  # noqa: E402
-from sim.geo import Origin  # noqa: E402
-from sim.network import Port  # noqa: E402
-from sim.server import SimConfig, Simulator  # noqa: E402
-from tests.fuzzframes import FROM_VEHICLE, TO_VEHICLE, RandomChooser, frame, pack  # noqa: E402
-from transport import SteppedClock, loopback_pair  # noqa: E402
+from tests.fuzzframes import (  # noqa: E402
+    FROM_VEHICLE,
+    TO_VEHICLE,
+    RandomChooser,
+    frame,
+    fuzz_simulator,
+    pack,
+)
+from tests.fuzzframes import fuzz_station as station_under_fuzz  # noqa: E402
 
 BATCH = 1000
 HANG_S = 1.0
@@ -127,16 +126,7 @@ def _answers_udp(sock: socket.socket, addr: tuple[str, int]) -> str:
 
 
 def fuzz_sim_loopback(frames: int, seed: int) -> None:
-    cfg = SimConfig(
-        vehicles=[
-            VehicleInit(1, 0.0, 0.0, 100.0, 25.0, 90.0),
-            VehicleInit(2, 300.0, 0.0, 100.0, 25.0, 90.0),
-        ],
-        origin=Origin(21.25, 81.63, 100.0),
-        mode=ClockMode.LOCKSTEP,
-    )
-    gcs, end = loopback_pair("loopback:fuzz")
-    sim = Simulator(cfg, [Port(end, [0, 1])], log=io.StringIO(), wall=SteppedClock())
+    gcs, sim, _ = fuzz_simulator()
     c = RandomChooser(random.Random(seed))
     crashes = hangs = sent = 0
     t0 = time.perf_counter()
@@ -171,12 +161,7 @@ def fuzz_sim_loopback(frames: int, seed: int) -> None:
 
 
 def fuzz_station(frames: int, seed: int) -> None:
-    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
-    ids = [v.id for v in sc.vehicles]
-    station_end, vehicle = loopback_pair("loopback:fuzz-gcs")
-    gcs = MavlinkStation(
-        sc, dict.fromkeys(ids, station_end), clock=SteppedClock(), log=io.StringIO()
-    )
+    vehicle, gcs, ids = station_under_fuzz()
     st = gcs.station
     c = RandomChooser(random.Random(seed))
     crashes = hangs = sent = 0

@@ -176,6 +176,51 @@ def frame(c: Chooser, classes: Sequence[Any], sysids: Sequence[int]) -> bytes:
     return data
 
 
+def fuzz_simulator(count: int = 2, signing_key: Any = None) -> tuple[Any, Any, Any]:
+    """The simulator under fuzz: ``count`` vehicles 300 m apart in lockstep on one
+    loopback port. (the ground station's end, the simulator, its stepped clock);
+    the caller enters and begins it."""
+    import io
+
+    from sim.autopilot import VehicleInit
+    from sim.clock import ClockMode
+    from sim.geo import Origin
+    from sim.network import Port
+    from sim.server import SimConfig, Simulator
+    from transport import SteppedClock, loopback_pair
+
+    cfg = SimConfig(
+        vehicles=[VehicleInit(k + 1, 300.0 * k, 0.0, 100.0, 25.0, 90.0) for k in range(count)],
+        origin=Origin(21.25, 81.63, 100.0),
+        mode=ClockMode.LOCKSTEP,
+        signing_key=signing_key,
+    )
+    gcs, end = loopback_pair("loopback:fuzz")
+    clock = SteppedClock()
+    sim = Simulator(cfg, [Port(end, list(range(count)))], log=io.StringIO(), wall=clock)
+    return gcs, sim, clock
+
+
+def fuzz_station() -> tuple[Any, Any, list[int]]:
+    """The ground station under fuzz: Case 1's, every vehicle on one loopback link.
+    (the vehicles' end, the station, the vehicle ids)."""
+    import io
+    from pathlib import Path
+
+    from bridge.scenario import load_scenario
+    from bridge.station import MavlinkStation
+    from transport import SteppedClock, loopback_pair
+
+    root = Path(__file__).resolve().parent.parent
+    sc = load_scenario(root / "scenarios" / "paper_case1.yaml")
+    ids = [v.id for v in sc.vehicles]
+    station_end, vehicle = loopback_pair("loopback:fuzz-gcs")
+    gcs = MavlinkStation(
+        sc, dict.fromkeys(ids, station_end), clock=SteppedClock(), log=io.StringIO()
+    )
+    return vehicle, gcs, ids
+
+
 __all__ = [
     "FROM_VEHICLE",
     "TO_VEHICLE",
@@ -183,6 +228,8 @@ __all__ = [
     "DrawChooser",
     "RandomChooser",
     "frame",
+    "fuzz_simulator",
+    "fuzz_station",
     "message",
     "pack",
 ]

@@ -36,11 +36,13 @@ def scenario_with(
     return path
 
 
-def external_fleet(tmp: Path) -> Path:
-    """One vehicle 500 m below the loiter circle (corridor y = -600; the circle's bottom
-    is at -100), flying east: the main-lane bearing is 90, so corridor x/y are
-    east/north here."""
-    fleet = tmp / "external.yaml"
+def external_fleet(
+    tmp: Path, north_m: float = -600.0, heading_deg: float = 90.0, name: str = "external"
+) -> Path:
+    """One vehicle, by default 500 m below the loiter circle (corridor y = -600; the
+    circle's bottom is at -100), flying east: the main-lane bearing is 90, so corridor
+    x/y are east/north here."""
+    fleet = tmp / f"{name}.yaml"
     fleet.write_text(
         yaml.safe_dump(
             {
@@ -49,9 +51,9 @@ def external_fleet(tmp: Path) -> Path:
                     {
                         "sysid": 1,
                         "east_m": 0.0,
-                        "north_m": -600.0,
+                        "north_m": north_m,
                         "speed_m_s": 25.0,
-                        "heading_deg": 90.0,
+                        "heading_deg": heading_deg,
                     }
                 ],
             }
@@ -64,11 +66,14 @@ FITTING = ("AIRSPEED_MIN=14", "AIRSPEED_MAX=36", "ROLL_LIMIT_DEG=65")
 """Parameters that fit the corridor (15..35 m/s, 80 m links at 35 m/s)."""
 
 
-def external_sim_args(tmp: Path, *, tcp: bool, params: tuple[str, ...] = FITTING) -> list[str]:
-    """The external vehicle: the simulator's ArduPlane profile in its own process."""
+def external_sim_args(
+    tmp: Path, *, tcp: bool, params: tuple[str, ...] = FITTING, fleet: Path | None = None
+) -> list[str]:
+    """The external vehicle (``fleet``, else ``external_fleet``): the simulator's
+    ArduPlane profile in its own process."""
     args = [
         "--fleet",
-        str(external_fleet(tmp)),
+        str(fleet or external_fleet(tmp)),
         "--profile",
         "arduplane",
         "--base-port",
@@ -142,25 +147,8 @@ def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flip
     centre. The join turns it to the corridor's direction and into its slot (the slot
     error kept continuous, so the speed does not flip between the limits as it wraps),
     and it is reinserted."""
-    fleet = tmp_path / "centre.yaml"
-    fleet.write_text(
-        yaml.safe_dump(
-            {
-                "origin": {"lat_deg": 21.25, "lon_deg": 81.63, "alt_m": 100},
-                "vehicles": [
-                    {
-                        "sysid": 1,
-                        "east_m": 0.0,
-                        "north_m": 0.0,
-                        "speed_m_s": 25.0,
-                        "heading_deg": 0.0,
-                    }
-                ],
-            }
-        )
-    )
-    args = external_sim_args(tmp_path, tcp=True)
-    args[args.index("--fleet") + 1] = str(fleet)
+    fleet = external_fleet(tmp_path, north_m=0.0, heading_deg=0.0, name="centre")
+    args = external_sim_args(tmp_path, tcp=True, fleet=fleet)
     with running_sim(args, count=1) as ext:
         sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
         res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))

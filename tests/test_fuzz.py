@@ -5,7 +5,6 @@ may raise, let a non-finite value into its state, or stop answering a valid comm
 
 from __future__ import annotations
 
-import io
 import math
 import random
 from pathlib import Path
@@ -16,16 +15,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.scenario import load_scenario
-from bridge.station import MavlinkStation
 from mavcodec import FrameReader
-from sim.autopilot import VehicleInit
-from sim.clock import ClockMode
-from sim.geo import Origin
-from sim.network import Port
-from sim.server import SimConfig, Simulator
-from tests.fuzzframes import FROM_VEHICLE, TO_VEHICLE, DrawChooser, RandomChooser, frame, pack
-from transport import SteppedClock, loopback_pair
+from tests.fuzzframes import (
+    FROM_VEHICLE,
+    TO_VEHICLE,
+    DrawChooser,
+    RandomChooser,
+    frame,
+    fuzz_simulator,
+    fuzz_station,
+    pack,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 BATCH = 100
@@ -51,16 +51,7 @@ def _frames(data: st.DataObject, classes: list[Any], sysids: list[int]) -> list[
 
 class _SimUnderFuzz:
     def __init__(self) -> None:
-        cfg = SimConfig(
-            vehicles=[
-                VehicleInit(1, 0.0, 0.0, 100.0, 25.0, 90.0),
-                VehicleInit(2, 300.0, 0.0, 100.0, 25.0, 90.0),
-            ],
-            origin=Origin(21.25, 81.63, 100.0),
-            mode=ClockMode.LOCKSTEP,
-        )
-        self.gcs, end = loopback_pair("loopback:fuzz")
-        self.sim = Simulator(cfg, [Port(end, [0, 1])], log=io.StringIO(), wall=SteppedClock())
+        self.gcs, self.sim, _ = fuzz_simulator()
         self.sim.__enter__()
         self.sim.begin()
         self.frames = 0
@@ -115,12 +106,7 @@ def test_the_simulator_still_answers_after_the_fuzz() -> None:
 
 class _StationUnderFuzz:
     def __init__(self) -> None:
-        sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
-        self.ids = [v.id for v in sc.vehicles]
-        station_end, self.vehicle = loopback_pair("loopback:fuzz-gcs")
-        self.gcs = MavlinkStation(
-            sc, dict.fromkeys(self.ids, station_end), clock=SteppedClock(), log=io.StringIO()
-        )
+        self.vehicle, self.gcs, self.ids = fuzz_station()
         self.t = 0.0
         self.frames = 0
 
@@ -189,15 +175,7 @@ def test_a_signed_simulator_accepts_none_of_the_fuzz() -> None:
     from mavcodec.signing import Signer, SigningKey
 
     key = SigningKey.from_passphrase("the-simulator-key")
-    cfg = SimConfig(
-        vehicles=[VehicleInit(1, 0.0, 0.0, 100.0, 25.0, 90.0)],
-        origin=Origin(21.25, 81.63, 100.0),
-        mode=ClockMode.LOCKSTEP,
-        signing_key=key,
-    )
-    gcs, end = loopback_pair("loopback:fuzz-signed")
-    clock = SteppedClock()
-    sim = Simulator(cfg, [Port(end, [0])], log=io.StringIO(), wall=clock)
+    gcs, sim, clock = fuzz_simulator(count=1, signing_key=key)
     forger = Signer(SigningKey.from_passphrase("a-guess"), clock.unix_s)
     c = RandomChooser(random.Random(7))
     with sim:
