@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import subprocess
 import time
 from pathlib import Path
 
@@ -19,7 +18,7 @@ from bridge.scenario import ScenarioError, load_scenario, parse_scenario
 from mavcodec import FrameReader
 from mavcodec.signing import Signer, SigningError, SigningKey, Verifier, signing_timestamp
 from tests.simproc import running_sim
-from tests.test_sim_mavproxy import mavproxy
+from tests.test_sim_mavproxy import start_mavproxy
 
 ROOT = Path(__file__).resolve().parent.parent
 PASSPHRASE = "correct-horse-battery-staple"
@@ -179,17 +178,10 @@ def test_mavproxy_with_the_passphrase_commands_a_signed_vehicle(
     args += ["--signing-key", str(keyfile)]
     with running_sim(args, count=1) as sim:
         port = sim.port(1)
-        proc = subprocess.Popen(
-            [
-                mavproxy(),
-                f"--master=udpout:127.0.0.1:{port}",
-                "--daemon",
-                f"--state-basedir={tmp_path}",
-                f"--cmd=module load signing; signing key {PASSPHRASE}; repeat add 2 setspeed 21",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
+        proc = start_mavproxy(
+            port,
+            tmp_path,
+            f"module load signing; signing key {PASSPHRASE}; repeat add 2 setspeed 21",
         )
         watcher = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250)
         try:

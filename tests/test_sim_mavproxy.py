@@ -23,23 +23,28 @@ def mavproxy() -> str:
     return exe
 
 
+def start_mavproxy(port: int, state_dir: Path, cmd: str) -> subprocess.Popen[str]:
+    """MAVProxy in daemon mode on a vehicle's UDP port, running ``cmd`` at start."""
+    return subprocess.Popen(
+        [
+            mavproxy(),
+            f"--master=udpout:127.0.0.1:{port}",
+            "--daemon",
+            f"--state-basedir={state_dir}",
+            f"--cmd={cmd}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
 def test_mavproxy_connects_reports_mode_and_setspeed_changes_speed(tmp_path: Path) -> None:
     args = ["--count", "1", "--base-port", "0", "--param", "SIM_SP_TIMEOUT=0"]
     with running_sim(args, count=1) as sim:
         # The simulator's failsafe is off (SIM_SP_TIMEOUT=0): it holds 25 m/s until told.
         port = sim.port(1)
-        proc = subprocess.Popen(
-            [
-                mavproxy(),
-                f"--master=udpout:127.0.0.1:{port}",
-                "--daemon",
-                f"--state-basedir={tmp_path}",
-                "--cmd=repeat add 2 setspeed 21",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
+        proc = start_mavproxy(port, tmp_path, "repeat add 2 setspeed 21")
         try:
             with Gcs(port) as gcs:
                 gcs.connect()
