@@ -318,3 +318,85 @@ def test_an_external_vehicle_is_planned_with_its_own_speed_change_rate() -> None
     slow = g._planner_for(g.plans[ext])
     assert slow.accel_m_s2 == 0.8 and slow.approach_accel_m_s2 == 0.8
     assert g._planner_for(g.plans[sim]) is g.planner  # the simulator's are the corridor's
+
+
+def _guard(
+    g: Any, t: float, ests: dict[int, Estimate], out: dict[int, float], merging: Any = None
+) -> tuple[set[int], dict[int, float]]:
+    out = dict(out)
+    guarded = g._spacing_guard(t, ests, sorted(out), out, merging)
+    return guarded, out
+
+
+def test_the_spacing_guard_leaves_a_steady_train_alone() -> None:
+    st, _ = _station()
+    g = st.guidance
+    d_s, v_m = 50.0, 25.0
+    # Two UAVs sped up together (room-making) just over the guard's floor apart.
+    fast = v_m + 6.0
+    ests = {1: Estimate(10.0, 0.0, 0.0, fast, 0.0), 2: Estimate(10.0, -d_s - 1.0, 0.0, fast, 0.0)}
+    guarded, out = _guard(g, 10.0, ests, {1: fast, 2: fast})
+    assert guarded == set() and out[2] == fast
+
+
+def test_the_spacing_guard_follows_a_braking_leader_down() -> None:
+    """Draw 51 of the faults sweep: the leader brakes from V_m + 9 back to V_m while the
+    one behind, 52 m back, still speeds up at V_m + 12.6. Judged on the leader's speed
+    now (the old guard) the follower had room; it ended 2.3 m under d_s. Following the
+    leader down to V_m, it must brake at once."""
+    st, _ = _station()
+    g = st.guidance
+    v_m = 25.0
+    ests = {
+        1: Estimate(10.0, 0.0, 0.0, v_m + 9.0, 0.0),
+        2: Estimate(10.0, -52.4, 0.0, v_m + 12.6, 0.0),
+    }
+    guarded, out = _guard(g, 10.0, ests, {1: v_m, 2: v_m + 12.6})
+    assert guarded == {2} and out[2] < v_m + 12.0
+
+
+def test_the_spacing_guard_allows_for_a_late_fix() -> None:
+    st, _ = _station()
+    g = st.guidance
+    v_m = 25.0
+
+    def follower_cap(age_s: float) -> float:
+        ests = {
+            1: Estimate(10.0, 0.0, 0.0, v_m, 0.0),
+            2: Estimate(10.0 - age_s, -51.75 - 27.0 * age_s, 0.0, v_m + 2.0, 0.0),
+        }
+        _, out = _guard(g, 10.0, ests, {1: v_m, 2: v_m + 2.0})
+        return out[2]
+
+    # The same pair at the same place now, closing at 2 m/s 1.5 m over the floor: from
+    # a fresh fix it still has room; from a fix 0.5 s old it closes 1 m more before a
+    # cap reaches it, so it is capped now.
+    assert follower_cap(0.0) == v_m + 2.0
+    assert follower_cap(0.5) < v_m + 2.0
+
+
+def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
+    """Draw 65 of the faults sweep: a leaver 5 m late on its transit link merged 2.7 m
+    under d_s ahead of a main-lane UAV that the guard saw only after the merge."""
+    st, _ = _station()
+    g = st.guidance
+    c = g.corridor
+    v_m = 25.0
+    plan = g.plans[7]
+    plan.phase = Phase.OUTGOING
+    plan.out_s_m = c.outgoing_path_m - 60.0  # on the transit link, 60 m short of Q
+    plan.out_s_t_s = 10.0
+    assert plan.out_s_m > c.outgoing_lane_m
+    q_x, y = c.Q[0], c.main_lane_y_m
+    ests = {
+        7: Estimate(10.0, 0.0, 0.0, v_m, 0.0),  # where it is in 2-D does not matter
+        5: Estimate(10.0, q_x - 60.0 - 48.0, y, v_m + 1.0, 0.0),  # 48 m behind it
+    }
+    merging = g._merging(10.0, ests)
+    assert set(merging) == {7}
+    assert abs(merging[7][0].x_m - (q_x - 60.0)) < 1e-9
+    guarded, out = _guard(g, 10.0, {5: ests[5]}, {5: v_m}, merging)
+    assert guarded == {5} and out[5] < v_m
+    # Without the leaver, nothing ahead: no cap.
+    guarded, out = _guard(g, 10.0, {5: ests[5]}, {5: v_m})
+    assert guarded == set() and out[5] == v_m

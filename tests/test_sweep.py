@@ -3,7 +3,9 @@ dask cluster."""
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import os
 import subprocess
 import sys
@@ -124,3 +126,29 @@ def test_a_family_with_faults_flies_its_draws_through_them() -> None:
     row = run_draw(spec, 3, paper=False)
     assert row["loop"] == "loopback" and row["faults"] == str(d.faults)
     assert row["error"] == "" and not row["lost"], row
+
+
+@pytest.mark.parametrize("reaction_s", [0.0, 1.0])
+def test_no_draw_starts_a_pair_closing_faster_than_a_station_could_stop(
+    reaction_s: float,
+) -> None:
+    spec = parse_sweep(
+        "name: x\nseed: 4\ndraws: 10\nfamilies:\n"
+        "  - {name: a, traffic: [packed], off_speed_share: 1.0, off_speed_m_s: 3.0,"
+        f" reaction_s: {reaction_s}}}\n"
+    )
+    closest = math.inf
+    for k in range(10):
+        sc = parse_scenario(draw(spec, k).text, f"draw {k}")
+        p = sc.design.params
+        main = sorted(
+            (sc.initial_pose(v) for v in sc.vehicles if v.lane == "main"), key=lambda q: -q[0]
+        )
+        for (x1, _, _, v1), (x2, _, _, v2) in itertools.pairwise(main):
+            closing = v2 - v1
+            if closing <= 0.0:
+                continue
+            # Acting reaction_s late, braking at 3 m/s2: the closest the pair comes.
+            least = x1 - x2 - closing * reaction_s - closing**2 / 6.0
+            closest = min(closest, least - p.safety_distance_m)
+    assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved

@@ -55,6 +55,10 @@ GUARD_FLOOR_M = 0.25
 """The spacing guard holds main-lane pairs at d_s plus this, at least."""
 GUARD_DECEL_SHARE = 1.0
 GUARD_GAIN_1_S = 0.5
+GUARD_LATENCY_S = 0.1
+"""What a cap takes to reach a vehicle beyond the frame: one command retry."""
+GUARD_SLACK_M_S = 0.5
+"""A follower this much under its cap is capped too: it may be speeding up to it."""
 """Under the floor: the follower flies this much per metre slower than its leader."""
 TRIM_GAIN_1_S = 0.1
 TRIM_STEADY_S = 3.0
@@ -146,6 +150,16 @@ class Estimate:
         w = self.turn_rate_rad_s
         course = self.course_rad if w == 0.0 else wrap_pi(self.course_rad + w * (t_s - self.t_s))
         return Estimate(t_s, x, y, self.speed_m_s, course, self.lost, self.commandable, w)
+
+
+def _slowed(v_m_s: float, aim_m_s: float, decel_m_s2: float, dt_s: float) -> tuple[float, float]:
+    """A speed slowing toward ``aim_m_s`` at ``decel_m_s2`` for ``dt_s``: the speed then,
+    and the ground lost against holding ``v_m_s`` (0 when the aim is not slower)."""
+    if aim_m_s >= v_m_s or dt_s <= 0.0:
+        return v_m_s, 0.0
+    t = min(dt_s, (v_m_s - aim_m_s) / decel_m_s2)
+    v = v_m_s - decel_m_s2 * t
+    return v, 0.5 * decel_m_s2 * t * t + (v_m_s - v) * (dt_s - t)
 
 
 @dataclass(frozen=True, slots=True)
@@ -614,28 +628,80 @@ class FleetGuidance:
         return min(max(v_plan + fix, self.v_lo), self.v_hi)
 
     # -- making room -------------------------------------------------------------------
+    def _merging(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, tuple[Estimate, float]]:
+        """Leavers on their transit link, each as the main-lane vehicle it will be: at
+        its path length still to fly short of Q, at its speed, with its last speed
+        command. The main-lane UAVs behind its merge point follow it under the guard
+        before it is there (a leaver late on its plan slows them, not a 2-D miss)."""
+        out: dict[int, tuple[Estimate, float]] = {}
+        link_m, path_m = self.corridor.outgoing_lane_m, self.corridor.outgoing_path_m
+        q_x, lane_y = self.corridor.Q[0], self.corridor.main_lane_y_m
+        for sid, est in fleet.items():
+            plan = self.plans[sid]
+            if plan.phase is not OUTGOING or plan.out_s_m < link_m or est.lost:
+                continue
+            x = q_x - (path_m - plan.out_s_m) + est.speed_m_s * (t_s - plan.out_s_t_s)
+            told = self._last_setpoint.get(sid)
+            aim = told.speed_m_s if told is not None else est.speed_m_s
+            out[sid] = (Estimate(t_s, x, lane_y, est.speed_m_s, 0.0), aim)
+        return out
+
     def _spacing_guard(
-        self, t_s: float, fleet: dict[int, Estimate], main: list[int], out: dict[int, float]
+        self,
+        t_s: float,
+        fleet: dict[int, Estimate],
+        main: list[int],
+        out: dict[int, float],
+        merging: dict[int, tuple[Estimate, float]] | None = None,
     ) -> set[int]:
         """The safety net under every plan: no main-lane UAV closes on the one ahead
         faster than it could stop closing before ``GUARD_FLOOR_M`` above d_s (braking at
-        ``GUARD_DECEL_SHARE`` of the planner's acceleration). Inactive while plans hold;
+        ``GUARD_DECEL_SHARE`` of its identified acceleration). Inactive while plans hold;
         it acts when a vehicle is off its plan (commands late or lost, a slow leader).
-        The guarded vehicles' commands are capped in ``out``."""
+
+        It is worked front to back, so a leader's cap this frame is its follower's
+        premise, and it allows for delay: the leader is taken to have slowed since its
+        last fix toward its commanded speed at the planner's rate (the fastest it can
+        slow), and the follower to hold its speed for ``GUARD_LATENCY_S`` plus its fix's
+        age before a cap takes hold; a leader above V_m may come back to V_m at any
+        time, so the follower must be able to follow it down. The guarded vehicles' commands are capped in
+        ``out``."""
         floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
-        x = {sid: fleet[sid].at(t_s)[0] for sid in main}
-        ahead = sorted(main, key=lambda sid: -x[sid])
+        v_m = self.design.params.main_lane_speed_m_s
+        a_max = self.planner.accel_m_s2
+        ests = {sid: fleet[sid] for sid in main}
+        cmds = dict(out)
+        for sid, (est, aim) in (merging or {}).items():
+            ests[sid], cmds[sid] = est, aim
+        x = {sid: est.at(t_s)[0] for sid, est in ests.items()}
+        ahead = sorted(ests, key=lambda sid: -x[sid])
         guarded: set[int] = set()
         for leader, sid in itertools.pairwise(ahead):
-            lead, me = fleet[leader], fleet[sid]
-            gap = x[leader] - x[sid]
-            decel = GUARD_DECEL_SHARE * min(self.planner.accel_m_s2, self._accel.get(sid, 1e9))
+            if sid not in out:
+                continue  # a leaver on its link keeps to its plan
+            lead, me = ests[leader], ests[sid]
+            # The leader now: slowed since its fix toward what it was told, at most a_max.
+            told = self._last_setpoint.get(leader)
+            aim = min(cmds[leader], told.speed_m_s if told is not None else cmds[leader])
+            age_l = max(t_s - lead.t_s, 0.0)
+            v_l, lost_m = _slowed(lead.speed_m_s, aim, a_max, age_l)
+            # Until a cap takes hold: the follower holds its speed, the leader slows on.
+            tau = GUARD_LATENCY_S + self.frame_s + max(t_s - me.t_s, 0.0)
+            v_l_tau, lost_tau_m = _slowed(v_l, aim, a_max, tau)
+            gap = x[leader] - lost_m - x[sid] + (v_l - me.speed_m_s) * tau - lost_tau_m
+            # The leader's speed to come, and the ground it covers settling to it: every
+            # main-lane UAV faster than V_m comes back to V_m, perhaps at once.
+            v_end = min(v_l_tau, cmds[leader])
+            if v_end > v_m:
+                v_end = v_m
+            gap += (v_l_tau - v_end) ** 2 / (2.0 * a_max)
+            decel = GUARD_DECEL_SHARE * min(a_max, self._accel.get(sid, 1e9))
             if gap >= floor:
-                allowed = lead.speed_m_s + math.sqrt(2.0 * decel * (gap - floor))
+                allowed = v_end + math.sqrt(2.0 * decel * (gap - floor))
             else:
-                allowed = lead.speed_m_s - GUARD_GAIN_1_S * (floor - gap)
-            if out[sid] > allowed and me.speed_m_s > allowed:
-                out[sid] = max(allowed, self.v_lo)
+                allowed = v_end - GUARD_GAIN_1_S * (floor - gap)
+            if out[sid] > allowed and me.speed_m_s > allowed - GUARD_SLACK_M_S:
+                out[sid] = cmds[sid] = max(allowed, self.v_lo)
                 guarded.add(sid)
                 if sid not in self._guarded:
                     self._event(t_s, sid, "spacing_guard", ahead=leader, gap_m=round(gap, 2))
@@ -696,7 +762,7 @@ class FleetGuidance:
             plan = self.plans[sid]
             if plan.external and sid not in kept:
                 out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
-        guarded = self._spacing_guard(t_s, fleet, main, out)
+        guarded = self._spacing_guard(t_s, fleet, main, out, self._merging(t_s, fleet))
         for sid, v in out.items():
             if sid in kept or sid in guarded:
                 continue

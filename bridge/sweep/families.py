@@ -20,12 +20,20 @@ A sweep spec (YAML) names families of random scenarios and how many draws to mak
         leaver_spacing_s: [0, 6]   # between one leaver's request and the next
         off_speed_share: 0.2       # main-lane UAVs starting off V_m ...
         off_speed_m_s: 1.5         # ... by up to this much
+        reaction_s: 0              # the station's first command may take this long
 
 Every number is drawn off any grid (three decimals or more); origins and main-lane
 bearings are drawn anywhere. Draw ``k`` of a spec uses the generator seeded with
 ``(seed, k)``, so any draw can be made again alone. A draw that gives an impossible
 corridor (Proposition 2's d_L not positive, lanes that need more bank than is flown)
 is drawn again from the next sub-seed.
+
+A main-lane UAV that starts faster than the one ahead is never put where no station
+could save the pair: closing at c with a gap g, it needs g - d_s + 0.25 m >= c tau +
+c^2 / (2 a) (tau the family's ``reaction_s``, a = 3 m/s2, the simulator's speed-change
+rate), and is slowed to the fastest start that meets it. A link that loses frames
+(the faults families) earns its reaction time: the station may hear of a vehicle, or
+reach it, only after a few lost frames.
 """
 
 from __future__ import annotations
@@ -73,6 +81,7 @@ DEFAULTS: dict[str, Any] = {
     "leaver_spacing_s": [0.0, 6.0],
     "off_speed_share": 0.2,
     "off_speed_m_s": 1.5,
+    "reaction_s": 0.0,
     "ahead_m": 400.0,
     "behind_m": 500.0,
 }
@@ -92,6 +101,8 @@ class Family:
     off_speed_m_s: float
     ahead_m: float
     behind_m: float
+    reaction_s: float = 0.0
+    """The time a first command may take to reach a vehicle (see the module's note)."""
     faults: FaultSpec | None = None
     """A fault layer every draw of the family flies through (its seed: the draw's)."""
 
@@ -159,7 +170,14 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
                 f"{file}: {where}.traffic: expected a list of {', '.join(TRAFFIC_MODES)}"
             )
         nums = {}
-        for key in ("weight", "off_speed_share", "off_speed_m_s", "ahead_m", "behind_m"):
+        for key in (
+            "weight",
+            "off_speed_share",
+            "off_speed_m_s",
+            "reaction_s",
+            "ahead_m",
+            "behind_m",
+        ):
             v = merged[key]
             if not isinstance(v, int | float) or isinstance(v, bool) or not 0 <= v < math.inf:
                 raise SweepSpecError(f"{file}: {where}.{key}: expected a number >= 0")
@@ -178,12 +196,28 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
                 nums["off_speed_m_s"],
                 nums["ahead_m"],
                 nums["behind_m"],
+                nums["reaction_s"],
                 _faults(file, f"{where}.faults", f.get("faults")),
             )
         )
     if sum(f.weight for f in out) <= 0:
         raise SweepSpecError(f"{file}: families: the weights sum to 0")
     return SweepSpec(name, seed, draws, tuple(out), path)
+
+
+RECOVERY_ACCEL_M_S2 = 3.0
+RECOVERY_MARGIN_M = 0.25
+
+
+def _recoverable_closing(excess_m: float, reaction_s: float) -> float:
+    """The fastest closing speed at which a pair ``excess_m`` over d_s can still be
+    stopped closing within ``RECOVERY_MARGIN_M`` under d_s, the follower acting
+    ``reaction_s`` late and then braking at ``RECOVERY_ACCEL_M_S2``."""
+    budget = excess_m + RECOVERY_MARGIN_M
+    if budget <= 0.0:
+        return 0.0
+    a = RECOVERY_ACCEL_M_S2
+    return a * (-reaction_s + math.sqrt(reaction_s * reaction_s + 2.0 * budget / a))
 
 
 def _faults(file: str, where: str, value: Any) -> FaultSpec | None:
@@ -307,11 +341,21 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         d += step
     vehicles: list[dict[str, Any]] = []
     vid = 1
+    ahead_v = ahead_x = None
     for up in ups:
-        v: dict[str, Any] = {"id": vid, "lane": "main", "x_m": round(q_x - up, 3)}
+        x = round(q_x - up, 3)
+        v: dict[str, Any] = {"id": vid, "lane": "main", "x_m": x}
+        speed = v_m
         if rng.uniform() < fam.off_speed_share:
             off = float(rng.uniform(-fam.off_speed_m_s, fam.off_speed_m_s))
-            v["speed_m_s"] = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
+            speed = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
+        if ahead_v is not None and ahead_x is not None:
+            fastest = ahead_v + _recoverable_closing(ahead_x - x - d_s, fam.reaction_s)
+            if speed > fastest:
+                speed = math.floor(fastest * 1000.0) / 1000.0
+        if speed != v_m:
+            v["speed_m_s"] = speed
+        ahead_v, ahead_x = speed, x
         vehicles.append(v)
         vid += 1
     # Loiter UAVs: every leaver, and the other slots filled at random.
