@@ -664,8 +664,8 @@ class FleetGuidance:
         last fix toward its commanded speed at the planner's rate (the fastest it can
         slow), and the follower to hold its speed for ``GUARD_LATENCY_S`` plus its fix's
         age before a cap takes hold; a leader above V_m may come back to V_m at any
-        time, so the follower must be able to follow it down. The guarded vehicles' commands are capped in
-        ``out``."""
+        time, so the follower must be able to follow it down. The guarded vehicles'
+        commands are capped in ``out``."""
         floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
         v_m = self.design.params.main_lane_speed_m_s
         a_max = self.planner.accel_m_s2
