@@ -59,6 +59,7 @@ def failure_results(sc: Scenario, reason: str) -> dict[str, Any]:
         "still_loitering": [r.vehicle for r in sc.requests],
         "refusals": [],
         "joins": [],
+        "loiter_tracking": {},
         "commands_sent": 0,
         "interrupted": None,
     }
@@ -70,6 +71,7 @@ def build_results(
     phases: dict[int, Phase],
     commands_sent: int,
     sep: MinSeparation | None,
+    loiter_tracking: dict[int, dict[str, float]] | None = None,
 ) -> dict[str, Any]:
     d_s = sc.design.params.safety_distance_m
     problems: list[str] = []
@@ -141,5 +143,6 @@ def build_results(
         "still_loitering": pending,
         "refusals": [str(r) for r in report.refusals],
         "joins": [e.to_json() for e in report.events if e.event == "joined"],
+        "loiter_tracking": {str(k): v for k, v in (loiter_tracking or {}).items()},
         "commands_sent": commands_sent,
     }

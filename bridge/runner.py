@@ -341,6 +341,7 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         station.phases,
         station.commands_sent(),
         closest if online else truth_separation(header, truth, sc.duration_s),
+        station.loiter_tracking(),
     )
     if flown.abort is not None:
         results["problems"].insert(0, flown.abort)
@@ -438,6 +439,14 @@ def format_timeline(res: RunResult) -> str:
             f"{sep['pair'][1]} at t = {sep['t_s']:.2f} s (d_s = "
             f"{res.scenario.design.params.safety_distance_m:g} m)"
         )
+    external = {v.id for v in res.scenario.external}
+    for sid, tr in r.get("loiter_tracking", {}).items():
+        if int(sid) in external:
+            lines.append(
+                f"  vehicle {sid} in its slot ({tr['seconds']:g} s): cross-track "
+                f"{tr['cross_track_rms_m']:.2f} m RMS, {tr['cross_track_max_m']:.2f} m max; "
+                f"slot error {tr['slot_error_rms_m']:.2f} m RMS, {tr['slot_error_max_m']:.2f} m max"
+            )
     for p in r["problems"]:
         lines.append(f"  PROBLEM: {p}")
     lines.append(f"  result: {'ok' if r['ok'] else 'NOT ok'}")

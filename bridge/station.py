@@ -244,6 +244,14 @@ class Station:
     def phases(self) -> dict[int, Phase]:
         return {sid: p.phase for sid, p in self.guidance.plans.items()}
 
+    def loiter_tracking(self) -> dict[int, dict[str, float]]:
+        """Each vehicle's slot keeping on the loiter circle (``LoiterTracking``)."""
+        return {
+            sid: p.tracking.to_json(self.frame_s)
+            for sid, p in sorted(self.guidance.plans.items())
+            if p.tracking is not None
+        }
+
     # -- inbound ---------------------------------------------------------------------
     def deliver(self, sysid: int, value: Inbound) -> None:
         """One typed message from vehicle ``sysid``."""

@@ -18,7 +18,7 @@ from typing import Any
 
 from inputs import InputFileError, finite, load, port, positive, read_text, sysid, whole
 from mavcodec.signing import SigningError, SigningKey
-from sim.autopilot import PARAMS, VehicleInit
+from sim.autopilot import ARDUPLANE_PROFILE, PARAMS, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import open_ports, parse_address
@@ -158,7 +158,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("sim", "arduplane"),
         default="sim",
         help="arduplane: start in GUIDED circling, no setpoint failsafe, no "
-        "simulator-only velocity setpoint (as ArduPlane)",
+        "simulator-only velocity setpoint, and ArduPlane SITL's measured dynamics "
+        "(sideslip 0.73, roll 0.3 s, 0.6 m/s2, 32.7 m/s top speed; --param overrides)",
     )
     src.add_argument(
         "--on-ground",
@@ -280,7 +281,13 @@ def config_from(ns: argparse.Namespace) -> SimConfig:
         tcp=ns.tcp,
         outs=outs,
         telemetry_hz=ns.telemetry_hz,
-        params=({"SIM_SP_TIMEOUT": 0.0} if ns.profile == "arduplane" or ns.on_ground else {})
+        params=(
+            dict(ARDUPLANE_PROFILE)
+            if ns.profile == "arduplane"
+            else {"SIM_SP_TIMEOUT": 0.0}
+            if ns.on_ground
+            else {}
+        )
         | dict(ns.param),
         arduplane=ns.profile == "arduplane",
         on_ground=ns.on_ground,

@@ -394,7 +394,11 @@ def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
     }
     merging = g._merging(10.0, ests)
     assert set(merging) == {7}
+    # As the main-lane UAV at V_m that reaches Q when it will: 60 m at 25 m/s, 2.4 s.
     assert abs(merging[7][0].x_m - (q_x - 60.0)) < 1e-9
+    ests[7] = Estimate(10.0, 0.0, 0.0, 30.0, 0.0)  # faster: there sooner, further ahead
+    assert abs(g._merging(10.0, ests)[7][0].x_m - (q_x - 50.0)) < 1e-9
+    ests[7] = Estimate(10.0, 0.0, 0.0, v_m, 0.0)
     guarded, out = _guard(g, 10.0, {5: ests[5]}, {5: v_m}, merging)
     assert guarded == {5} and out[5] < v_m
     # Without the leaver, nothing ahead: no cap.

@@ -44,6 +44,12 @@ from units import wrap_pi
 JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
+JOIN_WRAP_HYSTERESIS = 0.05
+SLOT_BRAKE_SHARE = 0.8
+"""Slot keeping closes on the slot no faster than braking at this share of the
+vehicle's identified speed-change rate could stop it there."""
+TRACK_SETTLE_S = 10.0
+"""Loiter tracking is measured from this long after a vehicle is in its slot."""
 JOIN_AIM_UPSTREAM_M = 150.0
 DECIDE_ALONG_TOL_M = 15.0
 DECIDE_ACROSS_TOL_M = 5.0
@@ -64,6 +70,8 @@ TRIM_GAIN_1_S = 0.1
 TRIM_STEADY_S = 3.0
 TRIM_MAX_M_S = 2.0
 ACCEL_GAIN = 0.1
+TOP_SPEED_RATE_M_S2 = 0.1
+"""Told to go faster but speeding up slower than this: at its top speed."""
 LAT_RATIO_GAIN = 0.05
 LAT_RATIO_MIN = 0.4
 LAT_RATIO_MIN_ERROR_DEG = 25.0
@@ -210,6 +218,39 @@ class VehiclePlan:
     """Past Q but not yet on the main lane within the merge tolerances."""
     join_slot_error_m: float | None = None
     """Joining a slot: its along-track error, kept continuous across the wrap."""
+    loiter_since_t_s: float | None = None
+    """In its slot since (the first step, or its join)."""
+    tracking: LoiterTracking | None = None
+
+
+@dataclass
+class LoiterTracking:
+    """How well a vehicle keeps its slot on the loiter circle, from ``TRACK_SETTLE_S``
+    after it got there until it leaves: cross-track error (off the circle) and slot
+    error (along the circle), the largest and the RMS, from its estimates."""
+
+    frames: int = 0
+    cross_max_m: float = 0.0
+    slot_max_m: float = 0.0
+    cross_sq: float = 0.0
+    slot_sq: float = 0.0
+
+    def add(self, cross_m: float, slot_m: float) -> None:
+        self.frames += 1
+        self.cross_max_m = max(self.cross_max_m, abs(cross_m))
+        self.slot_max_m = max(self.slot_max_m, abs(slot_m))
+        self.cross_sq += cross_m * cross_m
+        self.slot_sq += slot_m * slot_m
+
+    def to_json(self, frame_s: float) -> dict[str, float]:
+        n = max(self.frames, 1)
+        return {
+            "seconds": round(self.frames * frame_s, 1),
+            "cross_track_max_m": round(self.cross_max_m, 2),
+            "cross_track_rms_m": round(math.sqrt(self.cross_sq / n), 2),
+            "slot_error_max_m": round(self.slot_max_m, 2),
+            "slot_error_rms_m": round(math.sqrt(self.slot_sq / n), 2),
+        }
 
 
 @dataclass
@@ -255,6 +296,7 @@ class FleetGuidance:
         self._guarded: set[int] = set()
         self._lat_ratio: dict[int, float] = {}
         self._accel: dict[int, float] = {}
+        self._top_speed: dict[int, float] = {}
         self._last_speed: dict[int, tuple[float, float]] = {}
         self._last_setpoint: dict[int, Setpoint] = {}
 
@@ -274,11 +316,11 @@ class FleetGuidance:
                 self._maybe_decide(plan, t_s, fleet)
         main_speeds = self._main_lane_speeds(t_s, fleet)
         setpoints: dict[int, Setpoint] = {}
-        for sid, est in fleet.items():
-            if est.lost or not est.commandable:
+        for sid, raw in fleet.items():
+            if raw.lost or not raw.commandable:
                 continue
             plan = self.plans[sid]
-            est = est.advanced(t_s)
+            est = raw.advanced(t_s)
             x, y = est.x_m, est.y_m
             accel = 0.0
             if plan.phase is JOIN:
@@ -292,7 +334,7 @@ class FleetGuidance:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
             else:
                 cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
-            self._longitudinal_accel(sid, est)
+            self._longitudinal_accel(sid, raw)
             lat = cmd.lat_accel_m_s2
             ratio = self._lateral_ratio(sid, est)
             if ratio < LAT_RATIO_DEADBAND:
@@ -404,24 +446,48 @@ class FleetGuidance:
             prev = plan.join_slot_error_m
             if prev is not None:
                 err += lap * round((prev - err) / lap)
+            # But never the long way round: a slot behind by more than the vehicle can
+            # close sooner by slowing (its top speed over V_s against V_s over V_min)
+            # counts as ahead, with a hysteresis of 5 % of a lap.
+            up = max(self.top_speed_m_s(plan.sysid) - p.slot_speed_m_s, 0.5)
+            down = max(p.slot_speed_m_s - self.v_lo, 0.5)
+            behind_max = lap * up / (up + down) + JOIN_WRAP_HYSTERESIS * lap
+            if err < -behind_max:
+                err += lap
+            elif err > lap + JOIN_WRAP_HYSTERESIS * 2.0 * lap - behind_max:
+                err -= lap
             plan.join_slot_error_m = err
+        if plan.phase is LOITER:
+            if plan.loiter_since_t_s is None:
+                plan.loiter_since_t_s = t_s
+            elif t_s - plan.loiter_since_t_s >= TRACK_SETTLE_S:
+                if plan.tracking is None:
+                    plan.tracking = LoiterTracking()
+                plan.tracking.add(cmd.cross_track_m, err)
         # No faster than the circle can be held (90 % of the lateral-acceleration limit).
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
-        speed = slot_keeping_speed(err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn))
+        brake = SLOT_BRAKE_SHARE * self._accel.get(plan.sysid, self.planner.accel_m_s2)
+        speed = slot_keeping_speed(
+            err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn), brake_m_s2=brake
+        )
         return cmd, speed
 
     def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
-        """An external vehicle is planned with the speed-change rate identified from
-        its telemetry when that is below the planner's (ArduPlane changes speed at
-        about 0.8 m/s2, not the 3 a corridor assumes): a profile it cannot fly is not
-        chosen for it."""
-        accel = self._accel.get(plan.sysid)
-        if not plan.external or accel is None or accel >= self.planner.accel_m_s2 - 0.05:
+        """An external vehicle is planned with its own capabilities, identified from
+        its telemetry: its speed-change rate when below the planner's (ArduPlane
+        changes speed at about 0.6 m/s2, not the 3 a corridor assumes) and its top
+        speed when below V_max. A profile it cannot fly is not chosen for it."""
+        if not plan.external:
             return self.planner
-        a = max(accel, 0.2)
-        return replace(
-            self.planner, accel_m_s2=a, approach_accel_m_s2=min(a, self.planner.approach_accel_m_s2)
-        )
+        cfg = self.planner
+        accel = self._accel.get(plan.sysid)
+        if accel is not None and accel < cfg.accel_m_s2 - 0.05:
+            a = max(accel, 0.2)
+            cfg = replace(cfg, accel_m_s2=a, approach_accel_m_s2=min(a, cfg.approach_accel_m_s2))
+        top = self._top_speed.get(plan.sysid)
+        if top is not None and top < self.v_hi:
+            cfg = replace(cfg, top_speed_m_s=top)
+        return cfg
 
     def _missed_pass(self, plan: VehiclePlan, prev_t_s: float, t_s: float) -> None:
         """A step came more than a frame after the last one: a requested pass of D
@@ -629,21 +695,20 @@ class FleetGuidance:
 
     # -- making room -------------------------------------------------------------------
     def _merging(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, tuple[Estimate, float]]:
-        """Leavers on their transit link, each as the main-lane vehicle it will be: at
-        its path length still to fly short of Q, at its speed, with its last speed
-        command. The main-lane UAVs behind its merge point follow it under the guard
-        before it is there (a leaver late on its plan slows them, not a 2-D miss)."""
+        """Leavers on their transit link, each as the main-lane UAV at V_m that would
+        reach Q when it will (its path still to fly at its speed now). The main-lane
+        UAVs behind its merge point follow it under the guard before it is there: a
+        leaver late on its plan slows them, not a 2-D miss at the merge."""
         out: dict[int, tuple[Estimate, float]] = {}
         link_m, path_m = self.corridor.outgoing_lane_m, self.corridor.outgoing_path_m
         q_x, lane_y = self.corridor.Q[0], self.corridor.main_lane_y_m
+        v_m = self.design.params.main_lane_speed_m_s
         for sid, est in fleet.items():
             plan = self.plans[sid]
             if plan.phase is not OUTGOING or plan.out_s_m < link_m or est.lost:
                 continue
-            x = q_x - (path_m - plan.out_s_m) + est.speed_m_s * (t_s - plan.out_s_t_s)
-            told = self._last_setpoint.get(sid)
-            aim = told.speed_m_s if told is not None else est.speed_m_s
-            out[sid] = (Estimate(t_s, x, lane_y, est.speed_m_s, 0.0), aim)
+            to_q_s = (path_m - plan.out_s_m) / max(est.speed_m_s, 1.0) - (t_s - plan.out_s_t_s)
+            out[sid] = (Estimate(t_s, q_x - v_m * to_q_s, lane_y, v_m, 0.0), v_m)
         return out
 
     def _spacing_guard(
@@ -721,19 +786,36 @@ class FleetGuidance:
         return min(max(cmd + plan.speed_trim_m_s, self.v_lo), self.v_hi)
 
     def _longitudinal_accel(self, sid: int, est: Estimate) -> float:
-        """Each vehicle's speed-change rate, identified from its telemetry while its
-        speed is well off its command (the autopilot then changes it at its limit)."""
+        """Each vehicle's speed-change rate, identified from its fixes while its speed
+        is well off its command (the autopilot then changes it at its limit). A vehicle
+        told to go faster that no longer speeds up is at its top speed (full throttle
+        below AIRSPEED_MAX: ArduPlane SITL's default airframe tops out at 32.7 m/s):
+        that is identified instead, and is no sample of its acceleration."""
         accel = self._accel.get(sid, self.planner.accel_m_s2)
         last = self._last_speed.get(sid)
+        if last is not None and est.t_s == last[0]:
+            return accel  # no new fix
         self._last_speed[sid] = (est.t_s, est.speed_m_s)
         prev = self._last_setpoint.get(sid)
         if last is None or prev is None or not 0.0 < est.t_s - last[0] <= 0.5:
             return accel
-        if abs(prev.speed_m_s - est.speed_m_s) > 1.5:
-            sample = abs(est.speed_m_s - last[1]) / (est.t_s - last[0])
-            accel += ACCEL_GAIN * (min(sample, self.planner.accel_m_s2) - accel)
+        short = prev.speed_m_s - est.speed_m_s
+        if abs(short) > 1.5:
+            rate = (est.speed_m_s - last[1]) / (est.t_s - last[0])
+            if short > 0.0 and rate < TOP_SPEED_RATE_M_S2:
+                top = self._top_speed.get(sid)
+                if top is None or est.speed_m_s > top:
+                    self._top_speed[sid] = est.speed_m_s
+                return accel
+            accel += ACCEL_GAIN * (min(abs(rate), self.planner.accel_m_s2) - accel)
             self._accel[sid] = accel
         return accel
+
+    def top_speed_m_s(self, sid: int) -> float:
+        """The fastest a vehicle flies: its identified top speed, else the command
+        limit."""
+        top = self._top_speed.get(sid)
+        return self.v_hi if top is None else min(top, self.v_hi)
 
     def _main_lane_speeds(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, float]:
         p = self.design.params

@@ -28,6 +28,8 @@ class FollowerGains:
     line_accel_m_s2: float = 4.0
     """Lateral-acceleration limit sent on lines."""
     arc_lead_rad: float = math.radians(60.0)
+    arc_lead_per_m: float = math.radians(4.0)
+    """Lead added per metre outside an arc (taken off inside), at most 30 deg."""
     radial_k1_s2: float = 0.04
     radial_k2_s: float = 0.4
     accel_max_m_s2: float = G_M_S2 * math.tan(math.radians(45.0))
@@ -40,6 +42,9 @@ class CourseCommand:
     lat_accel_m_s2: float
     cross_track_m: float
     along_m: float
+
+
+_LEAD_SPAN = math.radians(30.0)
 
 
 def follow(
@@ -87,7 +92,12 @@ def follow_arc(
     # falls with its course error, so a lead cut to the angle left would fly the end of
     # a tight, fast arc wide; the limit p3 keeps the turn at the arc's own rate, and the
     # next segment's law takes over at the exit.
-    lead = gains.arc_lead_rad
+    r = math.hypot(x_m - seg.center[0], y_m - seg.center[1])
+    outward = r - seg.radius
+    # Outside the arc, a longer lead: an autopilot whose course loop does not saturate
+    # at the lead (its turn rate proportional to the course error, as ArduPlane's
+    # heading controller) turns harder the larger the error.
+    lead = gains.arc_lead_rad + min(max(gains.arc_lead_per_m * outward, -_LEAD_SPAN), _LEAD_SPAN)
     course = wrap_pi(tangent + d * lead)
     turn = wrap_pi(course - course_rad)
     if d * turn < -0.5 * math.pi:
@@ -95,8 +105,6 @@ def follow_arc(
         # would hold it on the circle backwards. Ask for a right angle towards the arc's
         # own turning direction until it faces the right way.
         course = wrap_pi(course_rad + d * 0.5 * math.pi)
-    r = math.hypot(x_m - seg.center[0], y_m - seg.center[1])
-    outward = r - seg.radius
     delta = wrap_pi(course_rad - tangent)
     radial_rate = -d * speed_m_s * math.sin(delta)
     v_ff = speed_m_s if ff_speed_m_s is None else ff_speed_m_s
@@ -107,7 +115,18 @@ def follow_arc(
 
 
 def slot_keeping_speed(
-    along_error_m: float, slot_speed_m_s: float, v_min: float, v_max: float, gain_1_s: float = 0.15
+    along_error_m: float,
+    slot_speed_m_s: float,
+    v_min: float,
+    v_max: float,
+    gain_1_s: float = 0.15,
+    brake_m_s2: float = math.inf,
 ) -> float:
-    """Loiter speed that closes the along-track error to the slot (ahead: slow down)."""
-    return min(max(slot_speed_m_s - gain_1_s * along_error_m, v_min), v_max)
+    """Loiter speed that closes the along-track error to the slot (ahead: slow down):
+    ``gain_1_s`` times the error, but never faster than the vehicle can shed braking at
+    ``brake_m_s2`` by the time it is there (a vehicle slow to change speed would
+    overshoot its slot and swing about it)."""
+    rel = gain_1_s * abs(along_error_m)
+    if brake_m_s2 < math.inf:
+        rel = min(rel, math.sqrt(2.0 * brake_m_s2 * abs(along_error_m)))
+    return min(max(slot_speed_m_s - math.copysign(rel, along_error_m), v_min), v_max)

@@ -59,6 +59,9 @@ class PlannerConfig:
     margin_s: float = 10.0
     """Prediction horizon past the planned merge."""
     dt_s: float = 0.1
+    top_speed_m_s: float | None = None
+    """The leaver's own top speed when it cannot reach V_max: its profiles cruise at
+    least ``PLAN_HEADROOM_M_S`` under it."""
     paper_rule: bool = False
     """Decide by the paper's rule as printed instead: Algorithm 1 on the main lane as it
     is, d_s with no buffer, the constant V_out, no prediction (for comparison)."""
@@ -195,7 +198,7 @@ def _profiles_for(
                 v_end_m_s=v_end,
                 accel_m_s2=cfg.accel_m_s2,
                 v_min_m_s=v_lo,
-                v_max_m_s=v_hi - PLAN_HEADROOM_M_S,
+                v_max_m_s=min(v_hi, cfg.top_speed_m_s or v_hi) - PLAN_HEADROOM_M_S,
             )
             if prof is not None:
                 out.append((prof, float(t)))
