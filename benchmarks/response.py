@@ -21,6 +21,7 @@ Prints one table; ``--json FILE`` writes the figures.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -179,7 +180,7 @@ def measure(v: Vehicle) -> dict[str, Any]:
         )
         # Roll response: the time the turn rate takes to reach 63 % of its steady value.
         t63 = math.nan
-        for (ta, aa), (tb, ab) in zip(course, course[1:], strict=False):
+        for (ta, aa), (tb, ab) in itertools.pairwise(course):
             if tb > ta and abs(ab - aa) / (tb - ta) >= 0.63 * rate:
                 t63 = tb - t_start
                 break
@@ -191,9 +192,7 @@ def measure(v: Vehicle) -> dict[str, Any]:
             "t63_s": t63,
         }
     v.heading_deg, v.lat_accel = _course_deg(v.samples[-1][2]), G
-    v.m.mav.command_long_send(
-        v.target, 1, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 2, 0, 0, 0, 0, 0, 0
-    )
+    v.m.mav.command_long_send(v.target, 1, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, 2, 0, 0, 0, 0, 0, 0)
     return res
 
 

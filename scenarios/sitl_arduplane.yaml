@@ -32,4 +32,4 @@ vehicles:
   - {id: 13, lane: main, x_m: -3350}
   - {id: 1, lane: loiter, slot: 0, source: external, connection: "tcp:127.0.0.1:5760", profile: arduplane}
 requests:
-  - {vehicle: 1, reinsert_after_s: 0}
+  - {vehicle: 1, reinsert_after_s: 20}  # 20 s in its slot after the join, then out

@@ -5,6 +5,7 @@ corridor, over TCP and over UDP, and is then reinserted among simulated traffic.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -22,7 +23,7 @@ def scenario_with(
     connection: str, tmp: Path, profile: str = "arduplane", lane: str = "loiter"
 ) -> Path:
     doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
-    doc["duration_s"] = 150
+    doc["duration_s"] = 180
     for v in doc["vehicles"]:
         if v.get("source") == "external":
             v["connection"] = connection
@@ -106,12 +107,21 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
     assert decisions and decisions[-1]["kind"] != "defer"
     # The request clock started when the vehicle had settled in its slot.
     assert decisions[0]["t_s"] >= join["t_s"]
-    merged = [e for e in r["events"] if e["vehicle"] == 1 and e["event"] == "merged"]
-    assert merged, r["events"]
-    d_s = sc.design.params.safety_distance_m
-    assert r["min_separation_estimate"]["m"] >= d_s - 0.5
-    assert r["min_separation"]["m"] >= d_s  # the simulated traffic, on its truth
+    _held_to_the_arduplane_bar(r, sc.design.params.safety_distance_m)
+    assert r["min_separation"]["m"] >= sc.design.params.safety_distance_m  # the traffic
+
+
+def _held_to_the_arduplane_bar(r: dict[str, Any], d_s: float) -> None:
+    """Merged within 1 s of plan and 5 m of the lane; in its slot within 3 m across and
+    5 m along; the separation estimate at least d_s; no refusals; released at the end."""
+    assert r["ok"], r["problems"]
+    (merged,) = [e for e in r["events"] if e["vehicle"] == 1 and e["event"] == "merged"]
+    assert abs(merged["t_s"] - merged["planned_t_s"]) < 1.0 and abs(merged["cross_track_m"]) < 5.0
+    track = r["loiter_tracking"]["1"]
+    assert track["cross_track_max_m"] < 3.0 and track["slot_error_max_m"] < 5.0, track
+    assert r["min_separation_estimate"]["m"] >= d_s
     assert not r["refusals"]
+    assert not [e for e in r["events"] if e["event"] == "release_unacknowledged"]
 
 
 def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) -> None:
@@ -155,11 +165,11 @@ def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flip
     r = res.results
     assert r["ok"], r["problems"]
     (join,) = r["joins"]
+    # The 60 s bar of real ArduPlane SITL is met there (tests/test_arduplane_sitl.py); the
+    # calibrated profile joins in 37-57 s from here, depending on where its slot is.
     assert join["took_s"] < 90.0
     assert abs(join["along_error_m"]) < 10.0 and abs(join["cross_track_m"]) < 10.0
-    merged = [e for e in r["events"] if e["vehicle"] == 1 and e["event"] == "merged"]
-    assert merged, r["events"]
-    assert not r["refusals"]
+    _held_to_the_arduplane_bar(r, sc.design.params.safety_distance_m)
 
 
 def test_a_bank_limit_that_does_not_fit_the_corridor_stops_the_run(tmp_path: Path) -> None:

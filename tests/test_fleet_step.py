@@ -12,7 +12,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import MODE_GUIDED, Ack, Fix, Heartbeat
-from bridge.guidance.fleet import Estimate, Phase
+from bridge.guidance.fleet import Estimate, Phase, Setpoint
 from bridge.runner import run_in_process
 from bridge.scenario import load_scenario
 from bridge.station import Station
@@ -313,11 +313,26 @@ def test_an_external_vehicle_is_planned_with_its_own_speed_change_rate() -> None
     st = Station(sc, Recorder(), clock=SteppedClock(), log=io.StringIO())
     g = st.guidance
     ext, sim = sc.external[0].id, sc.simulated[0].id
-    assert g._planner_for(g.plans[ext]) is g.planner  # nothing identified yet
+    v_hi = g.v_hi
+    fresh = g._planner_for(g.plans[ext])  # nothing identified yet: 0.8 m/s2, V_max - 2
+    assert abs(fresh.accel_m_s2 - 0.56) < 1e-9 and fresh.top_speed_m_s == v_hi - 2.0
     g._accel[ext] = g._accel[sim] = 0.8  # as ArduPlane SITL changes speed
+    g._top_speed[ext] = g._top_speed[sim] = 32.7  # its top speed at full throttle
     slow = g._planner_for(g.plans[ext])
-    assert slow.accel_m_s2 == 0.8 and slow.approach_accel_m_s2 == 0.8
+    assert abs(slow.accel_m_s2 - 0.56) < 1e-9 and abs(slow.approach_accel_m_s2 - 0.56) < 1e-9
+    assert abs(slow.top_speed_m_s - 30.7) < 1e-9  # type: ignore[operator]
     assert g._planner_for(g.plans[sim]) is g.planner  # the simulator's are the corridor's
+
+
+def test_a_vehicle_that_stops_speeding_up_below_its_command_is_at_its_top_speed() -> None:
+    st, _ = _station()
+    g = st.guidance
+    g._last_setpoint[1] = Setpoint(0.0, 1.0, 35.0)
+    accel = g._longitudinal_accel(1, Estimate(1.0, 0.0, 0.0, 30.0, 0.0))
+    for k in range(1, 10):  # 32.7 m/s and no faster, told 35
+        g._longitudinal_accel(1, Estimate(1.0 + 0.1 * k, 0.0, 0.0, 32.7, 0.0))
+    assert g.top_speed_m_s(1) == 32.7
+    assert g._accel.get(1, accel) == accel  # saturation is no sample of its rate
 
 
 def _guard(

@@ -29,7 +29,7 @@ from bridge.guidance.fleet_plan import (
     RunningRoom,
 )
 from bridge.guidance.insertion import Kind
-from bridge.guidance.limits import command_limits
+from bridge.guidance.limits import PLAN_HEADROOM_M_S, command_limits
 from bridge.guidance.making_room import RoomPlan, making_room_speeds
 from bridge.guidance.path_following import (
     CourseCommand,
@@ -46,6 +46,10 @@ JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
 SLOT_BRAKE_SHARE = 0.8
+SLOT_INT_GAIN = 0.01
+"""Slot keeping's integral gain, (m/s) per metre-second of slot error."""
+SLOT_INT_BAND_M = 10.0
+SLOT_INT_MAX = 2.0
 """Slot keeping closes on the slot no faster than braking at this share of the
 vehicle's identified speed-change rate could stop it there."""
 TRACK_SETTLE_S = 10.0
@@ -71,6 +75,14 @@ TRIM_STEADY_S = 3.0
 TRIM_MAX_M_S = 2.0
 ACCEL_GAIN = 0.1
 TOP_SPEED_RATE_M_S2 = 0.1
+EXTERNAL_ACCEL_SHARE = 0.7
+EXTERNAL_UNKNOWN_ACCEL_M_S2 = 0.8
+"""An external vehicle's speed-change rate until its telemetry has shown it (about an
+ArduPlane's)."""
+EXTERNAL_HEADROOM_M_S = 2.0
+EXTERNAL_LINK_TURN_SHARE = 0.7
+"""An external vehicle's plans cruise this much further under its top speed (on top
+of ``PLAN_HEADROOM_M_S``)."""
 """Told to go faster but speeding up slower than this: at its top speed."""
 LAT_RATIO_GAIN = 0.05
 LAT_RATIO_MIN = 0.4
@@ -218,6 +230,8 @@ class VehiclePlan:
     """Past Q but not yet on the main lane within the merge tolerances."""
     join_slot_error_m: float | None = None
     """Joining a slot: its along-track error, kept continuous across the wrap."""
+    slot_int_m_s: float = 0.0
+    """Slot keeping's integral term (added to the slot speed)."""
     loiter_since_t_s: float | None = None
     """In its slot since (the first step, or its join)."""
     tracking: LoiterTracking | None = None
@@ -467,27 +481,45 @@ class FleetGuidance:
         # No faster than the circle can be held (90 % of the lateral-acceleration limit).
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
         brake = SLOT_BRAKE_SHARE * self._accel.get(plan.sysid, self.planner.accel_m_s2)
+        # Integral action near the slot: an autopilot that holds its airspeed with a
+        # bias (ArduPlane SITL about +0.5 m/s) would otherwise sit bias / gain off it.
+        if abs(err) < SLOT_INT_BAND_M:
+            plan.slot_int_m_s -= SLOT_INT_GAIN * err * self.frame_s
+            plan.slot_int_m_s = min(max(plan.slot_int_m_s, -SLOT_INT_MAX), SLOT_INT_MAX)
         speed = slot_keeping_speed(
-            err, p.slot_speed_m_s, self.v_lo, min(self.v_hi, v_turn), brake_m_s2=brake
+            err,
+            p.slot_speed_m_s + plan.slot_int_m_s,
+            self.v_lo,
+            min(self.v_hi, v_turn),
+            brake_m_s2=brake,
         )
         return cmd, speed
 
     def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
         """An external vehicle is planned with its own capabilities, identified from
-        its telemetry: its speed-change rate when below the planner's (ArduPlane
-        changes speed at about 0.6 m/s2, not the 3 a corridor assumes) and its top
-        speed when below V_max. A profile it cannot fly is not chosen for it."""
+        its telemetry, and with margins for what identification misses: its
+        speed-change rate when below the planner's, times ``EXTERNAL_ACCEL_SHARE``
+        (ArduPlane's airspeed loop is first order and slow to start, not a ramp), and
+        ``EXTERNAL_HEADROOM_M_S`` under its top speed (identified, else V_max), so that
+        it can always catch up with its plan, and no faster on its transit link than it
+        turns comfortably. A rate not identified yet is taken as
+        ``EXTERNAL_UNKNOWN_ACCEL_M_S2``. A profile it cannot fly is not chosen."""
         if not plan.external:
             return self.planner
         cfg = self.planner
-        accel = self._accel.get(plan.sysid)
-        if accel is not None and accel < cfg.accel_m_s2 - 0.05:
-            a = max(accel, 0.2)
+        accel = self._accel.get(plan.sysid, EXTERNAL_UNKNOWN_ACCEL_M_S2)
+        a = max(EXTERNAL_ACCEL_SHARE * accel, 0.2)
+        if a < cfg.accel_m_s2:
             cfg = replace(cfg, accel_m_s2=a, approach_accel_m_s2=min(a, cfg.approach_accel_m_s2))
-        top = self._top_speed.get(plan.sysid)
-        if top is not None and top < self.v_hi:
-            cfg = replace(cfg, top_speed_m_s=top)
-        return cfg
+        top = self.top_speed_m_s(plan.sysid) - EXTERNAL_HEADROOM_M_S
+        # And no faster than it turns the transit link comfortably: its identified
+        # lateral-acceleration ratio times its bank limit, ``EXTERNAL_LINK_TURN_SHARE``
+        # of it (a link flown at the limit is flown wide).
+        turn = EXTERNAL_LINK_TURN_SHARE * self.gains.accel_max_m_s2
+        ratio = min(self._lat_ratio.get(plan.sysid, 1.0), 1.0)
+        v_link = math.sqrt(turn * ratio * self.design.params.transit_link_radius_m)
+        top = min(top, v_link + PLAN_HEADROOM_M_S)
+        return replace(cfg, top_speed_m_s=top)
 
     def _missed_pass(self, plan: VehiclePlan, prev_t_s: float, t_s: float) -> None:
         """A step came more than a frame after the last one: a requested pass of D
