@@ -28,6 +28,11 @@ class FollowerGains:
     line_accel_m_s2: float = 4.0
     """Lateral-acceleration limit sent on lines."""
     arc_lead_rad: float = math.radians(60.0)
+    arc_approach_m: float = 30.0
+    """Further than this off an arc: the approach vector field, not the arc law."""
+    arc_approach_lookahead_s: float = 3.0
+    """The approach field's look-ahead, as time at the current speed (short: an
+    autopilot with a slow course loop circles outside a field that is too gentle)."""
     arc_lead_per_m: float = math.radians(4.0)
     """Lead added per metre outside an arc (taken off inside), at most 30 deg."""
     radial_k1_s2: float = 0.04
@@ -94,6 +99,24 @@ def follow_arc(
     # next segment's law takes over at the exit.
     r = math.hypot(x_m - seg.center[0], y_m - seg.center[1])
     outward = r - seg.radius
+    # The speed towards the circle (positive when closing on it, from either side).
+    closing = (
+        -math.copysign(1.0, outward)
+        * speed_m_s
+        * math.cos(course_rad - math.atan2(y_m - seg.center[1], x_m - seg.center[0]))
+    )
+    if abs(outward) > gains.arc_approach_m and closing > 0.25 * speed_m_s:
+        # Far off the circle and closing on it (a vehicle joining it): a vector field
+        # onto it, the course turning towards the tangent as the error shrinks, so that
+        # it arrives along the circle rather than across it (a lead held from far away
+        # carries a vehicle tens of metres inside before it has turned). Not closing,
+        # the arc law turns it in (a field alone can hold an autopilot with a slow
+        # course loop on a wider circle).
+        look = max(gains.min_lookahead_m, gains.arc_approach_lookahead_s * speed_m_s)
+        course = wrap_pi(tangent + d * math.atan2(outward, look))
+        if d * wrap_pi(course - course_rad) < -0.5 * math.pi:
+            course = wrap_pi(course_rad + d * 0.5 * math.pi)  # the arc's way round
+        return CourseCommand(course, gains.line_accel_m_s2 * 2.0, proj.cross_m, s)
     # Outside the arc, a longer lead: an autopilot whose course loop does not saturate
     # at the lead (its turn rate proportional to the course error, as ArduPlane's
     # heading controller) turns harder the larger the error.
