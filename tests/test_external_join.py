@@ -16,7 +16,7 @@ from tests.simproc import running_sim
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
-SPEEDUP = 4
+SPEEDUP = 6
 
 
 def scenario_with(

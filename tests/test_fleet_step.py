@@ -392,7 +392,8 @@ def test_the_spacing_guard_allows_for_a_late_fix() -> None:
 
 def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
     """Draw 65 of the faults sweep: a leaver 5 m late on its transit link merged 2.7 m
-    under d_s ahead of a main-lane UAV that the guard saw only after the merge."""
+    under d_s ahead of a main-lane UAV that the guard saw only after the merge. Now a
+    leaver late on its link is followed; one on its plan is not (its plan holds)."""
     st, _ = _station()
     g = st.guidance
     c = g.corridor
@@ -402,6 +403,16 @@ def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
     plan.out_s_m = c.outgoing_path_m - 60.0  # on the transit link, 60 m short of Q
     plan.out_s_t_s = 10.0
     assert plan.out_s_m > c.outgoing_lane_m
+
+    planned_s_m = plan.out_s_m + 5.0
+
+    class Plan:  # its committed plan, 5 m further along by now
+        start_t_s = 0.0
+
+        def s_at(self, tau: Any) -> Any:
+            return np.asarray(planned_s_m)
+
+    plan.committed = Plan()  # type: ignore[assignment]
     q_x, y = c.Q[0], c.main_lane_y_m
     ests = {
         7: Estimate(10.0, 0.0, 0.0, v_m, 0.0),  # where it is in 2-D does not matter
@@ -409,13 +420,12 @@ def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
     }
     merging = g._merging(10.0, ests)
     assert set(merging) == {7}
-    # As the main-lane UAV at V_m that reaches Q when it will: 60 m at 25 m/s, 2.4 s.
+    # As the main-lane UAV it will be: its path still to fly short of Q.
     assert abs(merging[7][0].x_m - (q_x - 60.0)) < 1e-9
-    ests[7] = Estimate(10.0, 0.0, 0.0, 30.0, 0.0)  # faster: there sooner, further ahead
-    assert abs(g._merging(10.0, ests)[7][0].x_m - (q_x - 50.0)) < 1e-9
-    ests[7] = Estimate(10.0, 0.0, 0.0, v_m, 0.0)
     guarded, out = _guard(g, 10.0, {5: ests[5]}, {5: v_m}, merging)
     assert guarded == {5} and out[5] < v_m
-    # Without the leaver, nothing ahead: no cap.
+    # Without the leaver, nothing ahead: no cap. On its plan, it is left out.
     guarded, out = _guard(g, 10.0, {5: ests[5]}, {5: v_m})
     assert guarded == set() and out[5] == v_m
+    plan.out_s_m += 5.0
+    assert g._merging(10.0, ests) == {}

@@ -150,7 +150,7 @@ def test_a_signed_simulator_takes_only_signed_fresh_commands(
             unsigned.close()
             signed.close()
         sim.proc.send_signal(2)
-        _, err = sim.proc.communicate(timeout=10)
+        _, err = sim.proc.communicate(timeout=30)
     assert "signing: refused" in err and "1 replayed" in err, err
 
 

@@ -63,11 +63,13 @@ PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
 GUARD_FLOOR_M = 0.25
 """The spacing guard holds main-lane pairs at d_s plus this, at least."""
-GUARD_DECEL_SHARE = 1.0
+GUARD_DECEL_SHARE = 0.7
 GUARD_GAIN_1_S = 0.5
 GUARD_LATENCY_S = 0.1
 """What a cap takes to reach a vehicle beyond the frame: one command retry."""
 GUARD_SLACK_M_S = 0.5
+GUARD_LATE_M = 1.0
+"""A leaver on its link this far behind its plan is followed by the guard."""
 """A follower this much under its cap is capped too: it may be speeding up to it."""
 """Under the floor: the follower flies this much per metre slower than its leader."""
 TRIM_GAIN_1_S = 0.1
@@ -727,20 +729,28 @@ class FleetGuidance:
 
     # -- making room -------------------------------------------------------------------
     def _merging(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, tuple[Estimate, float]]:
-        """Leavers on their transit link, each as the main-lane UAV at V_m that would
-        reach Q when it will (its path still to fly at its speed now). The main-lane
-        UAVs behind its merge point follow it under the guard before it is there: a
-        leaver late on its plan slows them, not a 2-D miss at the merge."""
+        """Leavers on their transit link more than ``GUARD_LATE_M`` behind their plans,
+        each as the main-lane vehicle it will be: at its path length still to fly short
+        of Q, at its speed, with its last speed command. The main-lane UAVs behind its
+        merge point follow it under the guard before it is there (a late leaver slows
+        them, rather than merging short). A leaver on its plan is left out: its plan
+        was verified in 2-D against them, and its 1-D image on a curved link is closer
+        than it is."""
         out: dict[int, tuple[Estimate, float]] = {}
         link_m, path_m = self.corridor.outgoing_lane_m, self.corridor.outgoing_path_m
         q_x, lane_y = self.corridor.Q[0], self.corridor.main_lane_y_m
-        v_m = self.design.params.main_lane_speed_m_s
         for sid, est in fleet.items():
             plan = self.plans[sid]
-            if plan.phase is not OUTGOING or plan.out_s_m < link_m or est.lost:
+            c = plan.committed
+            if plan.phase is not OUTGOING or plan.out_s_m < link_m or est.lost or c is None:
                 continue
-            to_q_s = (path_m - plan.out_s_m) / max(est.speed_m_s, 1.0) - (t_s - plan.out_s_t_s)
-            out[sid] = (Estimate(t_s, q_x - v_m * to_q_s, lane_y, v_m, 0.0), v_m)
+            late_m = float(c.s_at(np.array(plan.out_s_t_s - c.start_t_s))) - plan.out_s_m
+            if late_m < GUARD_LATE_M:
+                continue
+            x = q_x - (path_m - plan.out_s_m) + est.speed_m_s * (t_s - plan.out_s_t_s)
+            told = self._last_setpoint.get(sid)
+            aim = told.speed_m_s if told is not None else est.speed_m_s
+            out[sid] = (Estimate(t_s, x, lane_y, est.speed_m_s, 0.0), aim)
         return out
 
     def _spacing_guard(
