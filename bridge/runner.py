@@ -120,12 +120,15 @@ class Terminated(KeyboardInterrupt):
 
 
 def terminate_on_sigterm() -> None:
-    """Handle SIGTERM as SIGINT in this process (the command line's top layer)."""
+    """Handle SIGTERM as SIGINT in this process (the command line's top layer), and
+    SIGINT as Ctrl-C even when started from a shell that ignores it for background
+    jobs (Python keeps an inherited SIG_IGN otherwise)."""
 
     def handler(signum: int, frame: object) -> None:
         raise Terminated
 
     signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def interrupt_name(exc: BaseException) -> str:

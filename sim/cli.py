@@ -341,6 +341,9 @@ def run(ns: argparse.Namespace) -> int:
         print(f"loiter-sitl sim: {exc}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, _terminate)
+    # Ctrl-C (and the runner's stop) even when started from a shell that ignores
+    # SIGINT for background jobs: Python keeps an inherited SIG_IGN otherwise.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     with sim:
         for sid, conn in sim.connection_strings():
             print(f"vehicle {sid}: {conn}", flush=True)

@@ -347,11 +347,22 @@ def test_the_spacing_guard_leaves_a_steady_train_alone() -> None:
     st, _ = _station()
     g = st.guidance
     d_s, v_m = 50.0, 25.0
-    # Two UAVs sped up together (room-making) just over the guard's floor apart.
-    fast = v_m + 6.0
-    ests = {1: Estimate(10.0, 0.0, 0.0, fast, 0.0), 2: Estimate(10.0, -d_s - 1.0, 0.0, fast, 0.0)}
-    guarded, out = _guard(g, 10.0, ests, {1: fast, 2: fast})
-    assert guarded == set() and out[2] == fast
+
+    def follower(speed: float, gap: float) -> tuple[set[int], float]:
+        ests = {
+            1: Estimate(10.0, 0.0, 0.0, speed, 0.0),
+            2: Estimate(10.0, -d_s - gap, 0.0, speed, 0.0),
+        }
+        guarded, out = _guard(g, 10.0, ests, {1: speed, 2: speed})
+        return guarded, out[2]
+
+    # At V_m, just over the guard's floor apart: left alone.
+    assert follower(v_m, 0.5) == (set(), v_m)
+    # Sped up together to V_m + 6 (room-making): the leader may drop back to V_m at
+    # 3 m/s2 and the follower brakes at 0.7 of that, 2.6 m more room; with it, alone.
+    assert follower(v_m + 6.0, 3.5) == (set(), v_m + 6.0)
+    guarded, cap = follower(v_m + 6.0, 1.0)
+    assert guarded == {2} and v_m < cap < v_m + 6.0
 
 
 def test_the_spacing_guard_follows_a_braking_leader_down() -> None:
