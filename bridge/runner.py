@@ -23,7 +23,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from bridge.clock import cpu_process_s, wall_monotonic_s
+from bridge.clock import WallClock, cpu_process_s, wall_monotonic_s
 from bridge.edge import frame_answer
 from bridge.guidance.planner import warm_up
 from bridge.in_process import fly_in_process, sim_config
@@ -86,12 +86,27 @@ class RunResult:
     whole fly for the loops in this process (no subprocess start, no discovery)."""
 
 
+STOP_WAIT_S = 10.0
+"""A simulator that has not exited this long after SIGINT is killed."""
+
+
 def _stop(proc: subprocess.Popen[str]) -> tuple[int, float]:
-    """Stop the simulator; its exit code and CPU seconds."""
+    """Stop the simulator; its exit code and CPU seconds. One that does not stop on
+    SIGINT within ``STOP_WAIT_S`` is killed (SIGKILL), so a run never hangs on it."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
+    clock = WallClock()
+    deadline = clock.monotonic_s() + STOP_WAIT_S
     try:
-        _, status, usage = os.wait4(proc.pid, 0)
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid != 0:
+                break
+            if clock.monotonic_s() >= deadline:
+                proc.kill()
+                _, status, usage = os.wait4(proc.pid, 0)
+                break
+            clock.sleep_until(clock.monotonic_s() + 0.02)
         code = os.waitstatus_to_exitcode(status)
         proc.returncode = code
         cpu = usage.ru_utime + usage.ru_stime

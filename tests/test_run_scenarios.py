@@ -193,3 +193,25 @@ def test_ctrl_c_and_sigterm_stop_the_simulator_and_keep_the_results(
     assert results["interrupted"].startswith(signame)
     assert "the run is incomplete" in results["problems"][0]
     assert list(work.iterdir()) == [], "a temporary directory was left behind"
+
+
+def test_a_simulator_that_ignores_sigint_is_killed_not_waited_for(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import bridge.runner as runner
+
+    monkeypatch.setattr(runner, "STOP_WAIT_S", 1.0)
+    stubborn = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import signal, sys, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+            "print('up', flush=True); time.sleep(600)",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert stubborn.stdout is not None and stubborn.stdout.readline() == "up\n"
+    code, _cpu = runner._stop(stubborn)
+    assert code == -9  # killed once SIGINT had been ignored for STOP_WAIT_S
