@@ -45,13 +45,14 @@ JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
+"""Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
 SLOT_BRAKE_SHARE = 0.8
+"""Slot keeping closes on the slot no faster than braking at this share of the
+vehicle's identified speed-change rate could stop it there."""
 SLOT_INT_GAIN = 0.01
 """Slot keeping's integral gain, (m/s) per metre-second of slot error."""
 SLOT_INT_BAND_M = 10.0
 SLOT_INT_MAX = 2.0
-"""Slot keeping closes on the slot no faster than braking at this share of the
-vehicle's identified speed-change rate could stop it there."""
 TRACK_SETTLE_S = 10.0
 """Loiter tracking is measured from this long after a vehicle is in its slot."""
 JOIN_AIM_UPSTREAM_M = 150.0
@@ -65,27 +66,30 @@ GUARD_FLOOR_M = 0.25
 """The spacing guard holds main-lane pairs at d_s plus this, at least."""
 GUARD_DECEL_SHARE = 0.7
 GUARD_GAIN_1_S = 0.5
+"""Under the floor: the follower flies this much per metre slower than its leader."""
 GUARD_LATENCY_S = 0.1
 """What a cap takes to reach a vehicle beyond the frame: one command retry."""
 GUARD_SLACK_M_S = 0.5
+"""A follower this much under its cap is capped too: it may be speeding up to it."""
 GUARD_LATE_M = 1.0
 """A leaver on its link this far behind its plan is followed by the guard."""
-"""A follower this much under its cap is capped too: it may be speeding up to it."""
-"""Under the floor: the follower flies this much per metre slower than its leader."""
 TRIM_GAIN_1_S = 0.1
 TRIM_STEADY_S = 3.0
 TRIM_MAX_M_S = 2.0
 ACCEL_GAIN = 0.1
 TOP_SPEED_RATE_M_S2 = 0.1
+"""Told to go faster but speeding up slower than this: at its top speed."""
 EXTERNAL_ACCEL_SHARE = 0.7
+"""An external vehicle is planned with this share of its identified speed-change rate."""
 EXTERNAL_UNKNOWN_ACCEL_M_S2 = 0.8
 """An external vehicle's speed-change rate until its telemetry has shown it (about an
 ArduPlane's)."""
 EXTERNAL_HEADROOM_M_S = 2.0
-EXTERNAL_LINK_TURN_SHARE = 0.7
 """An external vehicle's plans cruise this much further under its top speed (on top
 of ``PLAN_HEADROOM_M_S``)."""
-"""Told to go faster but speeding up slower than this: at its top speed."""
+EXTERNAL_LINK_TURN_SHARE = 0.7
+"""An external vehicle's plans fly its transit link at no more than this share of the
+lateral acceleration it achieves at its bank limit."""
 LAT_RATIO_GAIN = 0.05
 LAT_RATIO_MIN = 0.4
 LAT_RATIO_MIN_ERROR_DEG = 25.0
