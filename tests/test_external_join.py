@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 import yaml
 
-from bridge.runner import RunOptions, run_scenario
-from bridge.scenario import load_scenario
+from bridge.runner import RunOptions, RunResult, run_scenario
+from bridge.scenario import Scenario, load_scenario
 from tests.simproc import running_sim
 
 pytestmark = pytest.mark.slow
@@ -89,14 +89,22 @@ def external_sim_args(
     return args
 
 
+def fly_against(
+    args: list[str], tmp: Path, profile: str = "arduplane", lane: str = "loiter"
+) -> tuple[Scenario, RunResult]:
+    """Start the external vehicle (``external_sim_args``) and fly the SITL scenario
+    against it in real time at ``SPEEDUP``."""
+    with running_sim(args, count=1) as ext:
+        sc = load_scenario(scenario_with(ext.connections[1], tmp, profile, lane))
+        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    return sc, res
+
+
 @pytest.mark.parametrize("transport", ["tcp", "udp"])
 def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, transport: str) -> None:
     args = external_sim_args(tmp_path, tcp=transport == "tcp")
-    with running_sim(args, count=1) as ext:
-        # Over UDP the profile is left to detection from the HEARTBEAT.
-        profile = "arduplane" if transport == "tcp" else "auto"
-        sc = load_scenario(scenario_with(ext.connections[1], tmp_path, profile))
-        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    # Over UDP the profile is left to detection from the HEARTBEAT.
+    sc, res = fly_against(args, tmp_path, "arduplane" if transport == "tcp" else "auto")
     r = res.results
     assert r["ok"], r["problems"]
     (join,) = r["joins"]
@@ -126,9 +134,7 @@ def _held_to_the_arduplane_bar(r: dict[str, Any], d_s: float) -> None:
 
 def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) -> None:
     args = external_sim_args(tmp_path, tcp=False)
-    with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp_path, lane="main"))
-        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    sc, res = fly_against(args, tmp_path, lane="main")
     r = res.results
     assert r["ok"], r["problems"]
     (join,) = r["joins"]
@@ -140,9 +146,7 @@ def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) ->
 def test_limits_that_do_not_fit_the_corridor_stop_the_run(tmp_path: Path) -> None:
     # ArduPlane's defaults
     args = external_sim_args(tmp_path, tcp=True, params=("AIRSPEED_MIN=10", "AIRSPEED_MAX=30"))
-    with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
-        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    _, res = fly_against(args, tmp_path)
     assert not res.ok
     assert (
         "vehicle 1: the corridor's speeds [15, 35] m/s do not fit its "
@@ -159,9 +163,7 @@ def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flip
     and it is reinserted."""
     fleet = external_fleet(tmp_path, north_m=0.0, heading_deg=0.0, name="centre")
     args = external_sim_args(tmp_path, tcp=True, fleet=fleet)
-    with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
-        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    sc, res = fly_against(args, tmp_path)
     r = res.results
     assert r["ok"], r["problems"]
     (join,) = r["joins"]
@@ -175,9 +177,7 @@ def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flip
 def test_a_bank_limit_that_does_not_fit_the_corridor_stops_the_run(tmp_path: Path) -> None:
     params = ("AIRSPEED_MIN=14", "AIRSPEED_MAX=36", "ROLL_LIMIT_DEG=45")  # ArduPlane's default
     args = external_sim_args(tmp_path, tcp=True, params=params)
-    with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp_path))
-        res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
+    _, res = fly_against(args, tmp_path)
     assert not res.ok
     assert (
         "vehicle 1: the corridor's lanes need 57.4 deg of bank (the 80 m transit links at "
