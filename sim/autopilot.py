@@ -61,6 +61,12 @@ class Failsafe(IntEnum):
     """No setpoint for a further SIM_SP_HOLD s: circling where it is (mode LOITER)."""
 
 
+# Members as module constants for the per-command paths: looking one up through its
+# class goes through EnumType.__getattr__ on Python 3.11.
+_GUIDED, _HOLDING, _NONE = Mode.GUIDED, Failsafe.HOLDING, Failsafe.NONE
+_ACCEPTED, _FAILED, _DENIED = Result.ACCEPTED, Result.FAILED, Result.DENIED
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     default: float
@@ -269,46 +275,46 @@ class Fleet:
         timeout = self.params[i]["SIM_SP_TIMEOUT"]
         if timeout > 0:
             self._failsafe_next_s = min(self._failsafe_next_s, t_s + timeout - FAILSAFE_GATE_S)
-        if self.failsafe[i] == Failsafe.HOLDING:
+        if self.failsafe[i] == _HOLDING:
             self.on_event(i, "GUIDED: setpoints resumed")
-        self.failsafe[i] = Failsafe.NONE
+        self.failsafe[i] = _NONE
 
     def guided_change_speed(
         self, i: int, t_s: float, speed_type: float, speed_m_s: float, accel_m_s2: float
     ) -> Result:
         """MAV_CMD_GUIDED_CHANGE_SPEED (43000)."""
-        if self.mode[i] != Mode.GUIDED:
-            return Result.FAILED
+        if self.mode[i] != _GUIDED:
+            return _FAILED
         if int(speed_type) != 0:
-            return Result.DENIED
+            return _DENIED
         if not self.limits.speed_min_m_s[i] <= speed_m_s <= self.limits.speed_max_m_s[i]:
-            return Result.FAILED
+            return _FAILED
         self.target_speed[i] = speed_m_s
         self.speed_accel[i] = max(accel_m_s2, 0.0)
         self.speed_locked[i] = True
         self._setpoint_received(i, t_s)
-        return Result.ACCEPTED
+        return _ACCEPTED
 
     def guided_change_heading(
         self, i: int, t_s: float, heading_type: float, heading_deg: float, lat_accel: float
     ) -> Result:
         """MAV_CMD_GUIDED_CHANGE_HEADING (43002): 0 course, 1 heading, 2 release."""
-        if self.mode[i] != Mode.GUIDED:
-            return Result.FAILED
+        if self.mode[i] != _GUIDED:
+            return _FAILED
         kind = int(heading_type)
         if kind == 2:
             self.hold_active[i] = False
             self.nav_east[i], self.nav_north[i] = self.state.east_m[i], self.state.north_m[i]
             self._setpoint_received(i, t_s)
-            return Result.ACCEPTED
+            return _ACCEPTED
         if kind not in (0, 1) or not 0.0 <= heading_deg < 360.0:
-            return Result.DENIED
+            return _DENIED
         # No wind in the simulator: heading and course over ground coincide.
         self.hold_active[i] = True
         self.hold_course[i] = compass_to_math_rad(heading_deg)
         self.hold_lat_accel[i] = max(lat_accel, 0.0)
         self._setpoint_received(i, t_s)
-        return Result.ACCEPTED
+        return _ACCEPTED
 
     def do_change_speed(self, i: int, t_s: float, speed_type: float, speed_m_s: float) -> Result:
         """MAV_CMD_DO_CHANGE_SPEED (178): 0 airspeed, 1 minimum groundspeed."""

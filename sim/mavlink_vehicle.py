@@ -161,7 +161,13 @@ class FleetMavlink:
             hz = DEFAULT_RATES_HZ[msg_id]
             self.period[:, k] = clock.ticks_for(1.0 / (telemetry_hz if hz >= 4.0 else hz))
         self.phase = np.arange(n, dtype=np.int64)
-        self.next_due = clock.ticks + self.phase[:, None] % self.period
+        # Stream (i, k) is due at the ticks t with t % period == offset (0 = off).
+        safe = np.where(self.period > 0, self.period, 1)
+        self.offset = (clock.ticks + self.phase[:, None] % safe) % safe
+        # What is due depends only on the tick modulo the periods' least common
+        # multiple: each residue's (stream, vehicles) list is worked out once.
+        self._schedule: dict[int, list[tuple[int, np.ndarray]]] = {}
+        self._cycle = self._schedule_cycle()
         self.framers = {msg_id: Framer(mavlink.mavlink_map[msg_id]) for msg_id in FAST}
         self._snapshot: Snapshot | None = None
         self._snapshot_tick = -1
@@ -181,17 +187,35 @@ class FleetMavlink:
             self._snapshot_tick = self.clock.ticks
         return self._snapshot
 
+    SCHEDULE_CYCLE_MAX = 100_000
+    """Longest cycle (ticks) whose residues are remembered (else each tick is worked
+    out afresh)."""
+
+    def _schedule_cycle(self) -> int:
+        active = {int(p) for p in np.unique(self.period) if p > 0}
+        cycle = math.lcm(*active) if active else 1
+        return cycle if cycle <= self.SCHEDULE_CYCLE_MAX else 0
+
+    def _due(self, now: int) -> list[tuple[int, np.ndarray]]:
+        """(stream column, vehicle indices) of every stream due at tick ``now``."""
+        key = now % self._cycle if self._cycle else -1
+        groups = self._schedule.get(key) if key >= 0 else None
+        if groups is None:
+            on = self.period > 0
+            due = on & (now % np.where(on, self.period, 1) == self.offset)
+            groups = [(int(k), np.flatnonzero(due[:, k])) for k in np.flatnonzero(due.any(axis=0))]
+            if key >= 0:
+                self._schedule[key] = groups
+        return groups
+
     def send_due(self) -> int:
         """Send every stream that is due at this tick; returns the packets sent."""
-        now = self.clock.ticks
-        due = (self.period > 0) & (self.next_due <= now)
-        if not due.any():
+        groups = self._due(self.clock.ticks)
+        if not groups:
             return 0
-        self.next_due[due] = now + self.period[due]
         outbox: dict[int, list[bytes]] = {}
         sent = 0
-        for k in np.flatnonzero(due.any(axis=0)):
-            idx = np.flatnonzero(due[:, k])
+        for k, idx in groups:
             if self.direct is not None:
                 sent += self._direct(STREAMS[k], idx)
                 continue
@@ -464,11 +488,16 @@ class FleetMavlink:
 
     def _set_interval(self, i: int, msg_id: int, period: int) -> None:
         k = STREAM_COLUMN[msg_id]
+        if period == self.period[i, k] and (
+            period == 0 or self.offset[i, k] == self.phase[i] % period
+        ):
+            return
         self.period[i, k] = period
         if period > 0:
             # Keep the vehicle's phase, so its streams still share datagrams.
-            now = self.clock.ticks
-            self.next_due[i, k] = now + (self.phase[i] - now) % period
+            self.offset[i, k] = self.phase[i] % period
+        self._schedule.clear()
+        self._cycle = self._schedule_cycle()
 
     def _velocity_target(self, i: int, msg: Any) -> None:
         ignore_velocity = (
