@@ -170,11 +170,10 @@ class Decoder:
         ):
             self.bad_fixes += 1
             return None
-        t = time_boot_ms / 1000.0
-        x, y, up = self.anchor.geodetic_to_corridor(lat_e7 / 1e7, lon_e7 / 1e7, alt_mm / 1000.0)
-        speed = math.hypot(vx_cm_s, vy_cm_s) / 100.0
-        heading_deg = math.degrees(math.atan2(vy_cm_s, vx_cm_s)) % 360.0
-        return Fix(t, x, y, up, speed, self.anchor.heading_to_course_rad(heading_deg))
+        x, y, up, speed, course = self.anchor.fix_to_corridor(
+            lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s
+        )
+        return Fix(time_boot_ms / 1000.0, x, y, up, speed, course)
 
     def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:
         """A checked frame -> a typed value: the messages every frame brings unpacked

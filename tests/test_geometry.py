@@ -163,3 +163,29 @@ def test_compass_heading_conventions_both_ways(
 def test_anchor_rejects_polar_origin() -> None:
     with pytest.raises(ValueError, match="latitude"):
         GeoAnchor(lat_deg=89.0, lon_deg=0.0, alt_m=0.0, bearing_deg=0.0)
+
+
+def test_the_fused_fix_conversion_gives_the_same_bits_as_the_chain() -> None:
+    """``GeoAnchor.fix_to_corridor`` (the station's hot path) is geodetic_to_corridor
+    plus heading_to_course_rad of the velocity, bit for bit, anywhere on Earth."""
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        a = GeoAnchor(
+            float(rng.uniform(-80, 80)),
+            float(rng.uniform(-180, 180)),
+            float(rng.uniform(-100, 3000)),
+            float(rng.uniform(0, 360)),
+        )
+        lat = round((a.lat_deg + float(rng.uniform(-0.05, 0.05))) * 1e7)
+        lon = round((a.lon_deg + float(rng.uniform(-0.05, 0.05))) * 1e7)
+        alt = int(rng.integers(-100_000, 3_000_000))
+        vn, ve = (int(v) for v in rng.integers(-4000, 4000, size=2))
+        x, y, up = a.geodetic_to_corridor(lat / 1e7, lon / 1e7, alt / 1000.0)
+        course = a.heading_to_course_rad(math.degrees(math.atan2(ve, vn)) % 360.0)
+        assert a.fix_to_corridor(lat, lon, alt, vn, ve) == (
+            x,
+            y,
+            up,
+            math.hypot(vn, ve) / 100.0,
+            course,
+        )

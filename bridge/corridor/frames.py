@@ -13,7 +13,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from units import LocalFrame, course_to_heading_deg, heading_to_course_rad
+from units import (
+    WGS84_A_M,
+    WGS84_E2,
+    LocalFrame,
+    course_to_heading_deg,
+    heading_to_course_rad,
+)
+from units.angles import TWO_PI
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,32 @@ class GeoAnchor:
         e, n, u = self.geodetic_to_enu(lat_deg, lon_deg, alt_m)
         x, y = self.en_to_corridor(e, n)
         return x, y, u
+
+    def fix_to_corridor(
+        self, lat_e7: int, lon_e7: int, alt_mm: int, vn_cm_s: int, ve_cm_s: int
+    ) -> tuple[float, float, float, float, float]:
+        """GLOBAL_POSITION_INT's position and velocity -> corridor (x, y, up, speed,
+        course): ``geodetic_to_corridor`` and ``heading_to_course_rad`` of the velocity's
+        compass heading, fused into one call for the hot path, the same operations in
+        the same order (so the same bits)."""
+        r00, r01, _r02, r10, r11, r12, r20, r21, r22 = self._frame._r
+        x0, y0, z0 = self._frame._base
+        lat = math.radians(lat_e7 / 1e7)
+        lon = math.radians(lon_e7 / 1e7)
+        alt = alt_mm / 1000.0
+        sin_lat, cos_lat = math.sin(lat), math.cos(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat**2)
+        dx = (n + alt) * cos_lat * math.cos(lon) - x0
+        dy = (n + alt) * cos_lat * math.sin(lon) - y0
+        dz = (n * (1.0 - WGS84_E2) + alt) * sin_lat - z0
+        east = r00 * dx + r01 * dy
+        north = r10 * dx + r11 * dy + r12 * dz
+        up = r20 * dx + r21 * dy + r22 * dz
+        sb, cb = self._sb, self._cb
+        speed = math.hypot(vn_cm_s, ve_cm_s) / 100.0
+        heading_deg = math.degrees(math.atan2(ve_cm_s, vn_cm_s)) % 360.0
+        course = (math.radians(self.bearing_deg - heading_deg) + math.pi) % TWO_PI - math.pi
+        return east * sb + north * cb, -east * cb + north * sb, up, speed, course
 
     def course_to_heading_deg(self, course_rad: float) -> float:
         return course_to_heading_deg(course_rad, self.bearing_deg)
