@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -108,8 +108,42 @@ class Prediction:
     n_leavers: int
     upstream_m: FloatArray
     """(T, main + leavers): distance upstream of Q (leavers: L - s, along their path)."""
-    points: FloatArray
-    """(T, n, 2) corridor points."""
+    route_points: FloatArray
+    """(T, leavers + others, 2) corridor points of the vehicles off the main lane (the
+    main lane's are ``Q_x - upstream``, ``main_lane_y``: not stored, computed where
+    needed)."""
+    q_x_m: float
+    main_y_m: float
+
+    @property
+    def points(self) -> FloatArray:
+        """(T, n, 2) corridor points of every vehicle."""
+        m = self.n_main
+        out = np.empty((self.t_rel_s.size, len(self.ids), 2))
+        out[:, :m, 0] = self.q_x_m - self.upstream_m[:, :m]
+        out[:, :m, 1] = self.main_y_m
+        out[:, m:] = self.route_points
+        return out
+
+    def points_at(self, k: int) -> FloatArray:
+        """(n, 2) every vehicle's point at step ``k``."""
+        m = self.n_main
+        out = np.empty((len(self.ids), 2))
+        out[:m, 0] = self.q_x_m - self.upstream_m[k, :m]
+        out[:m, 1] = self.main_y_m
+        out[m:] = self.route_points[k]
+        return out
+
+    def head(self, steps: int) -> Prediction:
+        """The first ``steps`` steps."""
+        if steps >= self.t_rel_s.size:
+            return self
+        return replace(
+            self,
+            t_rel_s=self.t_rel_s[:steps],
+            upstream_m=self.upstream_m[:steps],
+            route_points=self.route_points[:steps],
+        )
 
 
 @jit
@@ -250,15 +284,21 @@ def predict(
         v_m,
         accel_m_s2,
     )
-    points = np.empty((steps, len(ids), 2))
-    m = len(main)
-    points[:, :m, 0] = corridor.Q[0] - upstream[:, :m]
-    points[:, :m, 1] = corridor.main_lane_y_m
+    off = np.empty((steps, len(leavers) + len(others), 2))
     if leavers:
-        points[:, m : m + len(leavers)] = route.points(s_lv)
+        off[:, : len(leavers)] = route.points(s_lv)
     for k, veh in enumerate(others):
-        points[:, m + len(leavers) + k] = veh.route.points(veh.s_m + veh.speed_m_s * t_rel_s)
-    return Prediction(t_rel_s, ids, m, len(leavers), upstream, points)
+        off[:, len(leavers) + k] = veh.route.points(veh.s_m + veh.speed_m_s * t_rel_s)
+    return Prediction(
+        t_rel_s,
+        ids,
+        len(main),
+        len(leavers),
+        upstream,
+        off,
+        float(corridor.Q[0]),
+        float(corridor.main_lane_y_m),
+    )
 
 
 @dataclass(frozen=True)
@@ -331,7 +371,6 @@ def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMini
             mins.append(g)
             whens.append(t[k])
             rows += [_key(ids[order[j]], ids[order[j + 1]]) for j in keep]
-    points = np.ascontiguousarray(pred.points)
     for j in range(nl):
         a = m + j
         others = [b for b in range(len(ids)) if b != a and not (m <= b < a)]  # pairs once
@@ -339,8 +378,11 @@ def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMini
             others = [b for b in others if ids[b] in wanted]
         if not others:
             continue
-        dist, k = _track_against(
-            np.ascontiguousarray(points[:, others]), np.ascontiguousarray(points[:, a])
+        dist, k = _track_against_split(
+            pred,
+            np.array([b for b in others if b < m], dtype=np.int64),
+            np.array([b - m for b in others if b >= m], dtype=np.int64),
+            np.ascontiguousarray(pred.route_points[:, j]),
         )
         mins.append(dist)
         whens.append(t[k])
@@ -351,20 +393,54 @@ def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMini
 
 
 @jit
-def _track_against(points: FloatArray, track: FloatArray) -> tuple[FloatArray, IntArray]:
-    """Closest approach of a (T, 2) track to each of (T, n, 2) others, and when."""
-    n = points.shape[1]
-    mins = np.full(n, np.inf)
-    when = np.zeros(n, dtype=np.int64)
-    for k in range(points.shape[0]):
+def _track_against_lane(
+    upstream: FloatArray,
+    cols: IntArray,
+    q_x: float,
+    y_m: float,
+    route: FloatArray,
+    rcols: IntArray,
+    track: FloatArray,
+) -> tuple[FloatArray, IntArray]:
+    """Closest approach of a (T, 2) track to main-lane vehicles given by their distances
+    upstream of Q (columns ``cols`` of ``upstream``, on the line y = ``y_m``: their
+    points are never built) and then to route vehicles (columns ``rcols`` of the
+    (T, k, 2) ``route``), and when."""
+    nm, nr = cols.size, rcols.size
+    mins = np.full(nm + nr, np.inf)
+    when = np.zeros(nm + nr, dtype=np.int64)
+    for k in range(track.shape[0]):
         xa, ya = track[k, 0], track[k, 1]
-        for b in range(n):
-            dx, dy = points[k, b, 0] - xa, points[k, b, 1] - ya
+        dy = y_m - ya
+        for b in range(nm):
+            dx = q_x - upstream[k, cols[b]] - xa
             dist = math.sqrt(dx * dx + dy * dy)
             if dist < mins[b]:
                 mins[b] = dist
                 when[b] = k
+        for b in range(nr):
+            dx, dyr = route[k, rcols[b], 0] - xa, route[k, rcols[b], 1] - ya
+            dist = math.sqrt(dx * dx + dyr * dyr)
+            if dist < mins[nm + b]:
+                mins[nm + b] = dist
+                when[nm + b] = k
     return mins, when
+
+
+def _track_against_split(
+    pred: Prediction, main_cols: IntArray, route_cols: IntArray, track: FloatArray
+) -> tuple[FloatArray, IntArray]:
+    """A track against main-lane columns then route columns of ``pred`` (in that
+    order)."""
+    return _track_against_lane(
+        pred.upstream_m,
+        main_cols,
+        pred.q_x_m,
+        pred.main_y_m,
+        pred.route_points,
+        route_cols,
+        track,
+    )
 
 
 def leaver_pairs(
@@ -375,8 +451,14 @@ def leaver_pairs(
     vehicle reacts to it); and its distance to each at the start."""
     tau = pred.t_rel_s + (t_s - leaver.start_t_s)
     track = np.ascontiguousarray(corridor.outgoing_route().points(leaver.s_at(tau)))
-    dist, k = _track_against(np.ascontiguousarray(pred.points), track)
-    start = np.hypot(*(pred.points[0] - track[0]).T)
+    m = pred.n_main
+    dist, k = _track_against_split(
+        pred,
+        np.arange(m, dtype=np.int64),
+        np.arange(len(pred.ids) - m, dtype=np.int64),
+        track,
+    )
+    start = np.hypot(*(pred.points_at(0) - track[0]).T)
     pairs = np.array([_key(leaver.id, b) for b in pred.ids], dtype=np.int64).reshape(-1, 2)
     return PairMinima(pairs, dist, pred.t_rel_s[k]), start
 
