@@ -40,6 +40,10 @@ class VehicleSpec:
     """'main' or 'loiter'."""
     x_m: float | None = None
     slot: int | None = None
+    """A loiter vehicle's slot; None with ``slot_auto``."""
+    slot_auto: bool = False
+    """``slot: auto`` (an external vehicle): the free slot it can reach soonest, chosen
+    when it starts joining (``FleetGuidance`` says which in a ``slot_chosen`` event)."""
     speed_m_s: float | None = None
     source: str = "sim"
     """'sim' (started in the built-in simulator) or 'external' (already flying)."""
@@ -351,6 +355,7 @@ def _vehicles(
     out: list[VehicleSpec] = []
     seen_ids: dict[int, str] = {}
     seen_slots: dict[int, str] = {}
+    auto_slots: list[str] = []
     for k, v in enumerate(value):
         path = f"vehicles[{k}]"
         m = _mapping(
@@ -430,7 +435,17 @@ def _vehicles(
             if "x_m" in m:
                 raise doc.error(f"{path}.x_m", "a loiter vehicle has a slot, not x_m")
             if "slot" not in m:
-                raise doc.error(path, f"missing key 'slot' (0..{p.slots - 1})")
+                raise doc.error(path, f"missing key 'slot' (0..{p.slots - 1}, or auto)")
+            if m["slot"] == "auto":
+                if source != "external":
+                    raise doc.error(
+                        f"{path}.slot",
+                        "'auto' is for an external vehicle (a simulated one starts in its "
+                        f"slot: give one of 0..{p.slots - 1})",
+                    )
+                auto_slots.append(path)
+                out.append(VehicleSpec(vid, "loiter", slot_auto=True, speed_m_s=speed, **extra))
+                continue
             slot = _integer(doc, m["slot"], f"{path}.slot", 0, p.slots - 1)
             if slot in seen_slots:
                 raise doc.error(f"{path}.slot", f"slot {slot} is taken by {seen_slots[slot]}")
@@ -438,6 +453,11 @@ def _vehicles(
             out.append(VehicleSpec(vid, "loiter", slot=slot, speed_m_s=speed, **extra))
         else:
             raise doc.error(f"{path}.lane", f"expected 'main' or 'loiter', got {lane!r}")
+    if len(seen_slots) + len(auto_slots) > p.slots:
+        raise doc.error(
+            auto_slots[-1] if auto_slots else "vehicles",
+            f"{len(seen_slots) + len(auto_slots)} loiter vehicles for {p.slots} slots",
+        )
     return tuple(out)
 
 

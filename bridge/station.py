@@ -208,6 +208,7 @@ class Station:
                     lane=spec.lane,
                     external=spec.external,
                     slot=spec.slot,
+                    slot_auto=spec.slot_auto,
                     x0_m=spec.x_m,
                     request_t_s=None if spec.external else requests.get(sid),
                     request_after_s=requests.get(sid),

@@ -1,6 +1,7 @@
-# One external ArduPlane (SITL or a real aircraft's telemetry link) in loiter slot 0 with
-# simulated main-lane traffic. The service first guides it into its slot (the join
-# phase), then reinserts it. See "Flying ArduPlane SITL" in the README: the vehicle must
+# One external ArduPlane (SITL or a real aircraft's telemetry link) in a loiter slot with
+# simulated main-lane traffic. The service first guides it into the free slot it can
+# reach soonest (slot: auto; or give a slot number), the join phase, then reinserts it.
+# See "Flying ArduPlane SITL" in the README: the vehicle must
 # be flying in GUIDED (loiter-sitl takeoff), with AIRSPEED_MIN <= 15, AIRSPEED_MAX >= 35
 # and a bank limit for the 80 m transit links at 35 m/s (ROLL_LIMIT_DEG 65).
 name: sitl-arduplane
@@ -30,6 +31,6 @@ vehicles:
   - {id: 11, lane: main, x_m: -2850}
   - {id: 12, lane: main, x_m: -3100}
   - {id: 13, lane: main, x_m: -3350}
-  - {id: 1, lane: loiter, slot: 0, source: external, connection: "tcp:127.0.0.1:5760", profile: arduplane}
+  - {id: 1, lane: loiter, slot: auto, source: external, connection: "tcp:127.0.0.1:5760", profile: arduplane}
 requests:
   - {vehicle: 1, reinsert_after_s: 20}  # 20 s in its slot after the join, then out

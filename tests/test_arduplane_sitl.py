@@ -30,8 +30,10 @@ ROOT = Path(__file__).resolve().parent.parent
 BINARY = os.environ.get("ARDUPLANE_SITL", "")
 SPEEDUP = float(os.environ.get("ARDUPLANE_SPEEDUP", "3"))
 PARAMS = ("AIRSPEED_MIN=14", "AIRSPEED_MAX=36", "ROLL_LIMIT_DEG=65")
-HOMES = ("21.25,81.63,100,90", "21.2512,81.6312,100,90")
-"""Each instance its own home: two at one home start in conflict."""
+HOMES = ("21.25,81.63,100,90", "21.2527,81.63,100,90")
+"""Each instance its own home, 300 m apart across their take-off heading: two at one
+home start in conflict, and at 150 m their loiter circles after take-off (before the
+service guides them) came within 48.5 m of each other."""
 
 pytestmark = [
     pytest.mark.slow,
@@ -109,7 +111,7 @@ def _scenario(conns: list[str], tmp: Path) -> Path:
             {
                 "id": 2,
                 "lane": "loiter",
-                "slot": 3,
+                "slot": "auto",
                 "source": "external",
                 "connection": conns[1],
                 "profile": "arduplane",
@@ -126,12 +128,20 @@ def _scenario(conns: list[str], tmp: Path) -> Path:
 
 
 @pytest.mark.parametrize("instances", [1, 2])
+# Takeoff (about a minute at 1x) and up to 300 s of scenario at the SITL's speedup.
+@pytest.mark.timeout(int(240 + 400 / SPEEDUP))
 def test_arduplane_sitl_joins_is_reinserted_and_released(tmp_path: Path, instances: int) -> None:
     with arduplane(instances, tmp_path) as conns:
         sc = load_scenario(_scenario(conns, tmp_path))
         res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
     r = res.results
     print(format_timeline(res))  # the figures, with pytest -s
+    for e in r["events"]:
+        if e["event"] in ("slot_chosen", "join_holding"):
+            print(f"  {e}")
+    for d in r["decisions"]:  # and why a pass of D was deferred
+        for why in d.get("rejected", []) if d["kind"] == "defer" else []:
+            print(f"  vehicle {d['vehicle']} at {d['t_s']:.2f} s: {why}")
     assert r["ok"], format_timeline(res)
     d_s = sc.design.params.safety_distance_m
     ids = [v.id for v in sc.external]

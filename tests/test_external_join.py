@@ -20,7 +20,11 @@ SPEEDUP = 6
 
 
 def scenario_with(
-    connection: str, tmp: Path, profile: str = "arduplane", lane: str = "loiter"
+    connection: str,
+    tmp: Path,
+    profile: str = "arduplane",
+    lane: str = "loiter",
+    slot: int | str | None = None,
 ) -> Path:
     doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
     doc["duration_s"] = 180
@@ -28,6 +32,8 @@ def scenario_with(
         if v.get("source") == "external":
             v["connection"] = connection
             v["profile"] = profile
+            if slot is not None:
+                v["slot"] = slot
             if lane == "main":  # join the main lane 250 m behind the last UAV, no request
                 del v["slot"]
                 v["lane"], v["x_m"] = "main", -3600.0
@@ -90,12 +96,16 @@ def external_sim_args(
 
 
 def fly_against(
-    args: list[str], tmp: Path, profile: str = "arduplane", lane: str = "loiter"
+    args: list[str],
+    tmp: Path,
+    profile: str = "arduplane",
+    lane: str = "loiter",
+    slot: int | str | None = None,
 ) -> tuple[Scenario, RunResult]:
     """Start the external vehicle (``external_sim_args``) and fly the SITL scenario
     against it in real time at ``SPEEDUP``."""
     with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp, profile, lane))
+        sc = load_scenario(scenario_with(ext.connections[1], tmp, profile, lane, slot))
         res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
     return sc, res
 
@@ -109,7 +119,10 @@ def test_external_vehicle_joins_its_slot_and_is_reinserted(tmp_path: Path, trans
     assert r["ok"], r["problems"]
     (join,) = r["joins"]
     assert join["vehicle"] == 1 and join["lane"] == "loiter"
-    assert 10.0 < join["took_s"] < 90.0
+    # The scenario's slot: auto, chosen as it starts joining 500 m off the corridor.
+    chosen = [e for e in r["events"] if e["event"] == "slot_chosen"]
+    assert chosen and chosen[0]["vehicle"] == 1 and chosen[0]["near"] is False
+    assert 10.0 < join["took_s"] < 60.0  # the ArduPlane bar
     assert abs(join["along_error_m"]) < 10.0 and abs(join["cross_track_m"]) < 10.0
     decisions = [d for d in r["decisions"] if d["vehicle"] == 1]
     assert decisions and decisions[-1]["kind"] != "defer"
@@ -130,6 +143,19 @@ def _held_to_the_arduplane_bar(r: dict[str, Any], d_s: float) -> None:
     assert r["min_separation_estimate"]["m"] >= d_s
     assert not r["refusals"]
     assert not [e for e in r["events"] if e["event"] == "release_unacknowledged"]
+
+
+def test_a_fixed_slot_is_joined_as_given(tmp_path: Path) -> None:
+    """``slot: 3`` instead of the scenario's auto: that slot, however far round the circle,
+    and no other."""
+    args = external_sim_args(tmp_path, tcp=True)
+    sc, res = fly_against(args, tmp_path, slot=3)
+    r = res.results
+    assert not [e for e in r["events"] if e["event"] == "slot_chosen"]
+    (join,) = r["joins"]
+    assert join["took_s"] < 120.0, join
+    assert sc.external[0].slot == 3
+    _held_to_the_arduplane_bar(r, sc.design.params.safety_distance_m)
 
 
 def test_external_vehicle_joins_the_main_lane_at_its_position(tmp_path: Path) -> None:
@@ -167,9 +193,7 @@ def test_a_vehicle_circling_the_wrong_way_at_the_centre_joins_without_speed_flip
     r = res.results
     assert r["ok"], r["problems"]
     (join,) = r["joins"]
-    # The 60 s bar of real ArduPlane SITL is met there (tests/test_arduplane_sitl.py); the
-    # calibrated profile joins in 37-57 s from here, depending on where its slot is.
-    assert join["took_s"] < 90.0
+    assert join["took_s"] < 60.0  # the ArduPlane bar, into the slot it reaches soonest
     assert abs(join["along_error_m"]) < 10.0 and abs(join["cross_track_m"]) < 10.0
     _held_to_the_arduplane_bar(r, sc.design.params.safety_distance_m)
 

@@ -9,12 +9,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
+import yaml
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import MODE_GUIDED, Ack, Fix, Heartbeat
 from bridge.guidance.fleet import Estimate, Phase, Setpoint
 from bridge.runner import run_in_process
-from bridge.scenario import load_scenario
+from bridge.scenario import ScenarioError, load_scenario
 from bridge.station import Station
 from transport import SteppedClock
 
@@ -316,6 +318,9 @@ def test_an_external_vehicle_is_planned_with_its_own_speed_change_rate() -> None
     v_hi = g.v_hi
     fresh = g._planner_for(g.plans[ext])  # nothing identified yet: 0.8 m/s2, V_max - 2
     assert abs(fresh.accel_m_s2 - 0.56) < 1e-9 and fresh.top_speed_m_s == v_hi - 2.0
+    # Room for plan keeping above the lowest command, and a wider merge: 0.5 s at V_m.
+    assert fresh.bottom_speed_m_s == g.v_lo + 2.0
+    assert fresh.merge_margin_m == 0.5 * sc.design.params.main_lane_speed_m_s
     g._accel[ext] = g._accel[sim] = 0.8  # as ArduPlane SITL changes speed
     g._top_speed[ext] = g._top_speed[sim] = 32.7  # its top speed at full throttle
     slow = g._planner_for(g.plans[ext])
@@ -440,3 +445,99 @@ def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
     assert guarded == set() and out[5] == v_m
     plan.out_s_m += 5.0
     assert g._merging(10.0, ests) == {}
+
+
+def _auto_slot_station(tmp_path: Path, others: dict[int, int]) -> Station:
+    """The SITL scenario with its external vehicle on ``slot: auto`` and the simulated
+    loiter vehicles ``others`` (id: slot)."""
+    doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
+    for v in doc["vehicles"]:
+        if v.get("source") == "external":
+            v["slot"] = "auto"
+    doc["vehicles"] += [{"id": sid, "lane": "loiter", "slot": k} for sid, k in others.items()]
+    path = tmp_path / "auto.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return Station(load_scenario(path), Recorder(), clock=SteppedClock(), log=io.StringIO())
+
+
+def test_slot_auto_takes_the_free_slot_the_vehicle_reaches_soonest(tmp_path: Path) -> None:
+    st = _auto_slot_station(tmp_path, {20: 1})
+    g = st.guidance
+    plan = g.plans[1]
+    r = g.design.loiter_radius_m
+    # On the circle 10 m ahead of slot 1 (taken) and so 10 m + a slot spacing ahead of
+    # the slot behind it: the nearest free slot is the one in front of it, a slot
+    # spacing - 10 m ahead, closed by speeding up (the long way round by slowing costs
+    # more).
+    a = g.slots.angle_rad(1, 0.0) + 10.0 / r
+    x, y = r * math.cos(a), r * math.sin(a)
+    g._choose_slot(plan, 0.0, x, y)
+    costs = {
+        k: g._slot_close_s(1, g.slots.along_track_error_m(k, 0.0, x, y))
+        for k in range(g.slots.count)
+        if k != 1
+    }
+    assert plan.slot == min(costs, key=lambda k: costs[k]) and plan.slot != 1
+    (ev,) = [e for e in g._events if e.event == "slot_chosen"]
+    assert ev.detail["slot"] == plan.slot and ev.detail["near"] is True
+    # On the circle, the choice is made: it is not changed again.
+    chosen = plan.slot
+    g._choose_slot(plan, 5.0, -x, -y)
+    assert plan.slot == chosen
+
+
+def test_slot_auto_is_chosen_again_once_near_the_circle(tmp_path: Path) -> None:
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    plan = g.plans[1]
+    r = g.design.loiter_radius_m
+    g._choose_slot(plan, 0.0, 0.0, -(r + 400.0))  # far below the circle
+    first = plan.slot
+    assert first is not None and not plan.slot_near
+    # It comes in half a lap from where it started: the slot there is another.
+    a = math.atan2(-(r + 400.0), 0.0) + math.pi
+    x, y = (r + 10.0) * math.cos(a), (r + 10.0) * math.sin(a)
+    g._choose_slot(plan, 0.0, x, y)
+    assert plan.slot_near and plan.slot != first
+    assert abs(g.slots.along_track_error_m(plan.slot, 0.0, x, y)) <= math.pi * r / g.slots.count
+
+
+def test_slot_auto_is_only_for_external_vehicles_and_counts_against_the_slots(
+    tmp_path: Path,
+) -> None:
+    doc = yaml.safe_load((ROOT / "scenarios" / "paper_case1.yaml").read_text())
+    loiter = next(v for v in doc["vehicles"] if v["lane"] == "loiter")
+    loiter["slot"] = "auto"
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    with pytest.raises(ScenarioError, match=r"vehicles\[\d+\]\.slot: 'auto' is for an external"):
+        load_scenario(path)
+    doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
+    for v in doc["vehicles"]:
+        if v.get("source") == "external":
+            v["slot"] = "auto"
+    slots = doc["corridor"]["slots"]
+    doc["vehicles"] += [{"id": 30 + k, "lane": "loiter", "slot": k} for k in range(slots)]
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    with pytest.raises(ScenarioError, match=f"{slots + 1} loiter vehicles for {slots} slots"):
+        load_scenario(path)
+
+
+def test_no_decision_while_a_vehicle_is_still_joining(tmp_path: Path) -> None:
+    """A joining vehicle is on no lane yet, so a plan cannot be verified against it: a
+    loiter UAV's pass of D is deferred, with the reason, until every join is done."""
+    st = _auto_slot_station(tmp_path, {20: 1})
+    g = st.guidance
+    plan = g.plans[20]
+    plan.request_t_s = 0.0
+    t_pass = g.slots.next_pass_of_d(1, 0.0)
+    fleet = {}
+    for v in st.sc.simulated:
+        f = _ideal_fix(st, v.id, t_pass)
+        fleet[v.id] = Estimate(f.t_s, f.x_m, f.y_m, f.speed_m_s, f.course_rad)
+    fleet[1] = Estimate(t_pass, 0.0, -600.0, 25.0, 0.0)  # the external, 500 m off
+    assert g.plans[1].phase is Phase.JOIN
+    g._maybe_decide(plan, t_pass, fleet)
+    (dec,) = g._decisions
+    assert dec.kind.value == "defer" and "1 still joining" in (dec.reason or "")
+    assert plan.phase is Phase.LOITER

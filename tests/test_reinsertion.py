@@ -245,3 +245,32 @@ def test_ideal_kinematics_case1_timeline(corridor: Corridor) -> None:
     assert events["D"] == pytest.approx(12.32, abs=0.05)
     assert events["F"] == pytest.approx(30.27, abs=0.05)
     assert events["Q"] == pytest.approx(37.42, abs=0.05)
+
+
+def test_a_merge_margin_keeps_more_room_along_the_lane(corridor: Corridor) -> None:
+    """An external vehicle merges with ``merge_margin_m`` more room from the main-lane
+    vehicles on both sides; the 2-D floor stays d_s + buffer."""
+    traffic = main_lane_traffic(CASE1_UPSTREAM_M)
+    plain = plan_reinsertion(corridor, traffic)
+    margin = 12.5
+    wide = plan_reinsertion(corridor, traffic, PlannerConfig(merge_margin_m=margin))
+    assert plain.kind is Kind.GAP and wide.kind is not Kind.DEFER
+    assert wide.insert_at_m is not None
+    lane = [u for u in traffic.main_upstream_m if abs(u - wide.insert_at_m) < 500.0]
+    nearest = min(abs(u - wide.insert_at_m) for u in lane)
+    assert nearest >= 52.0 + margin - 1e-6
+    assert wide.predicted is not None and wide.predicted.m >= 52.0 - 0.05
+    with pytest.raises(ValueError, match="merge_margin_m"):
+        PlannerConfig(merge_margin_m=-1.0)
+
+
+def test_a_bottom_speed_keeps_every_profile_above_it(corridor: Corridor) -> None:
+    """Case 2 compresses with a slow profile (V_out 17.4 m/s, SPEC section 7); a leaver
+    that must cruise at 20 m/s or more is given another plan that does (a compression
+    that moves fewer UAVs)."""
+    traffic = main_lane_traffic(CASE2_UPSTREAM_M)
+    plain = plan_reinsertion(corridor, traffic)
+    assert plain.profile is not None and min(plain.profile.speeds_m_s) < 20.0
+    dec = plan_reinsertion(corridor, traffic, PlannerConfig(bottom_speed_m_s=20.0))
+    assert dec.kind is Kind.COMPRESS and dec.h is not None and dec.h < (plain.h or 99)
+    assert dec.profile is not None and dec.profile.cruise_m_s >= 20.0 - 1e-9

@@ -45,6 +45,11 @@ JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
+JOIN_SLOT_NEAR_M = 30.0
+"""``slot: auto``: the slot is chosen again once, when the vehicle first comes this
+close to the loiter circle (its angle round the circle changes on the way in)."""
+JOIN_SLOT_SWITCH_S = 3.0
+"""... and changed then only for a slot it reaches this much sooner."""
 """Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
 SLOT_BRAKE_SHARE = 0.8
 """Slot keeping closes on the slot no faster than braking at this share of the
@@ -87,6 +92,14 @@ ArduPlane's)."""
 EXTERNAL_HEADROOM_M_S = 2.0
 """An external vehicle's plans cruise this much further under its top speed (on top
 of ``PLAN_HEADROOM_M_S``)."""
+EXTERNAL_FLOOR_HEADROOM_M_S = 2.0
+"""An external vehicle's plans cruise at least this far above the lowest speed command,
+so that plan keeping can slow it (an autopilot holding a low airspeed with a bias, as
+ArduPlane SITL does, otherwise runs ahead of a plan at V_min and merges early)."""
+EXTERNAL_TIMING_S = 0.5
+"""An external vehicle keeps to its plan's timing less closely than the simulator's
+(ArduPlane SITL merges within about 0.6 s of plan): it merges with V_m times this more
+room from the main-lane vehicles on both sides (``PlannerConfig.merge_margin_m``)."""
 EXTERNAL_LINK_TURN_SHARE = 0.7
 """An external vehicle's plans fly its transit link at no more than this share of the
 lateral acceleration it achieves at its bank limit."""
@@ -208,6 +221,10 @@ class VehiclePlan:
     """The lane it belongs to: 'main' or 'loiter'."""
     external: bool = False
     slot: int | None = None
+    slot_auto: bool = False
+    """Joining into the free slot it reaches soonest (chosen by the guidance)."""
+    slot_near: bool = False
+    """``slot_auto``: it has come within ``JOIN_SLOT_NEAR_M`` of the circle."""
     x0_m: float | None = None
     """Main lane: its along-track position at t = 0 (the join target moves at V_m)."""
     request_t_s: float | None = None
@@ -398,6 +415,8 @@ class FleetGuidance:
             plan.join_started_t_s = t_s
             self._event(t_s, plan.sysid, "join_started", lane=plan.lane)
         if plan.lane == "loiter":
+            if plan.slot_auto:
+                self._choose_slot(plan, t_s, x, y)
             cmd, speed = self._loiter(plan, est, t_s, x, y)
             assert plan.slot is not None
             along = self.slots.along_track_error_m(plan.slot, t_s, x, y)
@@ -422,6 +441,46 @@ class FleetGuidance:
             if plan.request_after_s is not None:
                 plan.request_t_s = t_s + plan.request_after_s
         return cmd, speed
+
+    def _slot_close_s(self, sid: int, err_m: float) -> float:
+        """About how long a vehicle ``err_m`` ahead (+) of a slot takes to reach it:
+        slowing to V_min, or the other way round the circle at its top speed."""
+        p = self.design.params
+        lap = 2.0 * math.pi * self.design.loiter_radius_m
+        up = max(self.top_speed_m_s(sid) - p.slot_speed_m_s, 0.5)
+        down = max(p.slot_speed_m_s - self.v_lo, 0.5)
+        ahead = err_m % lap
+        return min(ahead / down, (lap - ahead) / up)
+
+    def _choose_slot(self, plan: VehiclePlan, t_s: float, x: float, y: float) -> None:
+        """``slot: auto``: the free slot the vehicle reaches soonest, chosen when it
+        starts joining and once more when it first comes near the circle."""
+        near = abs(math.hypot(x, y) - self.design.loiter_radius_m) < JOIN_SLOT_NEAR_M
+        if plan.slot is not None and (plan.slot_near or not near):
+            return
+        plan.slot_near = near
+        taken = {
+            q.slot
+            for q in self.plans.values()
+            if q is not plan and q.lane == "loiter" and q.phase in (JOIN, LOITER)
+        }
+        cost = {
+            k: self._slot_close_s(plan.sysid, self.slots.along_track_error_m(k, t_s, x, y))
+            for k in range(self.slots.count)
+            if k not in taken
+        }
+        if not cost:
+            return  # the scenario check keeps loiter vehicles within the slots
+        best = min(cost, key=lambda k: (cost[k], k))
+        current = cost.get(plan.slot) if plan.slot is not None else None
+        if current is not None and current - cost[best] <= JOIN_SLOT_SWITCH_S:
+            return
+        plan.slot = best
+        plan.join_slot_error_m = None
+        plan.slot_int_m_s = 0.0
+        self._event(
+            t_s, plan.sysid, "slot_chosen", slot=best, reach_s=round(cost[best], 1), near=near
+        )
 
     def _join_main(
         self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
@@ -507,8 +566,10 @@ class FleetGuidance:
         speed-change rate when below the planner's, times ``EXTERNAL_ACCEL_SHARE``
         (ArduPlane's airspeed loop is first order and slow to start, not a ramp), and
         ``EXTERNAL_HEADROOM_M_S`` under its top speed (identified, else V_max), so that
-        it can always catch up with its plan, and no faster on its transit link than it
-        turns comfortably. A rate not identified yet is taken as
+        it can always catch up with its plan, ``EXTERNAL_FLOOR_HEADROOM_M_S`` above the
+        lowest command so that it can always be slowed to its plan, no faster on its
+        transit link than it turns comfortably, and merging ``EXTERNAL_TIMING_S`` of
+        main-lane travel further from the main-lane vehicles. A rate not identified yet is taken as
         ``EXTERNAL_UNKNOWN_ACCEL_M_S2``. A profile it cannot fly is not chosen."""
         if not plan.external:
             return self.planner
@@ -525,7 +586,9 @@ class FleetGuidance:
         ratio = min(self._lat_ratio.get(plan.sysid, 1.0), 1.0)
         v_link = math.sqrt(turn * ratio * self.design.params.transit_link_radius_m)
         top = min(top, v_link + PLAN_HEADROOM_M_S)
-        return replace(cfg, top_speed_m_s=top)
+        margin = EXTERNAL_TIMING_S * self.design.params.main_lane_speed_m_s
+        bottom = self.v_lo + EXTERNAL_FLOOR_HEADROOM_M_S
+        return replace(cfg, top_speed_m_s=top, bottom_speed_m_s=bottom, merge_margin_m=margin)
 
     def _missed_pass(self, plan: VehiclePlan, prev_t_s: float, t_s: float) -> None:
         """A step came more than a frame after the last one: a requested pass of D
@@ -568,6 +631,16 @@ class FleetGuidance:
                 t_pass,
                 f"no current estimate of {len(unknown)} vehicle(s) ({shown}): a plan that "
                 f"leaves one out is not verified against it",
+            )
+            return
+        joining = [sid for sid, q in self.plans.items() if q.phase is JOIN]
+        if joining:
+            shown = ", ".join(str(sid) for sid in joining[:5])
+            self._defer(
+                plan,
+                t_pass,
+                f"vehicle(s) {shown} still joining their lanes: a plan is not verified "
+                f"against a vehicle that is not on its lane yet",
             )
             return
         est = fleet[plan.sysid]

@@ -52,6 +52,11 @@ from bridge.guidance.speed_profile import ProfileKind, SpeedProfile, solve_profi
 class PlannerConfig:
     buffer_m: float = 2.0
     """Added to d_s for every planned spacing (SPEC section 8)."""
+    merge_margin_m: float = 0.0
+    """Added to d_s + buffer along the main lane at the merge only: the insertion point
+    keeps this much more room from the main-lane vehicles on both sides (for a vehicle
+    whose merge time is less sure than the prediction's, an external autopilot). The
+    2-D verification keeps d_s + buffer."""
     accel_m_s2: float = 3.0
     """Longitudinal acceleration the vehicles are assumed to manage."""
     approach_accel_m_s2: float = 2.4
@@ -59,6 +64,9 @@ class PlannerConfig:
     margin_s: float = 10.0
     """Prediction horizon past the planned merge."""
     dt_s: float = 0.1
+    bottom_speed_m_s: float | None = None
+    """The slowest the leaver's profiles cruise, when above the command limit (an
+    external vehicle: room for its plan keeping to slow it further)."""
     top_speed_m_s: float | None = None
     """The leaver's own top speed when it cannot reach V_max: its profiles cruise at
     least ``PLAN_HEADROOM_M_S`` under it."""
@@ -67,8 +75,9 @@ class PlannerConfig:
     is, d_s with no buffer, the constant V_out, no prediction (for comparison)."""
 
     def __post_init__(self) -> None:
-        if self.buffer_m < 0:
-            raise ValueError(f"buffer_m must be >= 0, got {self.buffer_m}")
+        for name in ("buffer_m", "merge_margin_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("accel_m_s2", "approach_accel_m_s2", "margin_s", "dt_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -197,7 +206,7 @@ def _profiles_for(
                 v_start_m_s=traffic.outgoing_speed_m_s,
                 v_end_m_s=v_end,
                 accel_m_s2=cfg.accel_m_s2,
-                v_min_m_s=v_lo,
+                v_min_m_s=max(v_lo, cfg.bottom_speed_m_s or v_lo),
                 v_max_m_s=min(v_hi, cfg.top_speed_m_s or v_hi) - PLAN_HEADROOM_M_S,
             )
             if prof is not None:
@@ -289,9 +298,17 @@ def plan_in_fleet(
 
     if cfg.paper_rule:
         return _paper_rule(corridor, state, outgoing_id, outgoing_speed_m_s, cfg, template)
-    cands = candidates(patch, v_m, spacing)
-    horizon = max([settle, *(c.t_out_s for c in cands)]) + cfg.margin_s
-    t_rel = time_grid(horizon, cfg.dt_s)
+    # Along the lane at the merge, the leaver keeps its merge margin as well.
+    lane_spacing = spacing + cfg.merge_margin_m
+    margin_note = " + merge margin" if cfg.merge_margin_m > 0 else ""
+    cands = candidates(patch, v_m, lane_spacing)
+    # Past a merge the leaver and any vehicle slowed for it settle back to V_m within
+    # ``recover_s``; a candidate is predicted to its own merge, the margin and that. The
+    # base plan goes as far as any insertion point the candidates' windows allow.
+    v_lo, v_hi = command_limits(p)
+    recover_s = (v_hi - v_lo) / cfg.accel_m_s2
+    latest = max([settle, patch.end_m / v_m, *(c.t_out_s for c in cands)])
+    t_rel = time_grid(latest + cfg.margin_s + recover_s, cfg.dt_s)
     base = predict(corridor, state, t_rel, accel_m_s2=cfg.accel_m_s2)
     base_pairs = pair_minima(base)
     floors = base_pairs.as_dict()
@@ -315,12 +332,12 @@ def plan_in_fleet(
             # moves main-lane vehicles only (a leaver counts as a neighbour once merged).
             movable = {v.id for v in state.main}
             ids_main = tuple(i for i in patch_ids if i in movable)
-            room = _room_plan(corridor, patch, patch_ids, ids_main, cand, t0, spacing, cfg)
-        lo_m, hi_m = _window_m(patch, cand, spacing, upstream)
+            room = _room_plan(corridor, patch, patch_ids, ids_main, cand, t0, lane_spacing, cfg)
+        lo_m, hi_m = _window_m(patch, cand, lane_spacing, upstream)
         if hi_m < lo_m:
             rejected.append(
-                f"{label}: no room for d_s + buffer = {spacing:g} m from the main-lane "
-                f"vehicles on both sides"
+                f"{label}: no room for d_s + buffer{margin_note} = {lane_spacing:g} m from "
+                f"the main-lane vehicles on both sides"
             )
             continue
         window_s = (lo_m / v_m, hi_m / v_m)
@@ -345,6 +362,11 @@ def plan_in_fleet(
                 outgoing_s_m,
             )
             extra = [] if room is None else [RunningRoom(room, t0 + t_out)]
+            steps = min(
+                t_rel.size,
+                int(np.ceil((max(settle, t_out) + cfg.margin_s + recover_s) / cfg.dt_s)) + 1,
+            )
+            t_own = t_rel[:steps]
             if running:
                 trial = replace(state, leavers=(*state.leavers, leaver))
                 pred = predict(corridor, trial, t_rel, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra)
@@ -357,12 +379,12 @@ def plan_in_fleet(
                 key = (cand.gap_index, cand.kind, round(t_out, 9))
                 if room is None:
                     lane_pairs = base_pairs
-                    lane = base
+                    lane = base.head(steps)
                 elif key in cache:
                     lane, lane_pairs = cache[key]
                 else:
                     lane = predict(
-                        corridor, state, t_rel, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra
+                        corridor, state, t_own, accel_m_s2=cfg.accel_m_s2, extra_rooms=extra
                     )
                     lane_pairs = pair_minima(lane)
                     cache[key] = (lane, lane_pairs)
@@ -515,7 +537,8 @@ def _start_distances(pred: Prediction, vehicle: int) -> dict[tuple[int, int], fl
     """Distances at the start between ``vehicle`` and every other (a pair that starts
     closer than d_s + buffer is held to not closing in)."""
     k = pred.ids.index(vehicle)
-    diff = pred.points[0] - pred.points[0, k]
+    pts = pred.points_at(0)
+    diff = pts - pts[k]
     dist = np.hypot(diff[:, 0], diff[:, 1])
     return {
         (min(vehicle, other), max(vehicle, other)): float(dist[j])
