@@ -137,7 +137,7 @@ def test_arduplane_sitl_joins_is_reinserted_and_released(tmp_path: Path, instanc
     r = res.results
     print(format_timeline(res))  # the figures, with pytest -s
     for e in r["events"]:
-        if e["event"] in ("slot_chosen", "join_holding"):
+        if e["event"] in ("slot_chosen", "join_holding", "join_coming_in"):
             print(f"  {e}")
     for d in r["decisions"]:  # and why a pass of D was deferred
         for why in d.get("rejected", []) if d["kind"] == "defer" else []:

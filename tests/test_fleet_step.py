@@ -541,3 +541,54 @@ def test_no_decision_while_a_vehicle_is_still_joining(tmp_path: Path) -> None:
     (dec,) = g._decisions
     assert dec.kind.value == "defer" and "1 still joining" in (dec.reason or "")
     assert plan.phase is Phase.LOITER
+
+
+def test_a_joining_vehicle_off_the_circle_waits_on_the_ring_and_comes_in_timed(
+    tmp_path: Path,
+) -> None:
+    """From 400 m outside the circle, the join goes by the holding ring d_s + 10 m
+    outside it, flown at V_s; the vehicle leaves it when its slot is the ring's lead
+    behind it, and never goes back."""
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    plan = g.plans[1]
+    plan.slot_auto, plan.slot = False, 0
+    ring = g._ring()
+    assert ring is not None
+    radius, lead, _window = ring
+    r_l = g.design.loiter_radius_m
+    assert radius == r_l + g.design.params.safety_distance_m + 10.0
+    far = Estimate(0.0, 0.0, -(r_l + 400.0), 25.0, 0.0)
+    _cmd, speed = g._loiter(plan, far, 0.0, far.x_m, far.y_m)
+    assert plan.join_ring and speed == g.design.params.slot_speed_m_s
+    assert [e.event for e in g._events] == ["join_holding"]
+    # On the ring, its slot too far behind: it holds there.
+    slot_a = g.slots.angle_rad(0, 10.0)
+    a = slot_a + (lead + 40.0) / r_l
+    on = Estimate(10.0, radius * math.cos(a), radius * math.sin(a), 25.0, a + math.pi / 2)
+    g._loiter(plan, on, 10.0, on.x_m, on.y_m)
+    assert plan.join_ring and not plan.join_descending
+    # The slot the lead behind it: it comes in, for good.
+    a = slot_a + (lead - 5.0) / r_l
+    on = Estimate(10.0, radius * math.cos(a), radius * math.sin(a), 25.0, a + math.pi / 2)
+    g._loiter(plan, on, 10.0, on.x_m, on.y_m)
+    assert plan.join_descending and not plan.join_ring
+    assert g._events[-1].event == "join_coming_in"
+    a = slot_a + 200.0 / r_l  # far from its slot again: it stays on the circle's join
+    g._loiter(plan, on, 10.0, radius * math.cos(a), radius * math.sin(a))
+    assert not plan.join_ring
+
+
+def test_a_joining_vehicle_on_the_circle_near_its_slot_comes_straight_in(
+    tmp_path: Path,
+) -> None:
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    plan = g.plans[1]
+    plan.slot_auto, plan.slot = False, 0
+    r_l = g.design.loiter_radius_m
+    a = g.slots.angle_rad(0, 0.0) + 20.0 / r_l  # 20 m ahead of its slot, on the circle
+    est = Estimate(0.0, r_l * math.cos(a), r_l * math.sin(a), 25.0, a + math.pi / 2)
+    g._loiter(plan, est, 0.0, est.x_m, est.y_m)
+    assert plan.join_descending and not plan.join_ring
+    assert not [e for e in g._events if e.event == "join_holding"]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from bridge.corridor.design import CorridorDesign
+from bridge.corridor.geometry import Arc
 from bridge.corridor.lanes import Corridor, Lane
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.fleet_plan import (
@@ -45,6 +46,15 @@ JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
+JOIN_RING_CLEAR_M = 10.0
+"""A joining vehicle that would come onto the loiter circle away from its slot waits on
+a holding ring d_s + this outside the circle, at V_s (its angular rate there is lower
+than the slots', so its slot comes up from behind), and leaves the ring timed to arrive
+at its slot."""
+JOIN_RING_LEAD_PER_M = 1.2
+"""On its way in from the ring its slot gains on it by about this many metres per metre
+of the ring's offset (measured on the simulator's ArduPlane profile): it leaves the
+ring when its slot is that far behind it."""
 JOIN_SLOT_NEAR_M = 30.0
 """``slot: auto``: the slot is chosen again once, when the vehicle first comes this
 close to the loiter circle (its angle round the circle changes on the way in)."""
@@ -224,7 +234,12 @@ class VehiclePlan:
     slot_auto: bool = False
     """Joining into the free slot it reaches soonest (chosen by the guidance)."""
     slot_near: bool = False
-    """``slot_auto``: it has come within ``JOIN_SLOT_NEAR_M`` of the circle."""
+    """``slot_auto``: it has come within ``JOIN_SLOT_NEAR_M`` of the circle (or of its
+    holding ring)."""
+    join_ring: bool = False
+    """Joining: on (or bound for) the holding ring, waiting for its slot."""
+    join_descending: bool = False
+    """Joining: left the ring for the circle (it does not go back)."""
     x0_m: float | None = None
     """Main lane: its along-track position at t = 0 (the join target moves at V_m)."""
     request_t_s: float | None = None
@@ -442,30 +457,98 @@ class FleetGuidance:
                 plan.request_t_s = t_s + plan.request_after_s
         return cmd, speed
 
-    def _slot_close_s(self, sid: int, err_m: float) -> float:
+    def _slot_close_s(self, sid: int, err_m: float, via_ring: bool = False) -> float:
         """About how long a vehicle ``err_m`` ahead (+) of a slot takes to reach it:
-        slowing to V_min, or the other way round the circle at its top speed."""
+        slowing to V_min, or the other way round the circle at its top speed; by the
+        holding ring, until its slot has come up to the ring's lead behind it."""
         p = self.design.params
         lap = 2.0 * math.pi * self.design.loiter_radius_m
+        ahead = err_m % lap
+        ring = self._ring()
+        if via_ring and ring is not None:
+            # Off the circle a joining vehicle goes by the ring: its slot must come up to
+            # the ring's lead behind it (the come-in window is half the ring's window).
+            radius, lead, window = ring
+            rate = p.slot_speed_m_s * (1.0 - self.design.loiter_radius_m / radius)
+            return ((ahead - lead + 0.25 * window) % lap) / rate
         up = max(self.top_speed_m_s(sid) - p.slot_speed_m_s, 0.5)
         down = max(p.slot_speed_m_s - self.v_lo, 0.5)
-        ahead = err_m % lap
         return min(ahead / down, (lap - ahead) / up)
+
+    def _ring(self) -> tuple[float, float, float] | None:
+        """The holding ring: (radius, lead, the slot error within which a vehicle comes
+        straight onto the circle), or None where there is no room for one (slots
+        closer than d_s + 12 m apart, or a ring that would come within d_s of the main
+        lane)."""
+        p = self.design.params
+        r = self.design.loiter_radius_m
+        offset = p.safety_distance_m + JOIN_RING_CLEAR_M
+        window = 2.0 * math.pi * r / self.slots.count - p.safety_distance_m - 12.0
+        clear = abs(self.corridor.main_lane_y_m) - (r + offset)
+        if window < 10.0 or clear < p.safety_distance_m + JOIN_RING_CLEAR_M:
+            return None
+        return r + offset, JOIN_RING_LEAD_PER_M * offset, window
+
+    def _join_ring(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float, err: float
+    ) -> tuple[CourseCommand, float] | None:
+        """A joining vehicle that would come onto the circle more than the ring's window
+        from its slot (into the other slots' traffic) goes to the holding ring instead,
+        flies it at V_s until its slot is the ring's lead behind it, then comes in (and
+        closes the rest by speed on the circle). None: fly the circle's join."""
+        ring = self._ring()
+        if ring is None or plan.join_descending:
+            return None
+        radius, lead, window = ring
+        r = self.design.loiter_radius_m
+        radial = math.hypot(x, y) - r
+        lap = 2.0 * math.pi * r
+        ahead = err % lap
+        if not plan.join_ring:
+            on_circle = abs(radial) < JOIN_SLOT_NEAR_M
+            if on_circle and abs(err) <= window:
+                plan.join_descending = True
+                return None
+            plan.join_ring = True
+            self._event(t_s, plan.sysid, "join_holding", slot_error_m=round(err, 1))
+        on_ring = abs(math.hypot(x, y) - radius) < JOIN_SLOT_NEAR_M
+        # Come in with its slot the lead behind it, give or take half the window (any
+        # earlier, and it would come onto the circle too far behind its slot: wait for
+        # the slot to come round again).
+        if on_ring and lead - 0.5 * window <= ahead <= lead:
+            plan.join_ring = False
+            plan.join_descending = True
+            plan.join_slot_error_m = ahead
+            self._event(t_s, plan.sysid, "join_coming_in", slot_error_m=round(ahead, 1))
+            return None
+        hold = Arc("holding", (0.0, 0.0), radius, 0.0, 2.0 * math.pi)
+        cmd = follow(hold, x, y, est.course_rad, est.speed_m_s, self.gains)
+        # Its cross-track error is to the loiter circle (it is not settled while holding).
+        return replace(cmd, cross_track_m=radial), self.design.params.slot_speed_m_s
 
     def _choose_slot(self, plan: VehiclePlan, t_s: float, x: float, y: float) -> None:
         """``slot: auto``: the free slot the vehicle reaches soonest, chosen when it
         starts joining and once more when it first comes near the circle."""
-        near = abs(math.hypot(x, y) - self.design.loiter_radius_m) < JOIN_SLOT_NEAR_M
+        r = math.hypot(x, y)
+        ring = self._ring()
+        near = abs(r - self.design.loiter_radius_m) < JOIN_SLOT_NEAR_M or (
+            ring is not None and abs(r - ring[0]) < JOIN_SLOT_NEAR_M
+        )
         if plan.slot is not None and (plan.slot_near or not near):
             return
+        if plan.join_descending:
+            return  # coming in timed to its slot: keep it
         plan.slot_near = near
+        via_ring = abs(r - self.design.loiter_radius_m) >= JOIN_SLOT_NEAR_M
         taken = {
             q.slot
             for q in self.plans.values()
             if q is not plan and q.lane == "loiter" and q.phase in (JOIN, LOITER)
         }
         cost = {
-            k: self._slot_close_s(plan.sysid, self.slots.along_track_error_m(k, t_s, x, y))
+            k: self._slot_close_s(
+                plan.sysid, self.slots.along_track_error_m(k, t_s, x, y), via_ring
+            )
             for k in range(self.slots.count)
             if k not in taken
         }
@@ -536,6 +619,9 @@ class FleetGuidance:
             elif err > lap + JOIN_WRAP_HYSTERESIS * 2.0 * lap - behind_max:
                 err -= lap
             plan.join_slot_error_m = err
+            ringed = self._join_ring(plan, est, t_s, x, y, err)
+            if ringed is not None:
+                return ringed
         if plan.phase is LOITER:
             if plan.loiter_since_t_s is None:
                 plan.loiter_since_t_s = t_s
