@@ -553,7 +553,7 @@ def test_a_joining_vehicle_off_the_circle_waits_on_the_ring_and_comes_in_timed(
     g = st.guidance
     plan = g.plans[1]
     plan.slot_auto, plan.slot = False, 0
-    ring = g._ring()
+    ring = g.ring
     assert ring is not None
     radius, lead, _window = ring
     r_l = g.design.loiter_radius_m

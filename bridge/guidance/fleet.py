@@ -46,6 +46,7 @@ JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
+"""Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
 JOIN_RING_CLEAR_M = 10.0
 """A joining vehicle that would come onto the loiter circle away from its slot waits on
 a holding ring d_s + this outside the circle, at V_s (its angular rate there is lower
@@ -60,7 +61,6 @@ JOIN_SLOT_NEAR_M = 30.0
 close to the loiter circle (its angle round the circle changes on the way in)."""
 JOIN_SLOT_SWITCH_S = 3.0
 """... and changed then only for a slot it reaches this much sooner."""
-"""Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
 SLOT_BRAKE_SHARE = 0.8
 """Slot keeping closes on the slot no faster than braking at this share of the
 vehicle's identified speed-change rate could stop it there."""
@@ -351,6 +351,8 @@ class FleetGuidance:
         self._top_speed: dict[int, float] = {}
         self._last_speed: dict[int, tuple[float, float]] = {}
         self._last_setpoint: dict[int, Setpoint] = {}
+        self.ring = self._ring()
+        """The holding ring of joining vehicles (``_ring``), fixed by the corridor."""
 
     def _event(self, t_s: float, vehicle: int, event: str, **detail: Any) -> None:
         self._events.append(Event(t_s, vehicle, event, detail))
@@ -464,7 +466,7 @@ class FleetGuidance:
         p = self.design.params
         lap = 2.0 * math.pi * self.design.loiter_radius_m
         ahead = err_m % lap
-        ring = self._ring()
+        ring = self.ring
         if via_ring and ring is not None:
             # Off the circle a joining vehicle goes by the ring: its slot must come up to
             # the ring's lead behind it (the come-in window is half the ring's window).
@@ -496,12 +498,13 @@ class FleetGuidance:
         from its slot (into the other slots' traffic) goes to the holding ring instead,
         flies it at V_s until its slot is the ring's lead behind it, then comes in (and
         closes the rest by speed on the circle). None: fly the circle's join."""
-        ring = self._ring()
+        ring = self.ring
         if ring is None or plan.join_descending:
             return None
         radius, lead, window = ring
         r = self.design.loiter_radius_m
-        radial = math.hypot(x, y) - r
+        dist = math.hypot(x, y)
+        radial = dist - r
         lap = 2.0 * math.pi * r
         ahead = err % lap
         if not plan.join_ring:
@@ -511,7 +514,7 @@ class FleetGuidance:
                 return None
             plan.join_ring = True
             self._event(t_s, plan.sysid, "join_holding", slot_error_m=round(err, 1))
-        on_ring = abs(math.hypot(x, y) - radius) < JOIN_SLOT_NEAR_M
+        on_ring = abs(dist - radius) < JOIN_SLOT_NEAR_M
         # Come in with its slot the lead behind it, give or take half the window (any
         # earlier, and it would come onto the circle too far behind its slot: wait for
         # the slot to come round again).
@@ -530,9 +533,8 @@ class FleetGuidance:
         """``slot: auto``: the free slot the vehicle reaches soonest, chosen when it
         starts joining and once more when it first comes near the circle."""
         r = math.hypot(x, y)
-        ring = self._ring()
         near = abs(r - self.design.loiter_radius_m) < JOIN_SLOT_NEAR_M or (
-            ring is not None and abs(r - ring[0]) < JOIN_SLOT_NEAR_M
+            self.ring is not None and abs(r - self.ring[0]) < JOIN_SLOT_NEAR_M
         )
         if plan.slot is not None and (plan.slot_near or not near):
             return
@@ -655,8 +657,9 @@ class FleetGuidance:
         it can always catch up with its plan, ``EXTERNAL_FLOOR_HEADROOM_M_S`` above the
         lowest command so that it can always be slowed to its plan, no faster on its
         transit link than it turns comfortably, and merging ``EXTERNAL_TIMING_S`` of
-        main-lane travel further from the main-lane vehicles. A rate not identified yet is taken as
-        ``EXTERNAL_UNKNOWN_ACCEL_M_S2``. A profile it cannot fly is not chosen."""
+        main-lane travel further from the main-lane vehicles. A rate not identified yet
+        is taken as ``EXTERNAL_UNKNOWN_ACCEL_M_S2``. A profile it cannot fly is not
+        chosen."""
         if not plan.external:
             return self.planner
         cfg = self.planner
