@@ -28,6 +28,11 @@ def wall_monotonic_s() -> float:
     return WallClock().monotonic_s()
 
 
+def wall_unix_s() -> float:
+    """Seconds since 1970, for time stamps an operator reads (the audit log)."""
+    return WallClock().unix_s()
+
+
 class Pacer:
     """Scenario time on a clock, sped up by ``speedup``; starts when made."""
 

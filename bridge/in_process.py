@@ -14,6 +14,7 @@ This is the top layer: it imports both ``sim`` and ``bridge``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -109,11 +110,17 @@ class InProcessRun:
 
 
 def fly_in_process(
-    sc: Scenario, *, frame_s: float = 0.1, truth: Path | None = None, log: TextIO | None = None
+    sc: Scenario,
+    *,
+    frame_s: float = 0.1,
+    truth: Path | None = None,
+    log: TextIO | None = None,
+    on_step: Callable[[Station], None] | None = None,
 ) -> InProcessRun:
     """Fly ``sc`` (every vehicle simulated) to its duration; the caller reads the
     station's report, and the simulator's truth log or, without one, its closest
-    approach (``Simulator.closest``, kept tick by tick)."""
+    approach (``Simulator.closest``, kept tick by tick). ``on_step`` is called after
+    every guidance step (scripted operator commands, in tests and campaigns)."""
     if sc.external:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(
@@ -142,6 +149,8 @@ def fly_in_process(
                 t = sim.frame_ns / 1e9  # the frame's time as the TIMESYNC marker carries it
                 if t < sc.duration_s + 1e-9:
                     station.step(t)
+                    if on_step is not None:
+                        on_step(station)
                 commands, uplink.pending = uplink.pending, []
                 for sid, msg in commands:
                     sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})

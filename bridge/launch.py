@@ -7,12 +7,16 @@ vehicle limits. This is the top layer: it may import both ``sim`` and ``bridge``
 
 from __future__ import annotations
 
+import math
 import os
 import re
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
+from bridge.clock import WallClock
 from bridge.scenario import Scenario
 
 
@@ -48,31 +52,28 @@ def start_process(
     frame_s: float,
     lockstep: bool,
     speedup: float | None,
-    truth: Path,
+    truth: Path | None,
     tlog: Path | None = None,
     single_port: bool = False,
     signing_key: Path | None = None,
+    stderr_path: Path | None = None,
 ) -> subprocess.Popen[str]:
     """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports (or
-    all on one, ``single_port``)."""
+    all on one, ``single_port``). A scenario without an end (a service configuration)
+    runs the simulator until it is stopped; ``truth`` None keeps no truth log;
+    ``stderr_path`` takes its diagnostics (a long-running simulator must not fill a
+    pipe that nobody reads)."""
     fleet = work / "fleet.yaml"
     fleet.write_text(sc.fleet_yaml())
-    args = [
-        sys.executable,
-        "-m",
-        "sim",
-        *sim_args(sc, fleet),
-        "--base-port",
-        "0",
-        "--duration",
+    args = [sys.executable, "-m", "sim", *sim_args(sc, fleet), "--base-port", "0"]
+    if math.isfinite(sc.duration_s):
         # Lockstep, the simulator's time is the run's. Free-running the two clocks start
         # apart and the runner stops the simulator itself: this is only a backstop.
-        f"{sc.duration_s + frame_s + (0.0 if lockstep else FREE_RUN_SLACK_S):g}",
-        "--frame",
-        f"{frame_s:g}",
-        "--truth",
-        str(truth),
-    ]
+        end = sc.duration_s + frame_s + (0.0 if lockstep else FREE_RUN_SLACK_S)
+        args += ["--duration", f"{end:g}"]
+    args += ["--frame", f"{frame_s:g}"]
+    if truth is not None:
+        args += ["--truth", str(truth)]
     if lockstep:
         args.append("--lockstep")
     elif speedup is not None:
@@ -83,13 +84,33 @@ def start_process(
         args.append("--single-port")
     if signing_key is not None:
         args += ["--signing-key", str(signing_key)]
-    return subprocess.Popen(
-        args,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
+    err = stderr_path.open("w") if stderr_path is not None else None
+    try:
+        return subprocess.Popen(
+            args,
+            stdout=subprocess.PIPE,
+            stderr=err if err is not None else subprocess.PIPE,
+            text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            # Linux sends the signal when the starting *thread* ends: main thread only.
+            preexec_fn=_die_with_parent
+            if sys.platform.startswith("linux")
+            and threading.current_thread() is threading.main_thread()
+            else None,
+        )
+    finally:
+        if err is not None:
+            err.close()  # the child has its own copy
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the process that started it dies (a
+    service or run killed outright leaves no simulator behind). Linux only."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_pdeathsig = 1
+    libc.prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
 def read_connections(proc: subprocess.Popen[str], count: int) -> dict[int, str]:
@@ -107,3 +128,35 @@ def read_connections(proc: subprocess.Popen[str], count: int) -> dict[int, str]:
         if m:
             conns[int(m.group(1))] = m.group(2)
     return conns
+
+
+STOP_WAIT_S = 10.0
+"""A simulator that has not exited this long after SIGINT is killed."""
+
+
+def stop_process(proc: subprocess.Popen[str]) -> tuple[int, float]:
+    """Stop the simulator; its exit code and CPU seconds. One that does not stop on
+    SIGINT within ``STOP_WAIT_S`` is killed (SIGKILL), so a run never hangs on it."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    clock = WallClock()
+    deadline = clock.monotonic_s() + STOP_WAIT_S
+    try:
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid != 0:
+                break
+            if clock.monotonic_s() >= deadline:
+                proc.kill()
+                _, status, usage = os.wait4(proc.pid, 0)
+                break
+            clock.sleep_until(clock.monotonic_s() + 0.02)
+        code = os.waitstatus_to_exitcode(status)
+        proc.returncode = code
+        cpu = usage.ru_utime + usage.ru_stime
+    except ChildProcessError:
+        code, cpu = proc.wait(), 0.0
+    for stream in (proc.stdout, proc.stderr):
+        if stream is not None:
+            stream.close()
+    return code, cpu

@@ -13,7 +13,6 @@ import json
 import os
 import signal
 import struct
-import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -23,11 +22,11 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from bridge.clock import WallClock, cpu_process_s, wall_monotonic_s
+from bridge.clock import cpu_process_s, wall_monotonic_s
 from bridge.edge import frame_answer
 from bridge.guidance.planner import warm_up
 from bridge.in_process import fly_in_process, sim_config
-from bridge.launch import read_connections, start_process
+from bridge.launch import read_connections, start_process, stop_process
 from bridge.report import build_results, failure_results, truth_separation
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation
@@ -84,38 +83,6 @@ class RunResult:
     flight_wall_s: float = 0.0
     """Wall time of the flight loop alone: first guidance step to last over UDP, the
     whole fly for the loops in this process (no subprocess start, no discovery)."""
-
-
-STOP_WAIT_S = 10.0
-"""A simulator that has not exited this long after SIGINT is killed."""
-
-
-def _stop(proc: subprocess.Popen[str]) -> tuple[int, float]:
-    """Stop the simulator; its exit code and CPU seconds. One that does not stop on
-    SIGINT within ``STOP_WAIT_S`` is killed (SIGKILL), so a run never hangs on it."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    clock = WallClock()
-    deadline = clock.monotonic_s() + STOP_WAIT_S
-    try:
-        while True:
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-            if pid != 0:
-                break
-            if clock.monotonic_s() >= deadline:
-                proc.kill()
-                _, status, usage = os.wait4(proc.pid, 0)
-                break
-            clock.sleep_until(clock.monotonic_s() + 0.02)
-        code = os.waitstatus_to_exitcode(status)
-        proc.returncode = code
-        cpu = usage.ru_utime + usage.ru_stime
-    except ChildProcessError:
-        code, cpu = proc.wait(), 0.0
-    for stream in (proc.stdout, proc.stderr):
-        if stream is not None:
-            stream.close()
-    return code, cpu
 
 
 def clock_note(sc: Scenario, opts: RunOptions) -> str | None:
@@ -237,7 +204,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
                 flown.faults = gcs.fault_counts()
             gcs.close()
         if proc is not None:
-            code, cpu = _stop(proc)
+            code, cpu = stop_process(proc)
             if flown is not None:
                 flown.sim_exit_code, flown.sim_cpu_s = code, cpu
     assert flown is not None

@@ -261,24 +261,43 @@ MAX_BANK_NEEDED_DEG = 75.0
 PLANNER_KEYS = {"buffer_m", "accel_m_s2", "approach_accel_m_s2", "margin_s"}
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | Path, *, service: bool = False) -> Scenario:
     p = Path(path)
     try:
         text = read_text(p)
     except InputFileError as exc:
         raise ScenarioError(str(p), "", None, exc.message) from None
-    return parse_scenario(text, str(p), p)
+    return parse_scenario(text, str(p), p, service=service)
 
 
-def parse_scenario(text: str, file: str = "<scenario>", path: Path | None = None) -> Scenario:
+def parse_scenario(
+    text: str, file: str = "<scenario>", path: Path | None = None, *, service: bool = False
+) -> Scenario:
+    """A scenario file; ``service``: a service configuration (``loiter-sitl serve``), the
+    same corridor and vehicles with no duration and no scripted requests (it runs until
+    stopped; reinsertions are the operator's)."""
     doc = _Doc(file, text)
-    top = _mapping(
-        doc, doc.value, "", {"name", "duration_s", "corridor", "vehicles"}, {"requests", "guidance"}
-    )
+    if service:
+        for key in ("duration_s", "requests"):
+            if isinstance(doc.value, dict) and key in doc.value:
+                raise doc.error(
+                    key,
+                    f"a service configuration has no {key}: the service runs until stopped "
+                    f"and reinsertions are requested by the operator",
+                )
+        top = _mapping(doc, doc.value, "", {"name", "corridor", "vehicles"}, {"guidance"})
+    else:
+        top = _mapping(
+            doc,
+            doc.value,
+            "",
+            {"name", "duration_s", "corridor", "vehicles"},
+            {"requests", "guidance"},
+        )
     name = top["name"]
     if not isinstance(name, str) or not name:
         raise doc.error("name", f"expected a non-empty string, got {name!r}")
-    duration = _number(doc, top["duration_s"], "duration_s", positive=True)
+    duration = math.inf if service else _number(doc, top["duration_s"], "duration_s", positive=True)
 
     c = _mapping(
         doc,

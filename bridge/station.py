@@ -168,6 +168,11 @@ class Station:
         self.design = scenario.design
         self.decoder = Decoder(scenario.anchor)
         self.report = Report()
+        self.keep_history = True
+        """Record the external vehicles' estimated tracks (``Report.history``); a service
+        that runs for days does not."""
+        self.fleet: dict[int, Estimate] = {}
+        """The last step's estimates (from each vehicle's last fix)."""
         self.t = 0.0
         self.steps = 0
         self.marker: int | None = None
@@ -399,6 +404,7 @@ class Station:
                 commandable,
                 ls.turn_rate_rad_s,
             )
+        self.fleet = fleet
         result = self.guidance.step(t, fleet)
         for decision in result.decisions:
             self.report.decisions.append(decision)
@@ -420,7 +426,7 @@ class Station:
         for sid, est in fleet.items():
             if est.lost:
                 continue
-            if self.links[sid].external:
+            if self.keep_history and self.links[sid].external:
                 x, y = est.at(t)
                 self.report.history.append((t, sid, x, y, est.speed_m_s))
 
@@ -608,6 +614,11 @@ class MavlinkStation:
             trim_telemetry=trim_telemetry,
         )
         self._hb_t = -math.inf
+        self.step_lock: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
+        """Held around each guidance step (the operator service's lock: its commands and
+        its view of the fleet never see a step half done)."""
+        self.on_step: Callable[[], None] | None = None
+        """Called after each step, under ``step_lock``."""
         self._marker_link: Link | None = None
         self._foreign_seen: set[int] = set()
 
@@ -677,7 +688,10 @@ class MavlinkStation:
                 ts, st.marker = st.marker, None
                 self.drain()
                 self._flown(self.clock.monotonic_s())
-                st.step(ts / 1e9)
+                with self.step_lock:
+                    st.step(ts / 1e9)
+                    if self.on_step is not None:
+                        self.on_step()
                 if self._marker_link is not None:
                     self._marker_link.send(frame_answer(ts))
             else:
@@ -685,7 +699,10 @@ class MavlinkStation:
                 t = st.pacer.scenario_time_s()
                 if t >= next_step:
                     self._flown(self.clock.monotonic_s())
-                    st.step(t)
+                    with self.step_lock:
+                        st.step(t)
+                        if self.on_step is not None:
+                            self.on_step()
                     next_step += st.frame_s
                     if next_step < t:  # fell behind: do not try to catch up
                         next_step = t + st.frame_s

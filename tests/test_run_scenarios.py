@@ -198,9 +198,9 @@ def test_ctrl_c_and_sigterm_stop_the_simulator_and_keep_the_results(
 def test_a_simulator_that_ignores_sigint_is_killed_not_waited_for(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import bridge.runner as runner
+    import bridge.launch as launch
 
-    monkeypatch.setattr(runner, "STOP_WAIT_S", 1.0)
+    monkeypatch.setattr(launch, "STOP_WAIT_S", 1.0)
     stubborn = subprocess.Popen(
         [
             sys.executable,
@@ -213,5 +213,5 @@ def test_a_simulator_that_ignores_sigint_is_killed_not_waited_for(
         text=True,
     )
     assert stubborn.stdout is not None and stubborn.stdout.readline() == "up\n"
-    code, _cpu = runner._stop(stubborn)
+    code, _cpu = launch.stop_process(stubborn)
     assert code == -9  # killed once SIGINT had been ignored for STOP_WAIT_S
