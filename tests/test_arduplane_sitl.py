@@ -1,7 +1,8 @@
 """Against real ArduPlane SITL (opt-in): one and two instances take off with
 ``loiter-sitl takeoff`` and fly the SITL scenarios, held to the ArduPlane bar: joined
-within 60 s of GUIDED, merged within 1 s of plan and within 5 m of the lane, the
-service's separation estimate at least d_s, no refusals, the plane released at the end.
+within 60 s of GUIDED, in its slot within 3 m across and 5 m along, merged within 1 s of
+plan and within 5 m of the lane, the service's separation estimate at least d_s, no
+refusals, the plane released at the end.
 
     ARDUPLANE_SITL=/path/to/ardupilot/build/sitl/bin/arduplane pytest tests/test_arduplane_sitl.py
 
@@ -151,6 +152,9 @@ def test_arduplane_sitl_joins_is_reinserted_and_released(tmp_path: Path, instanc
         assert joins[sid]["took_s"] < 60.0, joins[sid]
         assert abs(merges[sid]["cross_track_m"]) < 5.0, merges[sid]
         assert abs(merges[sid]["t_s"] - merges[sid]["planned_t_s"]) < 1.0, merges[sid]
+    for sid in ids:  # in its slot: the issue's bar on the loiter circle at V_s
+        track = r["loiter_tracking"][str(sid)]
+        assert track["cross_track_max_m"] < 3.0 and track["slot_error_max_m"] < 5.0, track
     assert r["min_separation_estimate"]["m"] >= d_s
     assert not r["refusals"]
     released = [e for e in r["events"] if e["event"] == "release_unacknowledged"]

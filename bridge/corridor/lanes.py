@@ -193,6 +193,23 @@ class Corridor:
             (self.segments[Lane.IN_LINK], self.segments[Lane.IN_LANE], self.loiter_from_i),
         )
 
+    def diversion_route(self, x_m: float) -> Route:
+        """From main-lane point ``x_m`` (upstream of E) along the main lane to E, then
+        E -> C -> I and round the loiter circle: a diverted vehicle's route."""
+        ex = self.E[0]
+        if x_m > ex:
+            raise ValueError(f"x = {x_m:.1f} m is past E (x = {ex:.1f} m)")
+        to_e = Line("main_to_e", (x_m, self.main_lane_y_m), 0.0, ex - x_m)
+        return Route(
+            "diversion",
+            (to_e, self.segments[Lane.IN_LINK], self.segments[Lane.IN_LANE], self.loiter_from_i),
+        )
+
+    @property
+    def incoming_path_m(self) -> float:
+        """E -> I: pi R_T / 2 + d_L + R_L (as long as the outgoing path)."""
+        return self.segments[Lane.IN_LINK].length_m + self.segments[Lane.IN_LANE].length_m
+
     # -- main-lane coordinates -------------------------------------------------
     def upstream_of_q_m(self, x_m: float) -> float:
         """Distance upstream of Q of a main-lane point: d = x_Q - x."""

@@ -1,7 +1,7 @@
 """Loiter slots (SPEC section 3): N equiangular virtual slots moving at V_s.
 
 Slot k sits at polar angle phi_k(t) = phi_0 + k * alpha + (V_s / R_L) t on the loiter
-circle (counter-clockwise); D is at polar angle 0.
+circle (counter-clockwise); D is at polar angle 0 and I at pi.
 """
 
 from __future__ import annotations
@@ -67,6 +67,12 @@ class LoiterSlots:
         to_go = (-self.angle_rad(slot, t_s)) % TWO_PI
         if strictly_after and to_go < 1e-12:
             to_go = TWO_PI
+        return t_s + to_go / self.rate_rad_s
+
+    def next_pass_of_i(self, slot: int, t_s: float) -> float:
+        """Time at which ``slot`` next reaches I (polar angle pi, where the incoming
+        transit lane meets the circle) at or after ``t_s``."""
+        to_go = (math.pi - self.angle_rad(slot, t_s)) % TWO_PI
         return t_s + to_go / self.rate_rad_s
 
     def next_slot_at_d(self, t_s: float) -> SlotPass:

@@ -23,7 +23,9 @@ from bridge.corridor.design import CorridorDesign
 from bridge.corridor.geometry import Arc
 from bridge.corridor.lanes import Corridor, Lane
 from bridge.corridor.slots import LoiterSlots
+from bridge.guidance.diversion import DivertDecision, plan_diversion
 from bridge.guidance.fleet_plan import (
+    Diverter,
     Leaver,
     MainVehicle,
     PlanState,
@@ -67,6 +69,22 @@ vehicle's identified speed-change rate could stop it there."""
 SLOT_INT_GAIN = 0.01
 """Slot keeping's integral gain, (m/s) per metre-second of slot error."""
 SLOT_INT_BAND_M = 10.0
+SLOT_GAIN_1_S = 0.15
+"""Slot keeping: (m/s) of speed command per metre of slot error."""
+SLOT_GAIN_EXTERNAL_1_S = 0.2
+SLOT_DAMPING = 0.4
+"""Slot keeping of an external vehicle: (m/s) of speed command taken off per m/s it
+gains on its slot, with a stiffer error gain. An autopilot's airspeed loop lags
+(ArduPlane SITL: a first-order response, about 3.3 s to 63 %), and the error law alone
+would then swing the vehicle past its slot (to 6.7 m after a join at 2.9 m/s over V_s);
+with these two the loop is about critically damped for that lag. The damping is full
+within ``SLOT_DAMPING_BAND_M`` / 2 of the slot and none beyond the band (where the
+vehicle closes on its slot as fast as it may)."""
+SLOT_DAMPING_BAND_M = 30.0
+SLOT_SPEED_SMOOTH_S = 1.5
+"""The damping acts on the vehicle's speed low-passed over this long: on the raw speed,
+it fed the autopilot's own speed loop back on itself (a 2 s, 3.5 m/s limit cycle in
+ArduPlane SITL at 3x)."""
 SLOT_INT_MAX = 2.0
 TRACK_SETTLE_S = 10.0
 """Loiter tracking is measured from this long after a vehicle is in its slot."""
@@ -75,6 +93,11 @@ DECIDE_ALONG_TOL_M = 15.0
 DECIDE_ACROSS_TOL_M = 5.0
 """A leaver is planned only when it is this close to its slot at D (along the circle
 its plan starts where it is; across, the branch would not start on its line)."""
+EXTERNAL_DECIDE_SETTLE_S = 10.0
+"""An external vehicle is planned from D only after this long in its slot: straight
+after its join its speed is still off the slot's (ArduPlane SITL, 3x, two planes: a
+plan 4 s after a join was flown 5 m behind, then caught up 0.4 s early, 47.5 m from a
+main-lane UAV)."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
 GUARD_FLOOR_M = 0.25
@@ -137,11 +160,14 @@ class Phase(StrEnum):
     MAIN = "main"
     LOITER = "loiter"
     OUTGOING = "outgoing"
+    INCOMING = "incoming"
+    """Diverted from the main lane into a loiter slot: to E, then E -> C -> I."""
 
 
 # The members as plain module constants: the per-vehicle hot path compares phases every
 # frame, and an enum member lookup through the class costs microseconds on Python 3.11.
 JOIN, MAIN, LOITER, OUTGOING = Phase.JOIN, Phase.MAIN, Phase.LOITER, Phase.OUTGOING
+INCOMING = Phase.INCOMING
 
 
 @dataclass(frozen=True)
@@ -247,6 +273,8 @@ class VehiclePlan:
     request_after_s: float | None = None
     """External vehicle: the request counts from the end of its join."""
     decision: Decision | None = None
+    incoming: Diverter | None = None
+    """Diverted: its committed plan from the main lane into its slot."""
     committed: Leaver | None = None
     """Its committed plan from D (the decision's profile, then on to V_m), as the fleet
     plan predicts it: arc length along the outgoing route ``committed.s_at(t - t_D)``."""
@@ -270,6 +298,8 @@ class VehiclePlan:
     """Joining a slot: its along-track error, kept continuous across the wrap."""
     slot_int_m_s: float = 0.0
     """Slot keeping's integral term (added to the slot speed)."""
+    speed_smooth_m_s: float | None = None
+    """Its speed, low-passed over ``SLOT_SPEED_SMOOTH_S`` (slot keeping's damping)."""
     loiter_since_t_s: float | None = None
     """In its slot since (the first step, or its join)."""
     tracking: LoiterTracking | None = None
@@ -336,6 +366,9 @@ class FleetGuidance:
         self.design: CorridorDesign = corridor.design
         self.slots = slots
         self.planner = planner
+        self.held = False
+        """The operator's hold: no new reinsertion decisions (plans already committed fly
+        on; requests wait for the first pass of D after the hold ends)."""
         self.gains = gains
         self.frame_s = frame_s
         self.plans: dict[int, VehiclePlan] = {p.sysid: p for p in plans}
@@ -343,6 +376,8 @@ class FleetGuidance:
         self.rooms: list[tuple[RoomPlan, float]] = []
         self.last_main_cmd: dict[int, float] = {}
         self._events: list[Event] = []
+        self._carried: list[Event] = []
+        """Events from between steps (an operator's diversion), reported with the next."""
         self._decisions: list[Decision] = []
         self._prev_t_s: float | None = None
         self._guarded: set[int] = set()
@@ -360,11 +395,12 @@ class FleetGuidance:
     # -- the step --------------------------------------------------------------------
     def step(self, t_s: float, fleet: dict[int, Estimate]) -> StepResult:
         """Setpoints for every commandable, not-lost vehicle with an estimate."""
-        self._events, self._decisions = [], []
+        self._events, self._decisions = self._carried, []
+        self._carried = []
         prev, self._prev_t_s = self._prev_t_s, t_s
         for sid in fleet:
             plan = self.plans[sid]
-            if plan.phase is LOITER:
+            if plan.phase is LOITER and not self.held:
                 if prev is not None and t_s - prev > 1.5 * self.frame_s:
                     self._missed_pass(plan, prev, t_s)
                 self._maybe_decide(plan, t_s, fleet)
@@ -386,6 +422,8 @@ class FleetGuidance:
                 speed = main_speeds.get(sid, self.design.params.main_lane_speed_m_s)
             elif plan.phase is LOITER:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
+            elif plan.phase is INCOMING:
+                cmd, speed = self._incoming(plan, est, t_s, x, y)
             else:
                 cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
             self._longitudinal_accel(sid, raw)
@@ -545,7 +583,7 @@ class FleetGuidance:
         taken = {
             q.slot
             for q in self.plans.values()
-            if q is not plan and q.lane == "loiter" and q.phase in (JOIN, LOITER)
+            if q is not plan and q.lane == "loiter" and q.phase in (JOIN, LOITER, INCOMING)
         }
         cost = {
             k: self._slot_close_s(
@@ -639,13 +677,23 @@ class FleetGuidance:
         if abs(err) < SLOT_INT_BAND_M:
             plan.slot_int_m_s -= SLOT_INT_GAIN * err * self.frame_s
             plan.slot_int_m_s = min(max(plan.slot_int_m_s, -SLOT_INT_MAX), SLOT_INT_MAX)
+        top = min(self.v_hi, v_turn)
         speed = slot_keeping_speed(
             err,
             p.slot_speed_m_s + plan.slot_int_m_s,
             self.v_lo,
-            min(self.v_hi, v_turn),
+            top,
+            gain_1_s=SLOT_GAIN_EXTERNAL_1_S if plan.external else SLOT_GAIN_1_S,
             brake_m_s2=brake,
         )
+        if plan.external:
+            share = min(max(2.0 * (1.0 - abs(err) / SLOT_DAMPING_BAND_M), 0.0), 1.0)
+            smooth = plan.speed_smooth_m_s
+            smooth = est.speed_m_s if smooth is None else smooth
+            smooth += (est.speed_m_s - smooth) * min(self.frame_s / SLOT_SPEED_SMOOTH_S, 1.0)
+            plan.speed_smooth_m_s = smooth
+            gain = smooth - p.slot_speed_m_s  # how fast it closes on the slot
+            speed = min(max(speed - share * SLOT_DAMPING * gain, self.v_lo), top)
         return cmd, speed
 
     def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
@@ -732,6 +780,17 @@ class FleetGuidance:
                 f"against a vehicle that is not on its lane yet",
             )
             return
+        since = plan.loiter_since_t_s
+        if plan.external and (since is None or t_pass - since < EXTERNAL_DECIDE_SETTLE_S):
+            held = 0.0 if since is None else t_pass - since
+            self._defer(
+                plan,
+                t_pass,
+                f"in its slot for {held:.1f} s: an external vehicle is planned once it has "
+                f"held its slot for {EXTERNAL_DECIDE_SETTLE_S:g} s (its speed settled to the "
+                f"slot's, so that its plan starts true)",
+            )
+            return
         est = fleet[plan.sysid]
         x, y = est.at(t_pass)
         along = self.slots.along_track_error_m(plan.slot, t_pass, x, y)
@@ -796,6 +855,7 @@ class FleetGuidance:
         v_m = p.main_lane_speed_m_s
         main: list[MainVehicle] = []
         leavers: list[Leaver] = []
+        diverters: list[Diverter] = []
         others: list[RouteVehicle] = []
         loiter = self.corridor.loiter_route()
         for sid, est in fleet.items():
@@ -810,11 +870,15 @@ class FleetGuidance:
                 continue  # not on a lane yet; nothing to predict it by
             elif plan.phase is OUTGOING and plan.committed is not None:
                 leavers.append(plan.committed)
+            elif plan.phase is INCOMING and plan.incoming is not None:
+                diverters.append(plan.incoming)
             else:
                 s = (math.atan2(y, x) % (2 * math.pi)) * self.design.loiter_radius_m
                 others.append(RouteVehicle(sid, loiter, s, p.slot_speed_m_s))
         rooms = tuple(RunningRoom(room, until) for room, until in self.rooms if until > t_pass)
-        return PlanState(t_pass, tuple(main), tuple(leavers), tuple(others), rooms)
+        return PlanState(
+            t_pass, tuple(main), tuple(leavers), tuple(others), rooms, tuple(diverters)
+        )
 
     # -- outgoing branch ---------------------------------------------------------------
     def _outgoing(
@@ -877,8 +941,9 @@ class FleetGuidance:
     def _keep_to_plan(self, plan: VehiclePlan, t_s: float, s_m: float) -> float:
         """Plan keeping: the plan's speed half a frame ahead (the command holds for the
         frame), plus ``PLAN_GAIN_1_S`` times the along-track error to the plan's
-        position, at most ``PLAN_CORRECTION_M_S``, within the limits."""
-        c = plan.committed
+        position, at most ``PLAN_CORRECTION_M_S``, within the limits (a leaver's plan,
+        or a diverter's)."""
+        c: Leaver | Diverter | None = plan.incoming if plan.phase is INCOMING else plan.committed
         assert c is not None
         tau = t_s - c.start_t_s
         s_plan = float(c.s_at(np.array(tau)))
@@ -892,6 +957,145 @@ class FleetGuidance:
             self._event(t_s, plan.sysid, "on_plan", behind_m=round(error, 2))
         fix = min(max(PLAN_GAIN_1_S * error, -PLAN_CORRECTION_M_S), PLAN_CORRECTION_M_S)
         return min(max(v_plan + fix, self.v_lo), self.v_hi)
+
+    # -- incoming diversion -----------------------------------------------------------
+    def free_slots(self) -> list[int]:
+        """Slots no loiter vehicle holds (in it, joining it, or diverted into it)."""
+        held = {
+            q.slot
+            for q in self.plans.values()
+            if q.lane == "loiter" and q.phase in (JOIN, LOITER, INCOMING) and q.slot is not None
+        }
+        return [k for k in range(self.slots.count) if k not in held]
+
+    def divert(self, sid: int, t_s: float, fleet: dict[int, Estimate]) -> DivertDecision:
+        """Divert main-lane vehicle ``sid`` into a free slot now (between steps, from
+        the fleet's last estimates): committed when a plan is clear, else the reason.
+        The decision is reported as an event with the next step."""
+        plan = self.plans[sid]
+        p = self.design.params
+
+        def refuse(reason: str) -> DivertDecision:
+            d = DivertDecision(sid, t_s, False, reason)
+            self._carried.append(Event(t_s, sid, "divert_refused", {"reason": reason}))
+            return d
+
+        if plan.phase is not MAIN:
+            return refuse(
+                f"vehicle {sid} is not flying the main lane (phase {plan.phase.value}): only "
+                f"a main-lane UAV can be diverted into the loiter"
+            )
+        est = fleet.get(sid)
+        if est is None or est.lost or not est.commandable:
+            return refuse(f"no current estimate of vehicle {sid} (not heard, or link lost)")
+        unknown = [k for k in self.plans if k not in fleet or fleet[k].lost]
+        if unknown:
+            return refuse(
+                f"no current estimate of vehicle(s) {', '.join(map(str, unknown[:5]))}: a "
+                f"plan that leaves one out is not verified against it"
+            )
+        joining = [k for k, q in self.plans.items() if q.phase is JOIN]
+        if joining:
+            return refuse(
+                f"vehicle(s) {', '.join(map(str, joining[:5]))} still joining their lanes: "
+                f"a plan is not verified against a vehicle that is not on its lane yet"
+            )
+        for room, until in self.rooms:
+            if until > t_s and sid in (*room.ahead_ids, *room.behind_ids):
+                return refuse(
+                    f"vehicle {sid} is making room for a reinsertion until t = {until:.1f} s "
+                    f"(its speed is Algorithm 2's): ask again after"
+                )
+        x, _ = est.at(t_s)
+        me = MainVehicle(
+            sid,
+            self.corridor.upstream_of_q_m(x),
+            est.speed_m_s,
+            self.last_main_cmd.get(sid, p.main_lane_speed_m_s),
+        )
+        state = self._plan_state(plan, fleet, t_s)
+        state = replace(state, main=(*state.main, me))
+        planner = self._planner_for(plan)
+        decision = plan_diversion(
+            self.corridor,
+            self.slots,
+            state,
+            me,
+            self.free_slots(),
+            v_lo_m_s=self.v_lo,
+            v_hi_m_s=min(self.v_hi, self.top_speed_m_s(sid)) - PLAN_HEADROOM_M_S,
+            accel_m_s2=planner.accel_m_s2,
+            buffer_m=planner.buffer_m,
+            dt_s=planner.dt_s,
+        )
+        if not decision.accepted or decision.diverter is None:
+            self._carried.append(Event(t_s, sid, "divert_refused", {"reason": decision.reason}))
+            return decision
+        d = decision.diverter
+        plan.phase = INCOMING
+        plan.lane = "loiter"
+        plan.slot = d.slot
+        plan.incoming = d
+        plan.out_segment, plan.out_s_m, plan.out_s_t_s = 0, 0.0, t_s
+        plan.off_plan = False
+        plan.keep_until_t_s = -math.inf
+        detail: dict[str, Any] = {
+            "slot": d.slot,
+            "leave_main_t_s": round(decision.leave_main_t_s or 0.0, 2),
+            "enter_loiter_t_s": round(d.arrive_t_s, 2),
+            "cruise_m_s": round(decision.cruise_m_s or 0.0, 2),
+        }
+        if decision.predicted is not None:
+            detail["predicted_min_separation"] = decision.predicted.to_json()
+        self._carried.append(Event(t_s, sid, "diverted", detail))
+        return decision
+
+    def _incoming(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
+    ) -> tuple[CourseCommand, float]:
+        """A diverted vehicle: along the main lane to E, E -> C -> I on its plan, then
+        into its slot on the loiter circle."""
+        d = plan.incoming
+        assert d is not None and plan.slot is not None
+        route = d.route
+        offsets = route.offsets_m
+        seg = route.segments[plan.out_segment]
+        s = offsets[plan.out_segment] + seg.project(x, y).along_m
+        if plan.out_s_m < d.leave_main_m <= s:
+            self._event(t_s, plan.sysid, "left_main_lane")
+        plan.out_s_m, plan.out_s_t_s = s, t_s
+        while plan.out_segment < 2 and s >= offsets[plan.out_segment + 1]:
+            plan.out_segment += 1
+        if s >= d.entry_m:
+            err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
+            self._event(
+                t_s,
+                plan.sysid,
+                "entered_loiter",
+                slot=plan.slot,
+                planned_t_s=round(d.arrive_t_s, 3),
+                along_error_m=round(err, 2),
+                cross_track_m=round(math.hypot(x, y) - self.design.loiter_radius_m, 2),
+            )
+            plan.phase = LOITER
+            plan.incoming = None
+            plan.loiter_since_t_s = None
+            plan.slot_int_m_s = 0.0
+            plan.tracking = None
+            return self._loiter(plan, est, t_s, x, y)
+        speed = self._keep_to_plan(plan, t_s, s)
+        step = 0.5 * self.planner.accel_m_s2 * self.frame_s
+        v_ff = min(max(speed, est.speed_m_s - step), est.speed_m_s + step)
+        cmd = follow(
+            route.segments[plan.out_segment],
+            x,
+            y,
+            est.course_rad,
+            est.speed_m_s,
+            self.gains,
+            ff_speed_m_s=v_ff,
+        )
+        return cmd, speed
 
     # -- making room -------------------------------------------------------------------
     def _merging(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, tuple[Estimate, float]]:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from bridge.corridor.geometry import FloatArray
-from bridge.corridor.lanes import Corridor
+from bridge.corridor.lanes import Corridor, Route
 from bridge.guidance.making_room import IntArray, RoomPlan, room_commands
 from bridge.guidance.prediction import RouteVehicle
 from bridge.guidance.speed_profile import SpeedProfile
@@ -70,6 +70,38 @@ class Leaver:
 
 
 @dataclass(frozen=True)
+class Diverter:
+    """A main-lane vehicle diverted into the loiter, on its committed plan: arc length
+    ``s_at(t - start_t_s)`` along its ``route`` (the main lane from where it was at the
+    decision to E, the incoming transit link to C, the transit lane to I, then round
+    the loiter circle in its slot)."""
+
+    id: int
+    route: Route
+    profile: SpeedProfile
+    """From its position at ``start_t_s``: V_m to E, the branch profile to I (arriving
+    at the slot speed), then on at it."""
+    start_t_s: float
+    arrive_t_s: float
+    """At I, as its slot passes."""
+    slot: int
+
+    def s_at(self, tau_s: FloatArray) -> FloatArray:
+        out: FloatArray = self.profile.distance_at(tau_s)
+        return out
+
+    @property
+    def leave_main_m(self) -> float:
+        """Arc length at E."""
+        return self.route.offsets_m[1]
+
+    @property
+    def entry_m(self) -> float:
+        """Arc length at I."""
+        return self.route.offsets_m[3]
+
+
+@dataclass(frozen=True)
 class RunningRoom:
     plan: RoomPlan
     until_s: float
@@ -85,10 +117,11 @@ class PlanState:
     leavers: tuple[Leaver, ...] = ()
     others: tuple[RouteVehicle, ...] = ()
     rooms: tuple[RunningRoom, ...] = ()
+    diverters: tuple[Diverter, ...] = ()
 
     def __post_init__(self) -> None:
         ids = [v.id for v in self.main] + [v.id for v in self.leavers]
-        ids += [v.id for v in self.others]
+        ids += [v.id for v in self.diverters] + [v.id for v in self.others]
         if len(set(ids)) != len(ids):
             raise ValueError(f"vehicle ids must be unique, got {sorted(ids)}")
 
@@ -96,6 +129,7 @@ class PlanState:
     def settle_s(self) -> float:
         """Time after ``t_s`` when every running room and every leaver is done."""
         ends = [r.until_s for r in self.rooms] + [lv.merge_t_s for lv in self.leavers]
+        ends += [d.arrive_t_s for d in self.diverters]
         return max([0.0, *(e - self.t_s for e in ends)])
 
 
@@ -103,17 +137,20 @@ class PlanState:
 class Prediction:
     t_rel_s: FloatArray
     ids: list[int]
-    """main, then leavers, then others."""
+    """main, then leavers, then diverters, then others."""
     n_main: int
     n_leavers: int
     upstream_m: FloatArray
     """(T, main + leavers): distance upstream of Q (leavers: L - s, along their path)."""
     route_points: FloatArray
-    """(T, leavers + others, 2) corridor points of the vehicles off the main lane (the
-    main lane's are ``Q_x - upstream``, ``main_lane_y``: not stored, computed where
-    needed)."""
+    """(T, leavers + diverters + others, 2) corridor points of the vehicles off the main
+    lane (the main lane's are ``Q_x - upstream``, ``main_lane_y``: not stored, computed
+    where needed)."""
     q_x_m: float
     main_y_m: float
+    n_diverters: int = 0
+    """Diverters are tracked like leavers (every pair with them is checked) but are
+    not main-lane vehicles for Algorithm 2 (it does not make room around them)."""
 
     @property
     def points(self) -> FloatArray:
@@ -247,7 +284,9 @@ def predict(
     length = corridor.outgoing_path_m
     route = corridor.outgoing_route()
     main, leavers, others = state.main, state.leavers, state.others
-    ids = [v.id for v in main] + [v.id for v in leavers] + [v.id for v in others]
+    diverters = state.diverters
+    ids = [v.id for v in main] + [v.id for v in leavers] + [v.id for v in diverters]
+    ids += [v.id for v in others]
     steps = t_rel_s.size
     s_lv = np.empty((steps, len(leavers)))
     v_lv = np.empty((steps, len(leavers)))
@@ -284,20 +323,24 @@ def predict(
         v_m,
         accel_m_s2,
     )
-    off = np.empty((steps, len(leavers) + len(others), 2))
+    nl, nd = len(leavers), len(diverters)
+    off = np.empty((steps, nl + nd + len(others), 2))
     if leavers:
-        off[:, : len(leavers)] = route.points(s_lv)
+        off[:, :nl] = route.points(s_lv)
+    for j, dv in enumerate(diverters):
+        off[:, nl + j] = dv.route.points(dv.s_at(t_rel_s + (state.t_s - dv.start_t_s)))
     for k, veh in enumerate(others):
-        off[:, len(leavers) + k] = veh.route.points(veh.s_m + veh.speed_m_s * t_rel_s)
+        off[:, nl + nd + k] = veh.route.points(veh.s_m + veh.speed_m_s * t_rel_s)
     return Prediction(
         t_rel_s,
         ids,
         len(main),
-        len(leavers),
+        nl,
         upstream,
         off,
         float(corridor.Q[0]),
         float(corridor.main_lane_y_m),
+        nd,
     )
 
 
@@ -347,9 +390,10 @@ def _neighbour_minima(
 
 def pair_minima(pred: Prediction, only: Sequence[int] | None = None) -> PairMinima:
     """Every main-lane neighbour pair (in their order at the start) and every leaver
-    against every other vehicle; ``only``: just the pairs involving these ids."""
+    and diverter against every other vehicle; ``only``: just the pairs involving these
+    ids."""
     ids = pred.ids
-    m, nl = pred.n_main, pred.n_leavers
+    m, nl = pred.n_main, pred.n_leavers + pred.n_diverters
     rows: list[tuple[int, int]] = []
     mins: list[FloatArray] = []
     whens: list[FloatArray] = []
