@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -282,11 +284,96 @@ def cmd_run(ns: argparse.Namespace) -> int:
     return EXIT_OK if result.ok else EXIT_FAILED
 
 
+def cmd_serve(ns: argparse.Namespace) -> int:
+    """The operator service: until SIGINT or SIGTERM."""
+    from bridge.scenario import ScenarioError, load_scenario
+    from bridge.serve.service import Service, ServiceOptions, read_or_make_token
+
+    try:
+        scenario = load_scenario(ns.config, service=True)
+    except ScenarioError as exc:
+        print(f"loiter-sitl serve: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        token, made = read_or_make_token(ns.token_file)
+    except (OSError, ValueError) as exc:
+        print(f"loiter-sitl serve: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if made:
+        print(f"wrote a new token to {ns.token_file} (mode 600)")
+    import uvicorn
+
+    from bridge.serve.app import create_app
+
+    opts = ServiceOptions(speedup=ns.speedup, audit_path=ns.audit)
+    service = Service(scenario, opts, sys.stderr if ns.verbose else open(os.devnull, "w"))  # noqa: SIM115
+    try:
+        service.start()
+    except (RuntimeError, OSError, ValueError) as exc:
+        service.stop(f"failed to start: {exc}")
+        print(f"loiter-sitl serve: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    from bridge.runner import interrupt_name, terminate_on_sigterm
+
+    terminate_on_sigterm()
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(service, token), host=ns.host, port=ns.port, log_level="warning")
+    )
+    service.on_stopped = lambda: setattr(server, "should_exit", True)
+    # uvicorn in a thread of its own (it then leaves the signals alone): SIGINT and
+    # SIGTERM reach this thread, which stops the HTTP side, then the service (releasing
+    # the external vehicles, stopping the simulator, closing the audit log).
+    http = threading.Thread(target=server.run, name="http", daemon=True)
+    http.start()
+    why = "stopped"
+    try:
+        while http.is_alive() and not server.started:
+            http.join(0.05)
+        if not server.started:
+            service.stop("the HTTP server did not start")
+            print(
+                f"loiter-sitl serve: could not serve on {ns.host}:{ns.port} (in use, or not an "
+                f"address of this machine?)",
+                file=sys.stderr,
+            )
+            return EXIT_FAILED
+        host = f"[{ns.host}]" if ":" in ns.host else ns.host
+        print(
+            f"serving {scenario.name} ({len(scenario.vehicles)} vehicles, speedup "
+            f"x{ns.speedup:g}) on http://{host}:{ns.port}/#token={token}\n"
+            f"  API docs http://{host}:{ns.port}/docs; audit log {ns.audit}; Ctrl-C stops",
+            flush=True,
+        )
+        while http.is_alive():
+            http.join(0.5)
+    except KeyboardInterrupt as exc:
+        why = interrupt_name(exc)
+    finally:
+        server.should_exit = True
+        http.join(10.0)
+        service.stop(why if service.stopped_reason is None else "failed")
+    if service.stopped_reason is not None:
+        print(f"loiter-sitl serve: {service.stopped_reason}", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"stopped; the audit log is {ns.audit}")
+    return EXIT_OK
+
+
 def _faults(text: str) -> FaultSpec:
     try:
         return parse_faults(text)
     except FaultSpecError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 0..65535, got {value}")
+    return value
 
 
 def _positive_int(text: str) -> int:
@@ -473,6 +560,32 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-paper", action="store_true", help="skip the paper-rule comparison flight"
     )
     p_sw.set_defaults(func=cmd_sweep)
+    p_sv = sub.add_parser(
+        "serve",
+        help="the ground station as an operator service: web view, HTTP API, until stopped",
+    )
+    p_sv.add_argument("config", type=Path, help="service configuration (YAML: corridor, vehicles)")
+    p_sv.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p_sv.add_argument("--port", type=_port, default=8800, help="HTTP port (default 8800)")
+    p_sv.add_argument(
+        "--token-file",
+        type=Path,
+        default=Path("loiter-token"),
+        metavar="FILE",
+        help="the bearer token commands need (made, mode 600, if absent; default loiter-token)",
+    )
+    p_sv.add_argument(
+        "--audit",
+        type=Path,
+        default=Path("loiter-audit.jsonl"),
+        metavar="FILE",
+        help="append-only audit log, JSON lines (default loiter-audit.jsonl)",
+    )
+    p_sv.add_argument(
+        "--speedup", type=positive, default=1.0, metavar="X", help="X times real time (default 1)"
+    )
+    p_sv.add_argument("-v", "--verbose", action="store_true", help="print the service's log")
+    p_sv.set_defaults(func=cmd_serve)
     p_to = sub.add_parser(
         "takeoff", help="take an ArduPlane (SITL) vehicle from boot to GUIDED flight"
     )
