@@ -151,6 +151,7 @@ def test_api_answers_every_command_and_a_reinsertion_merges(
     # A reinsertion: decided at the slot's pass of D, flown, merged.
     r = client.post("/api/vehicles/11/reinsert", headers=auth())
     assert r.status_code == 200, r.json()
+
     def merged_11() -> list[dict[str, Any]]:
         return [
             e
