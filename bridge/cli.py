@@ -15,10 +15,12 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, design_corridor
 from inputs import finite, positive, whole
 from mavcodec.signing import SigningError, SigningKey
+from transport import AddressError, parse_address
 from transport.faults import FaultSpec, FaultSpecError, parse_faults
 
 EXIT_OK = 0
@@ -224,10 +226,10 @@ def cmd_run(ns: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
-    if loop is not Loop.UDP and (ns.realtime or ns.speedup is not None or ns.tlog):
+    if loop is not Loop.UDP and (ns.realtime or ns.speedup is not None or ns.tlog or ns.out):
         print(
-            f"loiter-sitl run: --{loop.value} runs in lockstep and writes no tlog; "
-            "drop --speedup, --realtime and --tlog",
+            f"loiter-sitl run: --{loop.value} runs in lockstep and has no MAVLink frames to "
+            "log or forward; drop --speedup, --realtime, --tlog and --out",
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
@@ -243,6 +245,7 @@ def cmd_run(ns: argparse.Namespace) -> int:
         quiet=not ns.verbose,
         faults=ns.faults,
         signing_key=ns.signing_key,
+        out=tuple(ns.out),
     )
     from bridge.runner import clock_note
 
@@ -305,7 +308,7 @@ def cmd_serve(ns: argparse.Namespace) -> int:
 
     from bridge.serve.app import create_app
 
-    opts = ServiceOptions(speedup=ns.speedup, audit_path=ns.audit)
+    opts = ServiceOptions(speedup=ns.speedup, audit_path=ns.audit, out=tuple(ns.out))
     service = Service(scenario, opts, sys.stderr if ns.verbose else open(os.devnull, "w"))  # noqa: SIM115
     try:
         service.start()
@@ -468,6 +471,24 @@ def cmd_takeoff(ns: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _udp_address(text: str) -> str:
+    try:
+        parse_address(text)
+    except AddressError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+_OUT: dict[str, Any] = {
+    "action": "append",
+    "default": [],
+    "type": _udp_address,
+    "metavar": "udp:HOST:PORT",
+    "help": "forward every vehicle's MAVLink frames there too (QGroundControl, MAVProxy); "
+    "repeatable",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="loiter-sitl",
@@ -528,6 +549,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a seeded fault layer on the station's links, e.g. "
         "loss=0.3,jitter_ms=200,blackout=5:20-25,seed=7 (README: Faults)",
     )
+    p_run.add_argument("--out", **_OUT)
     p_run.add_argument(
         "-v",
         "--verbose",
@@ -584,6 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_sv.add_argument(
         "--speedup", type=positive, default=1.0, metavar="X", help="X times real time (default 1)"
     )
+    p_sv.add_argument("--out", **_OUT)
     p_sv.add_argument("-v", "--verbose", action="store_true", help="print the service's log")
     p_sv.set_defaults(func=cmd_serve)
     p_to = sub.add_parser(

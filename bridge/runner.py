@@ -35,7 +35,7 @@ from mavcodec.signing import SigningKey
 from sim.logs import TRUTH_DTYPE, read_truth
 from sim.network import Port
 from sim.server import Simulator
-from transport import SteppedClock, Transport, loopback_pair, open_client
+from transport import SteppedClock, Transport, loopback_pair, open_client, parse_address
 from transport.faults import FaultSpec
 
 
@@ -67,6 +67,8 @@ class RunOptions:
     """A seeded fault layer on the station's links (UDP and loopback loops)."""
     signing_key: Path | None = None
     """MAVLink 2 signing of the simulated vehicles' links (both ends)."""
+    out: tuple[str, ...] = ()
+    """Forward every vehicle's frames to these UDP addresses (``udp:HOST:PORT``)."""
 
 
 @dataclass
@@ -180,6 +182,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             warm=False,  # warmed up before the simulator started
             faults=opts.faults,
             signing=_keys(sc, opts),
+            forward=open_forwards(opts.out),
         )
         flown = _Flown(gcs.station)
         try:
@@ -265,6 +268,16 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
     return flown
 
 
+def open_forwards(addresses: tuple[str, ...]) -> list[Transport]:
+    """A UDP link to each ``--out`` address (``udp:HOST:PORT`` or ``HOST:PORT``), to
+    send the vehicles' frames on to (QGroundControl listens on 14550)."""
+    out: list[Transport] = []
+    for text in addresses:
+        host, port = parse_address(text)
+        out.append(open_client(f"udpout:{host}:{port}"))
+    return out
+
+
 def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> RunResult:
     log = log or sys.stderr
     if sc.external and opts.lockstep:
@@ -273,6 +286,8 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         raise ValueError("--signing-key signs MAVLink bytes: the in-process loop has none")
     if opts.faults is not None and opts.loop is Loop.IN_PROCESS:
         raise ValueError("--faults needs MAVLink bytes to act on: use the UDP or loopback loop")
+    if opts.out and opts.loop is not Loop.UDP:
+        raise ValueError("--out forwards MAVLink frames: only the UDP loop has them")
     if sc.external and opts.loop is not Loop.UDP:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(f"vehicle(s) {ids} external: only the UDP loop can reach them")

@@ -66,6 +66,15 @@ class Request:
 
 
 @dataclass(frozen=True)
+class Diversion:
+    """A scripted diversion of a main-lane vehicle into a free loiter slot: tried from
+    ``divert_after_s`` on until it is planned or the vehicle is too close to E."""
+
+    vehicle: int
+    divert_after_s: float
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration_s: float
@@ -76,6 +85,7 @@ class Scenario:
     requests: tuple[Request, ...]
     planner: PlannerConfig
     path: Path | None = None
+    diversions: tuple[Diversion, ...] = ()
     corridor: Corridor = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -336,7 +346,7 @@ def parse_scenario(
     phase = _number(doc, c.get("slot_phase_deg", 0.0), "corridor.slot_phase_deg")
 
     vehicles = _vehicles(doc, top["vehicles"], design, path.parent if path else None)
-    requests = _requests(doc, top.get("requests", []), vehicles)
+    requests, diversions = _requests(doc, top.get("requests", []), vehicles)
     planner = _planner(doc, top.get("guidance", {}))
     scenario = Scenario(
         name=name,
@@ -348,6 +358,7 @@ def parse_scenario(
         requests=requests,
         planner=planner,
         path=path,
+        diversions=diversions,
     )
     if scenario.bank_needed_deg > MAX_BANK_NEEDED_DEG:
         p = design.params
@@ -480,28 +491,43 @@ def _vehicles(
     return tuple(out)
 
 
-def _requests(doc: _Doc, value: Any, vehicles: tuple[VehicleSpec, ...]) -> tuple[Request, ...]:
+def _requests(
+    doc: _Doc, value: Any, vehicles: tuple[VehicleSpec, ...]
+) -> tuple[tuple[Request, ...], tuple[Diversion, ...]]:
+    """``{vehicle, reinsert_after_s}`` for a loiter vehicle, ``{vehicle, divert_after_s}``
+    for a main-lane vehicle."""
     if not isinstance(value, list):
         raise doc.error("requests", "expected a list of requests")
     lanes = {v.id: v.lane for v in vehicles}
     out: list[Request] = []
+    diversions: list[Diversion] = []
     for k, r in enumerate(value):
         path = f"requests[{k}]"
-        m = _mapping(doc, r, path, {"vehicle", "reinsert_after_s"}, set())
+        divert = isinstance(r, dict) and "divert_after_s" in r
+        key = "divert_after_s" if divert else "reinsert_after_s"
+        m = _mapping(doc, r, path, {"vehicle", key}, set())
         vid = _integer(doc, m["vehicle"], f"{path}.vehicle", 1, 254)
         if vid not in lanes:
             raise doc.error(f"{path}.vehicle", f"no vehicle {vid} in 'vehicles'")
-        if lanes[vid] != "loiter":
+        want = "main" if divert else "loiter"
+        if lanes[vid] != want:
             raise doc.error(
                 f"{path}.vehicle",
-                f"vehicle {vid} is on the {lanes[vid]} lane; only loiter vehicles can be "
-                f"reinserted",
+                f"vehicle {vid} is on the {lanes[vid]} lane; only "
+                + (
+                    "main-lane vehicles can be diverted (divert_after_s)"
+                    if divert
+                    else "loiter vehicles can be reinserted (reinsert_after_s)"
+                ),
             )
-        if any(q.vehicle == vid for q in out):
+        if any(q.vehicle == vid for q in out) or any(q.vehicle == vid for q in diversions):
             raise doc.error(f"{path}.vehicle", f"vehicle {vid} already has a request")
-        when = _number(doc, m["reinsert_after_s"], f"{path}.reinsert_after_s", non_negative=True)
-        out.append(Request(vid, when))
-    return tuple(out)
+        when = _number(doc, m[key], f"{path}.{key}", non_negative=True)
+        if divert:
+            diversions.append(Diversion(vid, when))
+        else:
+            out.append(Request(vid, when))
+    return tuple(out), tuple(diversions)
 
 
 def _planner(doc: _Doc, value: Any) -> PlannerConfig:

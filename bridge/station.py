@@ -20,7 +20,7 @@ import contextlib
 import dataclasses
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TextIO
 
@@ -185,6 +185,7 @@ class Station:
         self.marker_vehicle = scenario.simulated[0].id if scenario.simulated else None
         self._marker_refusals: set[str] = set()
         requests = {r.vehicle: r.reinsert_after_s for r in scenario.requests}
+        diversions = {d.vehicle: d.divert_after_s for d in scenario.diversions}
         plans: list[VehiclePlan] = []
         self.links: dict[int, LinkState] = {}
         self.commanders: dict[int, Commander] = {}
@@ -217,6 +218,7 @@ class Station:
                     x0_m=spec.x_m,
                     request_t_s=None if spec.external else requests.get(sid),
                     request_after_s=requests.get(sid),
+                    divert_t_s=diversions.get(sid),
                 )
             )
         gains = FollowerGains(
@@ -587,9 +589,12 @@ class MavlinkStation:
         warm: bool = True,
         faults: FaultSpec | None = None,
         signing: dict[int, SigningKey] | None = None,
+        forward: Sequence[Transport] = (),
     ) -> None:
         """``faults``: a seeded fault layer on every link (``transport.faults``), timed
-        in scenario seconds."""
+        in scenario seconds. ``forward``: every checked frame from a vehicle is sent on
+        to these too, as it arrived (``--out``: QGroundControl or MAVProxy beside the
+        station; one way, nothing they send is read)."""
         missing = sorted(set(transports) - {v.id for v in scenario.vehicles})
         if missing:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
@@ -597,6 +602,7 @@ class MavlinkStation:
         self.faults = faults
         transports = with_faults(transports, faults, self._scenario_now_s)
         self.net = MavlinkUplink(transports, self.clock, signing)
+        self.forward = tuple(forward)
         if not lockstep and warm:
             # Free-running, a first decision must not stall the loop for the seconds a
             # cold numba compile takes: the kernels are ready before the first frame.
@@ -651,6 +657,8 @@ class MavlinkStation:
             sid = frame.sysid
             if by_vehicle.get(sid) is not link:
                 continue
+            for out in self.forward:
+                out.send(frame.raw)
             value = decode(frame, link.reader)
             if value is None:
                 continue
@@ -749,3 +757,6 @@ class MavlinkStation:
             for sid in sorted(st.release_pending or ()):
                 st._event(Event(st.t, sid, "release_unacknowledged"))
         self.net.close()
+        for out in self.forward:
+            with contextlib.suppress(OSError):
+                out.close()

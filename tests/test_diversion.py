@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from bridge.in_process import fly_in_process
-from bridge.scenario import Scenario, load_scenario, parse_scenario
+from bridge.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 from bridge.serve.audit import AuditLog, read_audit
 from bridge.serve.desk import Answer, OperatorDesk
 from bridge.station import Station
@@ -214,3 +214,35 @@ def test_random_operator_sequences_keep_separation(tmp_path: Path) -> None:
     )
     assert not lost
     assert accepted["divert"] >= 20 and accepted["reinsert"] >= 20  # the campaign bites
+
+
+def test_scripted_diversions_in_scenario_files() -> None:
+    base = yaml.safe_load((ROOT / "scenarios" / "divert.yaml").read_text())
+    sc = parse_scenario(yaml.safe_dump(base), "divert.yaml")
+    assert [(d.vehicle, d.divert_after_s) for d in sc.diversions] == [(8, 4.0), (10, 6.0)]
+    assert [r.vehicle for r in sc.requests] == [21]
+    for bad, key in [
+        ({"vehicle": 21, "divert_after_s": 3}, "only main-lane vehicles can be diverted"),
+        ({"vehicle": 1, "reinsert_after_s": 3}, "only loiter vehicles can be reinserted"),
+        ({"vehicle": 8, "reinsert_after_s": 3}, "only loiter vehicles"),
+        ({"vehicle": 10, "divert_after_s": -1}, "expected a number >= 0"),
+        ({"vehicle": 10, "divert_after_s": 1, "reinsert_after_s": 1}, "unknown key"),
+    ]:
+        doc = dict(base, requests=[*base["requests"][:1], bad])
+        with pytest.raises(ScenarioError, match=key):
+            parse_scenario(yaml.safe_dump(doc), "divert.yaml")
+    dup = dict(base, requests=[*base["requests"], {"vehicle": 10, "divert_after_s": 9}])
+    with pytest.raises(ScenarioError, match="already has a request"):
+        parse_scenario(yaml.safe_dump(dup), "divert.yaml")
+
+
+def test_the_shipped_diversion_scenario(tmp_path: Path) -> None:
+    sc = load_scenario(ROOT / "scenarios" / "divert.yaml")
+    run, _ = fly(sc, {}, tmp_path / "audit.jsonl")
+    refused = events(run, "divert_refused", 8)
+    assert refused and "no plan keeps" in refused[0]["reason"]
+    assert "from E" in refused[-1]["reason"]  # tried until too close to E
+    (entered,) = events(run, "entered_loiter", 10)
+    assert abs(entered["t_s"] - entered["planned_t_s"]) < 0.5
+    assert events(run, "merged", 21)
+    assert run.simulator.closest[0] >= sc.design.params.safety_distance_m

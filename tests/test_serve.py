@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 from fastapi.testclient import TestClient
 
 from bridge.report import truth_separation
@@ -44,6 +45,14 @@ def test_a_service_config_has_no_duration_and_no_requests(tmp_path: Path) -> Non
     assert sc.duration_s == float("inf") and not sc.requests
     with pytest.raises(ScenarioError, match="duration_s"):
         load_scenario(CONFIG)  # and it is not a scenario: it has no end
+
+
+@pytest.mark.parametrize(
+    "path", sorted((ROOT / "scenarios" / "serve").glob("*.yaml")), ids=lambda p: p.name
+)
+def test_shipped_service_configs_load(path: Path) -> None:
+    sc = load_scenario(path, service=True)
+    assert sc.vehicles and not sc.requests and not sc.diversions
 
 
 def test_token_file_made_private_or_read(tmp_path: Path) -> None:
@@ -203,9 +212,14 @@ def test_serve_command_line_starts_serves_and_stops_on_sigterm(tmp_path: Path) -
 
     port = free_port()
     audit = tmp_path / "audit.jsonl"
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a GCS listening for --out
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(5.0)
+    out = f"udp:127.0.0.1:{gcs.getsockname()[1]}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "bridge.cli", "serve", str(CONFIG), "--port", str(port),
-         "--token-file", str(tmp_path / "token"), "--audit", str(audit), "--speedup", "4"],
+         "--token-file", str(tmp_path / "token"), "--audit", str(audit), "--speedup", "4",
+         "--out", out],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -223,9 +237,22 @@ def test_serve_command_line_starts_serves_and_stops_on_sigterm(tmp_path: Path) -
         assert "<canvas" in page.text
         r = httpx.post(base + "/api/hold", headers=auth(token))
         assert r.status_code == 200 and r.json()["accepted"]
+        # Every vehicle's frames, forwarded to the GCS as they arrived.
+        from pymavlink.dialects.v20 import common
+
+        codec = common.MAVLink(None)
+        codec.robust_parsing = True
+        seen: set[int] = set()
+        deadline = time.monotonic() + 20.0
+        while len(seen) < 14 and time.monotonic() < deadline:
+            for msg in codec.parse_buffer(gcs.recv(65536)) or []:
+                if msg.get_type() == "HEARTBEAT":
+                    seen.add(msg.get_srcSystem())
+        assert seen == {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14}
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
     finally:
+        gcs.close()
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
@@ -242,3 +269,43 @@ def _get(httpx: Any, url: str) -> Any:
     except httpx.TransportError:
         return None
     return r if r.status_code == 200 else None
+
+
+@pytest.mark.slow
+def test_an_external_vehicle_that_comes_up_later_is_joined(tmp_path: Path) -> None:
+    """The service starts with its external TCP vehicle not up yet (an ArduPlane SITL
+    started later): it waits, and when the vehicle comes up (the simulator's ArduPlane
+    profile on that port) it is heard and joined to its slot."""
+    from tests.simproc import running_sim
+    from tests.test_external_join import FITTING, external_fleet
+
+    port = free_port()
+    doc = yaml.safe_load((ROOT / "scenarios" / "serve" / "sitl_arduplane.yaml").read_text())
+    for v in doc["vehicles"]:
+        if v.get("source") == "external":
+            v["connection"] = f"tcp:127.0.0.1:{port}"
+    cfg = tmp_path / "late.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    sc = load_scenario(cfg, service=True)
+    opts = ServiceOptions(speedup=6.0, audit_path=tmp_path / "a.jsonl")
+    svc = Service(sc, opts, open(os.devnull, "w"))  # noqa: SIM115
+    svc.start()
+    try:
+        time.sleep(1.0)
+        state = svc.state()
+        (plane,) = [v for v in state["vehicles"] if v["id"] == 1]
+        assert not plane["heard"] and state["running"]
+        args = ["--fleet", str(external_fleet(tmp_path)), "--profile", "arduplane", "--tcp",
+                "--base-port", str(port), "--speedup", "6"]  # fmt: skip
+        for p in FITTING:
+            args += ["--param", p]
+        with running_sim(args, count=1):
+
+            def joined() -> bool:
+                return any(
+                    e.get("event") == "joined" and e["vehicle"] == 1 for e in svc.events_since(0)
+                )
+
+            wait_for(joined, timeout_s=60.0)
+    finally:
+        svc.stop("test over")

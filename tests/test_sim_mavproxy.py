@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -68,3 +70,34 @@ def test_mavproxy_connects_reports_mode_and_setspeed_changes_speed(tmp_path: Pat
     assert "Mode GUIDED" in out
     assert "DO_CHANGE_SPEED: ACCEPTED" in out
     assert "fence breach" not in out
+
+
+def test_run_out_forwards_the_fleet_to_mavproxy(tmp_path: Path) -> None:
+    """``loiter-sitl run --out udp:HOST:PORT``: MAVProxy listening there sees every
+    vehicle of the scenario (as QGroundControl would on 14550)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [mavproxy(), f"--master=udpin:127.0.0.1:{port}", "--daemon",
+         f"--state-basedir={tmp_path}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )  # fmt: skip
+    try:
+        time.sleep(3.0)  # MAVProxy listening
+        run = subprocess.run(
+            [sys.executable, "-m", "bridge.cli", "run", "scenarios/paper_case1.yaml",
+             "--speedup", "2", "--out", f"udp:127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=Path(__file__).resolve().parent.parent,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stdout + run.stderr
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+    seen = {int(m) for m in re.findall(r"Detected vehicle (\d+):1", out)}
+    assert seen == set(range(1, 8)), out[-2000:]

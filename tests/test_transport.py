@@ -3,6 +3,7 @@ and the MAVLink frame reader against stray bytes."""
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Iterator
 
 import pytest
@@ -10,7 +11,9 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from mavcodec import FrameReader
 from transport import (
+    Datagram,
     Poller,
+    ReconnectingTcpClient,
     SteppedClock,
     TcpServer,
     Transport,
@@ -174,3 +177,35 @@ def test_a_flood_is_read_a_bounded_batch_at_a_time() -> None:
     assert len(rest) == sent - READ_LIMIT and not server.pending
     server.close()
     flood.close()
+
+
+def test_a_reconnecting_tcp_client_waits_for_its_vehicle_and_comes_back() -> None:
+    """Nothing listening: no error, nothing received, sends dropped; the vehicle comes up
+    and is heard (a new stream); it goes away and comes back on the same port."""
+    with socket.socket() as probe:  # a free port, nothing on it
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    clock = SteppedClock()
+    client = ReconnectingTcpClient(parse_connection(f"tcp:127.0.0.1:{port}"), clock, retry_s=2.0)
+    assert not client.connected and client.receive() == [] and not client.pending
+    client.send(b"dropped")
+    for _ in range(2):
+        vehicle = TcpServer(("127.0.0.1", port))
+        clock.sleep_until(clock.monotonic_s() + 2.0)
+        assert client.pending  # a try is due: the poller hands it over
+        assert client.receive() == []  # connects
+        assert client.connected
+        got: list[Datagram] = []
+        deadline = WallClock().monotonic_s() + 5
+        while not got and WallClock().monotonic_s() < deadline:
+            vehicle.receive()  # accept
+            vehicle.send(b"\xfd" + bytes(20))
+            got = client.receive()
+        assert got and got[0].stream == client.connections
+        vehicle.close()
+        deadline = WallClock().monotonic_s() + 5
+        while client.connected and WallClock().monotonic_s() < deadline:
+            client.receive()
+        assert not client.connected  # lost, tried again after retry_s
+    assert client.connections == 2
+    client.close()

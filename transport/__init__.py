@@ -29,7 +29,14 @@ from transport.clock import SteppedClock, WallClock
 from transport.connection import Connection, parse_address, parse_connection
 from transport.loopback import LoopbackEnd, loopback_pair
 from transport.poller import Poller
-from transport.sockets import TcpClient, TcpServer, UdpClient, UdpServer, open_client
+from transport.sockets import (
+    ReconnectingTcpClient,
+    TcpClient,
+    TcpServer,
+    UdpClient,
+    UdpServer,
+    open_client,
+)
 
 __all__ = [
     "Address",
@@ -39,6 +46,7 @@ __all__ = [
     "LoopbackEnd",
     "MonotonicClock",
     "Poller",
+    "ReconnectingTcpClient",
     "SteppedClock",
     "TcpClient",
     "TcpServer",

@@ -5,7 +5,15 @@ from __future__ import annotations
 import contextlib
 import socket
 
-from transport.base import Address, Datagram, Transport, TransportClosed, TransportError
+from transport.base import (
+    Address,
+    Datagram,
+    MonotonicClock,
+    Transport,
+    TransportClosed,
+    TransportError,
+)
+from transport.clock import WallClock
 from transport.connection import Connection, parse_connection
 
 BUFFER_BYTES = 1 << 21
@@ -297,9 +305,100 @@ class TcpServer:
         self._sock.close()
 
 
-def open_client(connection: str | Connection) -> Transport:
-    """A ground station's link by connection string (``udpout:``, ``udpin:``, ``tcp:``)."""
+class ReconnectingTcpClient:
+    """A TCP link to a vehicle that may not be up yet, or may go away and come back (an
+    ArduPlane SITL started later, or restarted): while it is down, ``receive`` returns
+    nothing and sends are dropped, and a connection is tried every ``retry_s`` (each
+    with a ``connect_s`` timeout). Each connection is a new stream (``Datagram.stream``
+    counts them), so a reader never joins the bytes of two. For a long-running service;
+    ``TcpClient`` fails at once instead."""
+
+    def __init__(
+        self,
+        connection: Connection,
+        clock: MonotonicClock | None = None,
+        retry_s: float = 2.0,
+        connect_s: float = 0.5,
+    ) -> None:
+        self.connection = connection
+        self.clock: MonotonicClock = clock or WallClock()
+        self.retry_s = retry_s
+        self.connect_s = connect_s
+        self._inner: TcpClient | None = None
+        self._next_try = -float("inf")
+        self.generation = 0
+        """Bumped at every connection and loss (the poller re-reads ``sockets``)."""
+        self.connections = 0
+        self._closed = False
+        self._try()
+
+    @property
+    def name(self) -> str:
+        return str(self.connection)
+
+    @property
+    def connected(self) -> bool:
+        return self._inner is not None
+
+    def _try(self) -> None:
+        now = self.clock.monotonic_s()
+        if self._closed or self._inner is not None or now < self._next_try:
+            return
+        self._next_try = now + self.retry_s
+        try:
+            self._inner = TcpClient(self.connection, timeout_s=self.connect_s)
+        except TransportError:
+            return
+        self.connections += 1
+        self.generation += 1
+
+    def _lost(self) -> None:
+        if self._inner is not None:
+            with contextlib.suppress(OSError):
+                self._inner.close()
+        self._inner = None
+        self.generation += 1
+        self._next_try = self.clock.monotonic_s() + self.retry_s
+
+    def send(self, data: bytes) -> None:
+        if self._inner is not None:
+            self._inner.send(data)
+
+    def receive(self) -> list[Datagram]:
+        self._try()
+        if self._inner is None:
+            return []
+        try:
+            got = self._inner.receive()
+        except TransportClosed:
+            self._lost()
+            return []
+        if self._inner._closed:  # closed after the last data
+            self._lost()
+        n = self.connections
+        return [Datagram(d.data, d.source, stream=n) for d in got]
+
+    def sockets(self) -> list[socket.socket]:
+        return [] if self._inner is None else self._inner.sockets()
+
+    @property
+    def pending(self) -> bool:
+        if self._inner is None:
+            # Down: "ready" when the next try is due, so the poller's caller tries it.
+            return not self._closed and self.clock.monotonic_s() >= self._next_try
+        return self._inner.pending
+
+    def close(self) -> None:
+        self._closed = True
+        if self._inner is not None:
+            self._inner.close()
+            self._inner = None
+
+
+def open_client(connection: str | Connection, *, reconnect: bool = False) -> Transport:
+    """A ground station's link by connection string (``udpout:``, ``udpin:``, ``tcp:``);
+    ``reconnect``: a TCP link that waits for its vehicle (``ReconnectingTcpClient``)."""
     conn = parse_connection(connection) if isinstance(connection, str) else connection
     if conn.kind == "tcp":
-        return TcpClient(conn)
+        return ReconnectingTcpClient(conn) if reconnect else TcpClient(conn)
     return UdpClient(conn)

@@ -93,6 +93,8 @@ DECIDE_ALONG_TOL_M = 15.0
 DECIDE_ACROSS_TOL_M = 5.0
 """A leaver is planned only when it is this close to its slot at D (along the circle
 its plan starts where it is; across, the branch would not start on its line)."""
+DIVERT_RETRY_S = 2.0
+"""A scripted diversion with no clear plan is tried again this much later."""
 EXTERNAL_DECIDE_SETTLE_S = 10.0
 """An external vehicle is planned from D only after this long in its slot: straight
 after its join its speed is still off the slot's (ArduPlane SITL, 3x, two planes: a
@@ -272,6 +274,9 @@ class VehiclePlan:
     """Leave at its slot's first pass of D at or after this time."""
     request_after_s: float | None = None
     """External vehicle: the request counts from the end of its join."""
+    divert_t_s: float | None = None
+    """A scripted diversion: tried from then on (every ``DIVERT_RETRY_S``)."""
+    divert_reason: str = ""
     decision: Decision | None = None
     incoming: Diverter | None = None
     """Diverted: its committed plan from the main lane into its slot."""
@@ -404,6 +409,10 @@ class FleetGuidance:
                 if prev is not None and t_s - prev > 1.5 * self.frame_s:
                     self._missed_pass(plan, prev, t_s)
                 self._maybe_decide(plan, t_s, fleet)
+        for sid in fleet:
+            plan = self.plans[sid]
+            if plan.divert_t_s is not None and plan.divert_t_s <= t_s + 1e-9 and not self.held:
+                self._scripted_divert(plan, t_s, fleet)
         main_speeds = self._main_lane_speeds(t_s, fleet)
         setpoints: dict[int, Setpoint] = {}
         for sid, raw in fleet.items():
@@ -1049,6 +1058,22 @@ class FleetGuidance:
             detail["predicted_min_separation"] = decision.predicted.to_json()
         self._carried.append(Event(t_s, sid, "diverted", detail))
         return decision
+
+    def _scripted_divert(self, plan: VehiclePlan, t_s: float, fleet: dict[int, Estimate]) -> None:
+        """A scenario's diversion: planned now, or tried again in ``DIVERT_RETRY_S``
+        until the vehicle is too close to E (then given up, with the reason)."""
+        if plan.phase is not MAIN:
+            plan.divert_t_s = None
+            return
+        d = self.divert(plan.sysid, t_s, fleet)
+        if d.accepted or d.reason != plan.divert_reason:
+            self._events.extend(self._carried)  # within a step: reported with it
+        plan.divert_reason = d.reason  # a retry refused for the same reason is not repeated
+        self._carried = []
+        if d.accepted or "past E" in d.reason or "from E" in d.reason:
+            plan.divert_t_s = None
+        else:
+            plan.divert_t_s = t_s + DIVERT_RETRY_S
 
     def _incoming(
         self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float

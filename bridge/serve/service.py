@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from bridge.launch import read_connections, start_process, stop_process
+from bridge.runner import open_forwards
 from bridge.scenario import Scenario
 from bridge.serve.audit import AuditLog
 from bridge.serve.desk import OperatorDesk
@@ -35,6 +36,8 @@ class ServiceOptions:
     speedup: float = 1.0
     frame_s: float = 0.1
     audit_path: Path = Path("audit.jsonl")
+    out: tuple[str, ...] = ()
+    """Forward every vehicle's frames to these UDP addresses (``--out``)."""
     truth_path: Path | None = None
     """Keep the simulator's truth log there (tests check separation on it); none by
     default, as it grows with the run."""
@@ -97,9 +100,11 @@ class Service:
         conns.update({v.id: v.connection for v in sc.external if v.connection})
         by_connection: dict[str, Transport] = {}
         transports: dict[int, Transport] = {}
+        external = {v.id for v in sc.external}
         for sid, c in conns.items():
             if c not in by_connection:
-                by_connection[c] = open_client(c)
+                # An external TCP vehicle may come up later, or restart: wait for it.
+                by_connection[c] = open_client(c, reconnect=sid in external)
             transports[sid] = by_connection[c]
         gcs = MavlinkStation(
             sc,
@@ -109,6 +114,7 @@ class Service:
             speedup=opts.speedup,
             log=self.log,
             trim_telemetry=False,
+            forward=open_forwards(opts.out),
         )
         gcs.station.keep_history = False
         gcs.step_lock = self.lock

@@ -31,9 +31,16 @@ LOSS_ALLOWANCE_M = 0.5
 
 
 def _phase_at(events: list[dict[str, Any]], vehicle: int, lane: str, t_s: float) -> str:
-    """Where a vehicle was at ``t_s``: loiter, branch (D to F), link (F to Q) or main."""
+    """Where a vehicle was at ``t_s``: loiter, branch (D to F), link (F to Q), main, or
+    for a diverted main-lane vehicle incoming (E to I) and then loiter."""
     times = {e["event"]: e["t_s"] for e in events if e["vehicle"] == vehicle}
     if lane == "main":
+        if "diverted" in times and t_s >= times["diverted"]:
+            if "left_main_lane" not in times or t_s < times["left_main_lane"]:
+                return "main"
+            if "entered_loiter" not in times or t_s < times["entered_loiter"]:
+                return "incoming"
+            return "loiter"
         return "main"
     if "left_loiter" not in times or t_s < times["left_loiter"]:
         return "loiter"
@@ -119,6 +126,8 @@ def _empty_outcome() -> dict[str, Any]:
         "merge_errors_s": "[]",
         "problems": "",
         "off_plan": 0,
+        "diverted": 0,
+        "entered_loiter": 0,
         "paper_min_separation_m": None,
         "paper_lost": None,
     }
@@ -163,6 +172,8 @@ def _outcome(sc: Scenario, res: dict[str, Any], d_s: float) -> dict[str, Any]:
         "merge_errors_s": json.dumps(errors),
         "problems": "; ".join(res["problems"]),
         "off_plan": sum(1 for e in events if e["event"] == "off_plan"),
+        "diverted": sum(1 for e in events if e["event"] == "diverted"),
+        "entered_loiter": sum(1 for e in events if e["event"] == "entered_loiter"),
     }
     return out
 

@@ -18,6 +18,7 @@ A sweep spec (YAML) names families of random scenarios and how many draws to mak
         traffic: [dense, packed, gap]  # spacing modes, one drawn per draw
         leavers: [2, 2]
         leaver_spacing_s: [0, 6]   # between one leaver's request and the next
+        diverters: [0, 2]          # main-lane UAVs diverted into free slots (default 0)
         off_speed_share: 0.2       # main-lane UAVs starting off V_m ...
         off_speed_m_s: 1.5         # ... by up to this much
         reaction_s: 0              # the station's first command may take this long
@@ -66,6 +67,7 @@ RANGE_KEYS = (
     "patch_length_m",
     "leavers",
     "leaver_spacing_s",
+    "diverters",
 )
 DEFAULTS: dict[str, Any] = {
     "weight": 1.0,
@@ -79,6 +81,7 @@ DEFAULTS: dict[str, Any] = {
     "traffic": list(TRAFFIC_MODES),
     "leavers": [1, 1],
     "leaver_spacing_s": [0.0, 6.0],
+    "diverters": [0, 0],
     "off_speed_share": 0.2,
     "off_speed_m_s": 1.5,
     "reaction_s": 0.0,
@@ -161,7 +164,9 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
             raise SweepSpecError(f"{file}: {where}: unknown key(s) {sorted(bad)}")
         merged = {**DEFAULTS, **f}
         ranges = {
-            key: _range(file, f"{where}.{key}", merged[key], key in ("slots", "leavers"))
+            key: _range(
+                file, f"{where}.{key}", merged[key], key in ("slots", "leavers", "diverters")
+            )
             for key in RANGE_KEYS
         }
         traffic = merged["traffic"]
@@ -366,6 +371,23 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             if s in leave_slots:
                 requests.append({"vehicle": vid, "reinsert_after_s": times[leave_slots.index(s)]})
             vid += 1
+    # Diversions: main-lane UAVs sent into the loiter at random times in the first lap,
+    # each still at least 3 s of flight upstream of E then.
+    e_x = -(design.loiter_radius_m + r_t)
+    # (No draw from the generator without diverters: the other families' draws stay.)
+    n_divert = _i(rng, r["diverters"]) if r["diverters"][1] > 0 else 0
+    for _ in range(n_divert):
+        when = _u(rng, (0.0, lap))
+        taken = {q["vehicle"] for q in requests}
+        able = [
+            v["id"]
+            for v in vehicles
+            if v["lane"] == "main"
+            and v["id"] not in taken
+            and v["x_m"] + v.get("speed_m_s", v_m) * when < e_x - 3.0 * v_max
+        ]
+        if able:
+            requests.append({"vehicle": int(rng.choice(able)), "divert_after_s": when})
     if vid > 255:
         return None
     doc = {

@@ -25,3 +25,9 @@ families:
     traffic: [sparse, dense, packed, gap]
     leavers: [3, 3]
     leaver_spacing_s: [0, 6]
+  - name: diversions
+    weight: 2
+    traffic: [sparse, dense, packed, gap]
+    leavers: [1, 3]
+    leaver_spacing_s: [0, 6]
+    diverters: [1, 3]
