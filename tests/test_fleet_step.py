@@ -471,7 +471,7 @@ def test_slot_auto_takes_the_free_slot_the_vehicle_reaches_soonest(tmp_path: Pat
     # more).
     a = g.slots.angle_rad(1, 0.0) + 10.0 / r
     x, y = r * math.cos(a), r * math.sin(a)
-    g._choose_slot(plan, 0.0, x, y)
+    g._choose_slot(plan, 0.0, x, y, a + math.pi / 2)
     costs = {
         k: g._slot_close_s(1, g.slots.along_track_error_m(k, 0.0, x, y))
         for k in range(g.slots.count)
@@ -482,7 +482,7 @@ def test_slot_auto_takes_the_free_slot_the_vehicle_reaches_soonest(tmp_path: Pat
     assert ev.detail["slot"] == plan.slot and ev.detail["near"] is True
     # On the circle, the choice is made: it is not changed again.
     chosen = plan.slot
-    g._choose_slot(plan, 5.0, -x, -y)
+    g._choose_slot(plan, 5.0, -x, -y, a - math.pi / 2)
     assert plan.slot == chosen
 
 
@@ -491,15 +491,59 @@ def test_slot_auto_is_chosen_again_once_near_the_circle(tmp_path: Path) -> None:
     g = st.guidance
     plan = g.plans[1]
     r = g.design.loiter_radius_m
-    g._choose_slot(plan, 0.0, 0.0, -(r + 400.0))  # far below the circle
+    g._choose_slot(plan, 0.0, 0.0, -(r + 400.0), 0.0)  # far below the circle
     first = plan.slot
     assert first is not None and not plan.slot_near
     # It comes in half a lap from where it started: the slot there is another.
     a = math.atan2(-(r + 400.0), 0.0) + math.pi
     x, y = (r + 10.0) * math.cos(a), (r + 10.0) * math.sin(a)
-    g._choose_slot(plan, 0.0, x, y)
+    g._choose_slot(plan, 0.0, x, y, a + math.pi / 2)
     assert plan.slot_near and plan.slot != first
     assert abs(g.slots.along_track_error_m(plan.slot, 0.0, x, y)) <= math.pi * r / g.slots.count
+
+
+def test_slot_auto_is_chosen_again_once_on_the_holding_ring(tmp_path: Path) -> None:
+    """From inside the circle the first choices are made before the vehicle knows where
+    it comes onto the ring: once it flies the ring (within 10 m, its course within 20
+    degrees of the ring's), the slot whose come-in window is soonest is taken; once."""
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    plan = g.plans[1]
+    assert g.ring is not None
+    radius = g.ring[0]
+    g._choose_slot(plan, 0.0, 0.0, 5.0, math.pi)  # near the centre, flying west
+    plan.join_ring = True  # as _join_ring sets it: bound for the ring
+    a = 0.3
+    x, y = radius * math.cos(a), radius * math.sin(a)
+    g._choose_slot(plan, 10.0, x, y, a - math.pi / 2)  # on the ring the wrong way round
+    assert plan.slot_near and not plan.slot_ring_checked  # the "near" choice only
+    g._choose_slot(plan, 10.0, x, y, a + math.pi / 2)
+    assert plan.slot_ring_checked
+    assert plan.slot is not None
+    reach = g._slot_close_s(1, g.slots.along_track_error_m(plan.slot, 10.0, x, y), True)
+    others = [
+        g._slot_close_s(1, g.slots.along_track_error_m(k, 10.0, x, y), True)
+        for k in range(g.slots.count)
+    ]
+    assert reach <= min(others) + 3.0  # the soonest (give or take the switch margin)
+    chosen = plan.slot
+    g._choose_slot(plan, 40.0, x, y, a + math.pi / 2)
+    assert plan.slot == chosen  # once
+
+
+def test_a_vehicle_on_the_circle_flying_the_wrong_way_goes_by_the_ring(tmp_path: Path) -> None:
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    plan = g.plans[1]
+    plan.slot = 0
+    r = g.design.loiter_radius_m
+    a = g.slots.angle_rad(0, 0.0)
+    x, y = r * math.cos(a), r * math.sin(a)
+    wrong = Estimate(0.0, x, y, 25.0, a - math.pi / 2)
+    assert g._join_ring(plan, wrong, 0.0, x, y, 0.0) is not None and plan.join_ring
+    plan.join_ring = False
+    right = Estimate(0.0, x, y, 25.0, a + math.pi / 2)
+    assert g._join_ring(plan, right, 0.0, x, y, 0.0) is None and plan.join_descending
 
 
 def test_slot_auto_is_only_for_external_vehicles_and_counts_against_the_slots(

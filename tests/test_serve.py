@@ -309,3 +309,44 @@ def test_an_external_vehicle_that_comes_up_later_is_joined(tmp_path: Path) -> No
             wait_for(joined, timeout_s=60.0)
     finally:
         svc.stop("test over")
+
+
+@pytest.mark.slow
+def test_a_killed_service_loses_no_answer_and_leaves_no_simulator(tmp_path: Path) -> None:
+    """SIGKILL (a crash): every command answered is already in the audit log, and the
+    simulator it started goes with it."""
+    import httpx
+    import psutil
+
+    port = free_port()
+    audit = tmp_path / "audit.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bridge.cli", "serve", str(CONFIG), "--port", str(port),
+         "--token-file", str(tmp_path / "token"), "--audit", str(audit), "--speedup", "4"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        while "serving" not in proc.stdout.readline():
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        token = (tmp_path / "token").read_text().strip()
+        sims = [c for c in psutil.Process(proc.pid).children() if "sim" in " ".join(c.cmdline())]
+        assert sims
+        base = f"http://127.0.0.1:{port}"
+        answers = [
+            httpx.post(base + path, headers=auth(token)).json()
+            for path in ("/api/vehicles/11/reinsert", "/api/hold", "/api/vehicles/1/reinsert")
+        ]
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    logged = [a for a in read_audit(audit) if a["record"] == "command"]
+    assert [(a["command"], a["accepted"], a["reason"]) for a in logged] == [
+        (a["command"], a["accepted"], a["reason"]) for a in answers
+    ]
+    psutil.wait_procs(sims, timeout=10)
+    assert not any(s.is_running() and s.status() != psutil.STATUS_ZOMBIE for s in sims)

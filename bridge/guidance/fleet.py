@@ -49,6 +49,12 @@ JOIN_CROSS_TOL_M = 10.0
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
 """Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
+JOIN_ALIGNED_RAD = math.radians(60.0)
+"""A joining vehicle on the circle counts as flying it when its course is within this of
+the circle's (counter-clockwise) tangent."""
+JOIN_RING_SETTLED_M = 10.0
+JOIN_RING_SETTLED_RAD = math.radians(20.0)
+"""``slot: auto`` is chosen again once a vehicle flies the holding ring within these."""
 JOIN_RING_CLEAR_M = 10.0
 """A joining vehicle that would come onto the loiter circle away from its slot waits on
 a holding ring d_s + this outside the circle, at V_s (its angular rate there is lower
@@ -261,6 +267,8 @@ class VehiclePlan:
     slot: int | None = None
     slot_auto: bool = False
     """Joining into the free slot it reaches soonest (chosen by the guidance)."""
+    slot_ring_checked: bool = False
+    """``slot_auto``: chosen again on reaching the holding ring."""
     slot_near: bool = False
     """``slot_auto``: it has come within ``JOIN_SLOT_NEAR_M`` of the circle (or of its
     holding ring)."""
@@ -480,7 +488,7 @@ class FleetGuidance:
             self._event(t_s, plan.sysid, "join_started", lane=plan.lane)
         if plan.lane == "loiter":
             if plan.slot_auto:
-                self._choose_slot(plan, t_s, x, y)
+                self._choose_slot(plan, t_s, x, y, est.course_rad)
             cmd, speed = self._loiter(plan, est, t_s, x, y)
             assert plan.slot is not None
             along = self.slots.along_track_error_m(plan.slot, t_s, x, y)
@@ -555,7 +563,12 @@ class FleetGuidance:
         lap = 2.0 * math.pi * r
         ahead = err % lap
         if not plan.join_ring:
-            on_circle = abs(radial) < JOIN_SLOT_NEAR_M
+            # On the circle near its slot and flying the circle's way round: straight in.
+            # Flying the other way (or across), it would turn round on the circle and
+            # chase a slot that has moved on: the ring instead (it turns round out there).
+            tangent = math.atan2(y, x) + 0.5 * math.pi
+            aligned = abs(wrap_pi(est.course_rad - tangent)) < JOIN_ALIGNED_RAD
+            on_circle = abs(radial) < JOIN_SLOT_NEAR_M and aligned
             if on_circle and abs(err) <= window:
                 plan.join_descending = True
                 return None
@@ -576,18 +589,33 @@ class FleetGuidance:
         # Its cross-track error is to the loiter circle (it is not settled while holding).
         return replace(cmd, cross_track_m=radial), self.design.params.slot_speed_m_s
 
-    def _choose_slot(self, plan: VehiclePlan, t_s: float, x: float, y: float) -> None:
+    def _choose_slot(
+        self, plan: VehiclePlan, t_s: float, x: float, y: float, course_rad: float
+    ) -> None:
         """``slot: auto``: the free slot the vehicle reaches soonest, chosen when it
-        starts joining and once more when it first comes near the circle."""
+        starts joining, once more when it first comes near the circle, and once more
+        when it first reaches the holding ring (from inside the circle, where its angle
+        round the circle says little of where it comes onto the ring, the first
+        choices may miss their come-in window by a whole lap of the ring)."""
         r = math.hypot(x, y)
-        near = abs(r - self.design.loiter_radius_m) < JOIN_SLOT_NEAR_M or (
-            self.ring is not None and abs(r - self.ring[0]) < JOIN_SLOT_NEAR_M
+        on_ring = self.ring is not None and abs(r - self.ring[0]) < JOIN_SLOT_NEAR_M
+        near = abs(r - self.design.loiter_radius_m) < JOIN_SLOT_NEAR_M or on_ring
+        # Chosen again once it flies the ring, the ring's way round: not while it turns
+        # onto it (an autopilot that turns wide overshoots the ring by tens of metres,
+        # and a come-in window passes meanwhile).
+        heading = abs(wrap_pi(course_rad - math.atan2(y, x) - 0.5 * math.pi))
+        settled = (
+            self.ring is not None
+            and abs(r - self.ring[0]) < JOIN_RING_SETTLED_M
+            and heading < JOIN_RING_SETTLED_RAD
         )
-        if plan.slot is not None and (plan.slot_near or not near):
+        ring_check = settled and plan.join_ring and not plan.slot_ring_checked
+        if plan.slot is not None and (plan.slot_near or not near) and not ring_check:
             return
         if plan.join_descending:
             return  # coming in timed to its slot: keep it
         plan.slot_near = near
+        plan.slot_ring_checked = plan.slot_ring_checked or ring_check
         via_ring = abs(r - self.design.loiter_radius_m) >= JOIN_SLOT_NEAR_M
         taken = {
             q.slot
