@@ -73,6 +73,7 @@ def test_a_diverted_uav_enters_its_free_slot_on_time_and_can_leave_again(tmp_pat
     assert not by[("divert", 11, 2)].accepted and "loiter vehicle" in by[("divert", 11, 2)].reason
     refused6 = by[("divert", 6, 5)]
     assert not refused6.accepted and "no plan keeps d_s + buffer" in refused6.reason
+    assert "asked again" in refused6.reason and "before E" in refused6.reason
     assert any("6 and 7" in r for r in refused6.detail["rejected"])
     ok7 = by[("divert", 7, 6)]
     assert ok7.accepted, ok7.reason
@@ -116,6 +117,7 @@ def test_no_free_slot_no_diversion(tmp_path: Path) -> None:
     sc = parse_scenario(yaml.safe_dump(doc), "full.yaml")
     _, answers = fly(sc, {5: ("divert", 6), 6: ("hold", None), 7: ("divert", 7)}, tmp_path / "a")
     assert "no free slot" in answers[0][3].reason and not answers[0][3].accepted
+    assert "asked again until t = " in answers[0][3].reason
     assert "held" in answers[2][3].reason and not answers[2][3].accepted
 
 

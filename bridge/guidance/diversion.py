@@ -118,12 +118,14 @@ def plan_diversion(
             f"vehicle {sid} is {where}: a diversion is planned from at least "
             f"{LEAD_MIN_S:g} s before E (it flies on along the main lane)"
         )
+    t_e = t + to_e / v0
+    last_ask = t_e - LEAD_MIN_S
     if not free_slots:
         return refuse(
-            f"no free slot: all {slots.count} are held; a slot frees when its loiter UAV "
-            f"is reinserted"
+            f"no free slot: all {slots.count} are held (a slot frees when its loiter UAV "
+            f"leaves it); it can be asked again until t = {last_ask:.1f} s, {LEAD_MIN_S:g} s "
+            f"before E"
         )
-    t_e = t + to_e / v0
     length = corridor.incoming_path_m
     v_s = p.slot_speed_m_s
     earliest, latest = t_e + length / v_hi_m_s, t_e + length / v_lo_m_s
@@ -193,10 +195,12 @@ def plan_diversion(
     if not candidates:
         return refuse(
             f"no pass of I by a free slot ({', '.join(map(str, free_slots))}) is reachable "
-            f"between {earliest:.1f} and {latest:.1f} s within the speed limits"
+            f"between {earliest:.1f} and {latest:.1f} s within the speed limits; it can be "
+            f"asked again until t = {last_ask:.1f} s"
         )
     return refuse(
         f"no plan keeps d_s + buffer ({required:g} m) for any of {len(rejected)} passes of I "
-        f"by a free slot; it flies on along the main lane (ask again: the traffic changes)",
+        f"by a free slot; it flies on along the main lane and can be asked again (the "
+        f"traffic around it changes) until t = {last_ask:.1f} s, {LEAD_MIN_S:g} s before E",
         tuple(rejected),
     )
