@@ -164,13 +164,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
     try:
         conns = read_connections(proc, len(sc.simulated)) if proc is not None else {}
         conns.update({v.id: v.connection for v in sc.external if v.connection})
-        # Vehicles that share a connection (a simulator on one port) share one link.
-        by_connection: dict[str, Transport] = {}
-        transports: dict[int, Transport] = {}
-        for sid, c in conns.items():
-            if c not in by_connection:
-                by_connection[c] = open_client(c)
-            transports[sid] = by_connection[c]
+        transports = open_transports(conns)
         gcs = MavlinkStation(
             sc,
             transports,
@@ -266,6 +260,21 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
             flown.faults = gcs.fault_counts()
         gcs.close()
     return flown
+
+
+def open_transports(
+    conns: dict[int, str], reconnecting: frozenset[int] = frozenset()
+) -> dict[int, Transport]:
+    """Each vehicle's link by its connection string; vehicles that share a connection (a
+    simulator on one port) share one link. A TCP link of a vehicle in ``reconnecting``
+    waits for it to come up, and comes back when it restarts."""
+    by_connection: dict[str, Transport] = {}
+    transports: dict[int, Transport] = {}
+    for sid, c in conns.items():
+        if c not in by_connection:
+            by_connection[c] = open_client(c, reconnect=sid in reconnecting)
+        transports[sid] = by_connection[c]
+    return transports
 
 
 def open_forwards(addresses: tuple[str, ...]) -> list[Transport]:

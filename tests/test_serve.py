@@ -200,6 +200,19 @@ def test_api_answers_every_command_and_a_reinsertion_merges(
     assert read_audit(tmp_path / "audit.jsonl")[-1]["record"] == "service_stopped"
 
 
+def start_serve(tmp: Path, port: int, speedup: float, *extra: str) -> subprocess.Popen[str]:
+    """``loiter-sitl serve`` on the shipped config as its own process: the token file and
+    the audit log (``audit.jsonl``) in ``tmp``."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "bridge.cli", "serve", str(CONFIG), "--port", str(port),
+         "--token-file", str(tmp / "token"), "--audit", str(tmp / "audit.jsonl"),
+         "--speedup", f"{speedup:g}", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -216,14 +229,7 @@ def test_serve_command_line_starts_serves_and_stops_on_sigterm(tmp_path: Path) -
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(5.0)
     out = f"udp:127.0.0.1:{gcs.getsockname()[1]}"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bridge.cli", "serve", str(CONFIG), "--port", str(port),
-         "--token-file", str(tmp_path / "token"), "--audit", str(audit), "--speedup", "4",
-         "--out", out],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )  # fmt: skip
+    proc = start_serve(tmp_path, port, 4, "--out", out)
     try:
         assert proc.stdout is not None
         first = proc.stdout.readline()
@@ -320,13 +326,7 @@ def test_a_killed_service_loses_no_answer_and_leaves_no_simulator(tmp_path: Path
 
     port = free_port()
     audit = tmp_path / "audit.jsonl"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bridge.cli", "serve", str(CONFIG), "--port", str(port),
-         "--token-file", str(tmp_path / "token"), "--audit", str(audit), "--speedup", "4"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )  # fmt: skip
+    proc = start_serve(tmp_path, port, 4)
     try:
         assert proc.stdout is not None
         while "serving" not in proc.stdout.readline():

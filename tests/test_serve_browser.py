@@ -12,14 +12,13 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from bridge.serve.audit import read_audit
-from tests.test_serve import CONFIG, free_port
+from tests.test_serve import free_port, start_serve
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 ARTIFACTS = Path(os.environ.get("LOITER_ARTIFACTS", "artifacts"))
@@ -48,13 +47,7 @@ pytestmark = [
 def served(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     port = free_port()
     audit = tmp_path / "audit.jsonl"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bridge.cli", "serve", str(CONFIG), "--port", str(port),
-         "--token-file", str(tmp_path / "token"), "--audit", str(audit), "--speedup", "3"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )  # fmt: skip
+    proc = start_serve(tmp_path, port, 3)
     try:
         assert proc.stdout is not None
         url = ""

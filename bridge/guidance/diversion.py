@@ -54,6 +54,8 @@ class DivertDecision:
     """The closest approach of the vehicle to any other in the plan."""
     rejected: tuple[str, ...] = ()
     diverter: Diverter | None = None
+    too_late: bool = False
+    """Refused because the vehicle is (nearly) at E: no later try can succeed."""
 
     def to_json(self) -> dict[str, Any]:
         def r(v: float | None, nd: int = 2) -> float | None:
@@ -114,10 +116,11 @@ def plan_diversion(
 
     if to_e < LEAD_MIN_S * v0:
         where = "past E" if to_e < 0 else f"{to_e:.0f} m from E"
-        return refuse(
+        reason = (
             f"vehicle {sid} is {where}: a diversion is planned from at least "
             f"{LEAD_MIN_S:g} s before E (it flies on along the main lane)"
         )
+        return DivertDecision(sid, t, False, reason, too_late=True)
     t_e = t + to_e / v0
     last_ask = t_e - LEAD_MIN_S
     if not free_slots:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from bridge.corridor.design import CorridorDesign
-from bridge.corridor.geometry import Arc
+from bridge.corridor.geometry import Arc, Segment
 from bridge.corridor.lanes import Corridor, Lane
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.diversion import DivertDecision, plan_diversion
@@ -944,20 +944,17 @@ class FleetGuidance:
             plan.phase = MAIN
             return self._follow(Lane.MAIN, x, y, est), self._keep_to_plan(plan, t_s, s), 0.0
         speed = self._keep_to_plan(plan, t_s, s)
-        # On an arc while the speed changes, the feed-forward V^2/R is for the speed the
-        # vehicle will have halfway through the frame, not the one it had.
+        return self._follow_on_plan(route.segments[plan.out_segment], x, y, est, speed), speed, 0.0
+
+    def _follow_on_plan(
+        self, seg: Segment, x: float, y: float, est: Estimate, speed: float
+    ) -> CourseCommand:
+        """Follow ``seg`` while plan keeping commands ``speed``: on an arc while the speed
+        changes, the feed-forward V^2/R is for the speed the vehicle will have halfway
+        through the frame, not the one it had."""
         step = 0.5 * self.planner.accel_m_s2 * self.frame_s
         v_ff = min(max(speed, est.speed_m_s - step), est.speed_m_s + step)
-        cmd = follow(
-            route.segments[plan.out_segment],
-            x,
-            y,
-            est.course_rad,
-            est.speed_m_s,
-            self.gains,
-            ff_speed_m_s=v_ff,
-        )
-        return cmd, speed, 0.0
+        return follow(seg, x, y, est.course_rad, est.speed_m_s, self.gains, ff_speed_m_s=v_ff)
 
     def _merge_check(self, plan: VehiclePlan, est: Estimate, t_s: float, y_m: float) -> None:
         """A leaver past Q has merged once it is on the main lane: within
@@ -1098,7 +1095,7 @@ class FleetGuidance:
             self._events.extend(self._carried)  # within a step: reported with it
         plan.divert_reason = d.reason  # a retry refused for the same reason is not repeated
         self._carried = []
-        if d.accepted or "past E" in d.reason or "from E" in d.reason:
+        if d.accepted or d.too_late:
             plan.divert_t_s = None
         else:
             plan.divert_t_s = t_s + DIVERT_RETRY_S
@@ -1137,18 +1134,7 @@ class FleetGuidance:
             plan.tracking = None
             return self._loiter(plan, est, t_s, x, y)
         speed = self._keep_to_plan(plan, t_s, s)
-        step = 0.5 * self.planner.accel_m_s2 * self.frame_s
-        v_ff = min(max(speed, est.speed_m_s - step), est.speed_m_s + step)
-        cmd = follow(
-            route.segments[plan.out_segment],
-            x,
-            y,
-            est.course_rad,
-            est.speed_m_s,
-            self.gains,
-            ff_speed_m_s=v_ff,
-        )
-        return cmd, speed
+        return self._follow_on_plan(route.segments[plan.out_segment], x, y, est, speed), speed
 
     # -- making room -------------------------------------------------------------------
     def _merging(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, tuple[Estimate, float]]:

@@ -22,13 +22,12 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from bridge.launch import read_connections, start_process, stop_process
-from bridge.runner import open_forwards
+from bridge.runner import open_forwards, open_transports
 from bridge.scenario import Scenario
 from bridge.serve.audit import AuditLog
 from bridge.serve.desk import OperatorDesk
 from bridge.serve.view import FleetView, corridor_view
 from bridge.station import MavlinkStation, ServiceAbort
-from transport import Transport, open_client
 
 
 @dataclass
@@ -98,14 +97,8 @@ class Service:
                 detail = (work / "sim.log").read_text().strip()
                 raise RuntimeError(f"{exc}: {detail}" if detail else str(exc)) from None
         conns.update({v.id: v.connection for v in sc.external if v.connection})
-        by_connection: dict[str, Transport] = {}
-        transports: dict[int, Transport] = {}
-        external = {v.id for v in sc.external}
-        for sid, c in conns.items():
-            if c not in by_connection:
-                # An external TCP vehicle may come up later, or restart: wait for it.
-                by_connection[c] = open_client(c, reconnect=sid in external)
-            transports[sid] = by_connection[c]
+        # An external TCP vehicle may come up later, or restart: wait for it.
+        transports = open_transports(conns, frozenset(v.id for v in sc.external))
         gcs = MavlinkStation(
             sc,
             transports,

@@ -36,10 +36,6 @@ ALERT_EVENTS = frozenset(
 """Events shown as alerts (besides deferrals with a conflict and the hold)."""
 
 
-def _r(v: float, nd: int = 2) -> float | None:
-    return round(v, nd) if math.isfinite(v) else None
-
-
 def corridor_view(sc: Scenario) -> dict[str, Any]:
     """The corridor to scale: every lane as a polyline, the named points, the insertion
     patch on the main lane (upstream of Q), the slots and the safety distance."""
