@@ -390,7 +390,7 @@ def _positive_int(text: str) -> int:
 
 
 def cmd_sweep(ns: argparse.Namespace) -> int:
-    from bridge.sweep.campaign import run_campaign, summarize
+    from bridge.sweep.campaign import CampaignError, run_campaign, summarize
     from bridge.sweep.families import SweepSpecError, load_sweep
 
     try:
@@ -418,11 +418,19 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
             draws=draws,
             mavlink=ns.mavlink,
             paper=not ns.no_paper,
+            early=not ns.full_duration,
+            resume=ns.resume,
             scheduler=ns.scheduler,
             workers=ns.workers,
         )
+    except CampaignError as exc:
+        print(f"loiter-sitl sweep: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("loiter-sitl sweep: interrupted", file=sys.stderr)
+        print(
+            f"loiter-sitl sweep: interrupted; the draws done are in {out}/ (--resume continues)",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     except OSError as exc:
         print(f"loiter-sitl sweep: {exc}", file=sys.stderr)
@@ -580,6 +588,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_sw.add_argument(
         "--no-paper", action="store_true", help="skip the paper-rule comparison flight"
+    )
+    p_sw.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the draws already in DIR/rows.jsonl (the same campaign) and fly the rest",
+    )
+    p_sw.add_argument(
+        "--full-duration",
+        action="store_true",
+        help="fly every in-process draw to its duration (default: stop once settled, "
+        "and the paper rule's flight at its first loss)",
     )
     p_sw.set_defaults(func=cmd_sweep)
     p_sv = sub.add_parser(

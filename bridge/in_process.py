@@ -107,6 +107,8 @@ class InProcessRun:
     simulator: Simulator
     interrupted: str | None = None
     """The signal that stopped the flight early (Ctrl-C, or SIGTERM from the CLI)."""
+    stopped: tuple[float, str] | None = None
+    """(scenario time, why) when an early stop ended the flight before its duration."""
 
 
 def fly_in_process(
@@ -116,11 +118,18 @@ def fly_in_process(
     truth: Path | None = None,
     log: TextIO | None = None,
     on_step: Callable[[Station], None] | None = None,
+    stop_when_settled_s: float | None = None,
+    stop_under_m: float | None = None,
 ) -> InProcessRun:
     """Fly ``sc`` (every vehicle simulated) to its duration; the caller reads the
     station's report, and the simulator's truth log or, without one, its closest
     approach (``Simulator.closest``, kept tick by tick). ``on_step`` is called after
-    every guidance step (scripted operator commands, in tests and campaigns)."""
+    every guidance step (scripted operator commands, in tests and campaigns).
+
+    Early stops, for campaigns: ``stop_when_settled_s`` ends the flight once the
+    guidance has been settled (``FleetGuidance.settled``: nothing left that could
+    bring two vehicles closer) that long; ``stop_under_m`` ends it at the first tick
+    with two vehicles closer than that (the truth's closest approach, kept online)."""
     if sc.external:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(
@@ -141,6 +150,8 @@ def fly_in_process(
     sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=_ToStation(station, sysids))
     served = {sid: [i] for i, sid in enumerate(sysids)}
     interrupted: str | None = None
+    stopped: tuple[float, str] | None = None
+    settled_since: float | None = None
     with sim:
         sim.begin()
         end_ticks = sim.clock.ticks_for(sc.duration_s + frame_s)
@@ -151,6 +162,18 @@ def fly_in_process(
                     station.step(t)
                     if on_step is not None:
                         on_step(station)
+                    if stop_when_settled_s is not None:
+                        if not station.guidance.settled(t, station.fleet):
+                            settled_since = None
+                        elif settled_since is None:
+                            settled_since = t
+                        elif t - settled_since >= stop_when_settled_s - 1e-9:
+                            stopped = (t, f"settled for {stop_when_settled_s:g} s")
+                            break
+                    near = sim.closest
+                    if stop_under_m is not None and near is not None and near[0] < stop_under_m:
+                        stopped = (t, f"two vehicles closer than {stop_under_m:g} m")
+                        break
                 commands, uplink.pending = uplink.pending, []
                 for sid, msg in commands:
                     sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})
@@ -158,4 +181,4 @@ def fly_in_process(
         except KeyboardInterrupt as exc:
             interrupted = "SIGINT (Ctrl-C)" if type(exc) is KeyboardInterrupt else "SIGTERM"
         sim.flush()
-    return InProcessRun(station, sim, interrupted)
+    return InProcessRun(station, sim, interrupted, stopped)

@@ -69,6 +69,11 @@ class RunOptions:
     """MAVLink 2 signing of the simulated vehicles' links (both ends)."""
     out: tuple[str, ...] = ()
     """Forward every vehicle's frames to these UDP addresses (``udp:HOST:PORT``)."""
+    stop_when_settled_s: float | None = None
+    """In process: end the flight once the guidance has been settled this long
+    (``FleetGuidance.settled``), before the scenario's duration (campaigns)."""
+    stop_under_m: float | None = None
+    """In process: end the flight at the first tick with two vehicles closer than this."""
 
 
 @dataclass
@@ -300,6 +305,10 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
     if sc.external and opts.loop is not Loop.UDP:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(f"vehicle(s) {ids} external: only the UDP loop can reach them")
+    early = opts.stop_when_settled_s is not None or opts.stop_under_m is not None
+    if early and opts.loop is not Loop.IN_PROCESS:
+        raise ValueError("an early stop is for the in-process loop only")
+    stopped: tuple[float, str] | None = None
     wall0 = wall_monotonic_s()
     cpu0 = cpu_process_s()
     svc_log: TextIO = open(os.devnull, "w") if opts.quiet else log  # noqa: SIM115
@@ -308,12 +317,20 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         truth_path = opts.truth_path or work / "run.truth"
         closest: MinSeparation | None = None
         online = opts.loop is Loop.IN_PROCESS and opts.truth_path is None and not opts.plots_dir
+        if opts.stop_under_m is not None and not online:
+            raise ValueError("stop_under_m needs the online closest approach: no truth, no plots")
         if opts.loop is Loop.IN_PROCESS:
             # Without a truth log to keep or plot, the closest approach is kept online:
             # no file, and memory that does not grow with the run.
             run = fly_in_process(
-                sc, frame_s=opts.frame_s, truth=None if online else truth_path, log=svc_log
+                sc,
+                frame_s=opts.frame_s,
+                truth=None if online else truth_path,
+                log=svc_log,
+                stop_when_settled_s=opts.stop_when_settled_s,
+                stop_under_m=opts.stop_under_m,
             )
+            stopped = run.stopped
             flown = _Flown(run.station, flight_wall_s=wall_monotonic_s() - wall0)
             flown.interrupted = run.interrupted
             if online and run.simulator.closest is not None:
@@ -364,6 +381,8 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         "wall_s": round(wall, 3),
         "simulator_exit_code": flown.sim_exit_code,
     }
+    if stopped is not None:
+        results["run"]["stopped"] = {"t_s": round(stopped[0], 2), "why": stopped[1]}
     if opts.faults is not None:
         results["run"]["faults"] = {"spec": str(opts.faults), **(flown.faults or {})}
     res = RunResult(

@@ -152,3 +152,74 @@ def test_no_draw_starts_a_pair_closing_faster_than_a_station_could_stop(
             least = x1 - x2 - closing * reaction_s - closing**2 / 6.0
             closest = min(closest, least - p.safety_distance_m)
     assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved
+
+
+_OUTCOME = (
+    "ok", "min_separation_m", "pair", "pair_phases", "kinds", "refusals", "merged",
+    "never_merged", "merge_errors_s", "off_plan", "lost",
+)  # fmt: skip
+"""(Not the time of the closest approach: once settled a pair keeps its distance, and
+the full flight may see the same minimum again, later.)"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", [0, 4, 10])
+def test_an_early_stop_keeps_every_figure_of_the_draw(index: int) -> None:
+    """Stopped once settled, a draw has the outcome of the full flight; the paper
+    rule's flight, stopped at its first loss, still says it lost."""
+    from bridge.sweep.campaign import run_draw
+
+    spec = load_sweep(ROOT / "scenarios" / "sweeps" / "traffic.yaml")
+    full = run_draw(spec, index, early=False)
+    early = run_draw(spec, index, early=True)
+    assert {k: early[k] for k in _OUTCOME} == {k: full[k] for k in _OUTCOME}
+    assert early["paper_lost"] == full["paper_lost"]
+    assert full["flown_s"] == full["duration_s"]
+    assert early["flown_s"] < early["duration_s"]  # these draws settle before their end
+    if full["paper_lost"]:
+        assert early["paper_min_separation_m"] >= full["paper_min_separation_m"]
+
+
+def test_settled_waits_for_every_merge_and_for_the_room_to_be_given_back() -> None:
+    from bridge.runner import Loop, RunOptions, run_scenario
+    from bridge.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    res = run_scenario(sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True, stop_when_settled_s=5.0))
+    stopped = res.results["run"]["stopped"]
+    merged = [e["t_s"] for e in res.results["events"] if e["event"] == "merged"]
+    speeds = [e["t_s"] for e in res.results["events"] if e["event"] == "speed_command"]
+    assert merged and stopped["t_s"] >= max(merged + speeds) + 5.0
+    assert stopped["why"] == "settled for 5 s"
+    full = run_scenario(sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True))
+    assert res.results["min_separation"] == full.results["min_separation"]
+    with pytest.raises(ValueError, match="in-process loop only"):
+        run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, stop_when_settled_s=5.0))
+
+
+@pytest.mark.slow
+def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(tmp_path: Path) -> None:
+    from bridge.sweep.campaign import ROWS_FILE, CampaignError, run_campaign
+
+    spec = load_sweep(CI_SWEEP)
+    out = tmp_path / "ci"
+    first = run_campaign(spec, out, draws=2, paper=False, workers=1, progress=None)
+    assert [r["draw"] for r in first] == [0, 1]
+    lines = (out / ROWS_FILE).read_text().splitlines()
+    assert len(lines) == 3 and json.loads(lines[0])["campaign"] == spec.name
+    # A kill mid-write leaves a cut line: dropped, and that draw is flown again.
+    (out / ROWS_FILE).write_text("\n".join([*lines[:2], lines[2][:40]]) + "\n")
+    flown: list[int] = []
+    rows = run_campaign(
+        spec, out, draws=4, paper=False, workers=1, progress=None, resume=True,
+        on_row=lambda r: flown.append(int(r["draw"])),
+    )  # fmt: skip
+    assert sorted(flown) == [1, 2, 3]
+    assert [r["draw"] for r in rows] == [0, 1, 2, 3]
+    assert [r["min_separation_m"] for r in rows[:2]] == [r["min_separation_m"] for r in first]
+    assert len(_rows(out / "results.parquet")) == 4
+    with pytest.raises(CampaignError, match="paper"):
+        run_campaign(spec, out, draws=4, paper=True, workers=1, progress=None, resume=True)
+    code = main(["sweep", str(CI_SWEEP), "--draws", "4", "--out", str(out), "--resume",
+                 "--full-duration", "--no-paper"])  # fmt: skip
+    assert code == 2

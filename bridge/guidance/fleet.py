@@ -162,6 +162,14 @@ PLAN_KEEP_S = 10.0
 on the main lane (then it flies V_m like any main-lane vehicle)."""
 
 
+SETTLED_SPEED_M_S = 0.02
+SETTLED_SLOT_M = 3.0
+"""``FleetGuidance.settled``: a main-lane UAV this close to V_m (telemetry's speed
+resolution is 0.01 m/s; all are commanded the same wire speed, so what is left of a
+pair's closing is this times the speed loop's time constant, centimetres), a loiter UAV
+this close to its slot."""
+
+
 class Phase(StrEnum):
     JOIN = "join"
     """An external vehicle being guided onto its lane (and into its slot)."""
@@ -454,6 +462,41 @@ class FleetGuidance:
             self._last_setpoint[sid] = sp
             setpoints[sid] = sp
         return StepResult(setpoints, self._events, self._decisions)
+
+    def settled(self, t_s: float, fleet: dict[int, Estimate]) -> bool:
+        """Nothing left to change: every vehicle heard, commandable and on its lane (none
+        joining, leaving, diverting or merging), no request or diversion waiting, no
+        room being made, every main-lane UAV commanded V_m and flying it within
+        ``SETTLED_SPEED_M_S``, every loiter UAV within ``SETTLED_SLOT_M`` of its slot.
+        From then on the main lane's spacings are constant, the slots' too, and the
+        loiter circle keeps its designed distance from the main lane: the separation
+        can no longer fall (what a campaign's early stop relies on)."""
+        if self.rooms or self._guarded or len(fleet) < len(self.plans):
+            return False
+        p = self.design.params
+        v_m = p.main_lane_speed_m_s
+        for sid, est in fleet.items():
+            plan = self.plans[sid]
+            if est.lost or not est.commandable or plan.divert_t_s is not None:
+                return False
+            if plan.phase is MAIN:
+                if plan.merge_pending or t_s < plan.keep_until_t_s:
+                    return False
+                if self.last_main_cmd.get(sid, v_m) != v_m:
+                    return False
+                if abs(est.speed_m_s - v_m) > SETTLED_SPEED_M_S:
+                    return False
+            elif plan.phase is LOITER:
+                if plan.request_t_s is not None or plan.request_after_s is not None:
+                    return False
+                if plan.slot is None:
+                    return False
+                x, y = est.at(t_s)
+                if abs(self.slots.along_track_error_m(plan.slot, t_s, x, y)) > SETTLED_SLOT_M:
+                    return False
+            else:
+                return False
+        return True
 
     def _lateral_ratio(self, sid: int, est: Estimate) -> float:
         """Each vehicle's achieved over commanded lateral acceleration, identified from

@@ -11,6 +11,7 @@ scenario file of every failing draw, which ``loiter-sitl run`` replays.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import sys
@@ -28,6 +29,8 @@ from transport.faults import FaultSpec
 
 LOSS_ALLOWANCE_M = 0.5
 """A draw loses separation when its truth minimum is under d_s - this."""
+SETTLED_STOP_S = 5.0
+"""A campaign's in-process flight ends after this long settled (``early``)."""
 
 
 def _phase_at(events: list[dict[str, Any]], vehicle: int, lane: str, t_s: float) -> str:
@@ -52,22 +55,42 @@ def _phase_at(events: list[dict[str, Any]], vehicle: int, lane: str, t_s: float)
 
 
 def _fly(
-    sc: Scenario, mavlink: bool, faults: FaultSpec | None = None
-) -> tuple[dict[str, Any], float]:
+    sc: Scenario,
+    mavlink: bool,
+    faults: FaultSpec | None = None,
+    *,
+    early: bool = False,
+    stop_under_m: float | None = None,
+) -> tuple[dict[str, Any], float, float]:
     """Over UDP (``mavlink``), else in process; a draw with faults needs MAVLink bytes,
-    so without ``mavlink`` it flies over loopback transports."""
+    so without ``mavlink`` it flies over loopback transports. ``early`` (in process):
+    stop once the guidance is settled (``SETTLED_STOP_S``); ``stop_under_m``: at the
+    first tick closer than that. Returns the results, the wall time and the scenario
+    seconds flown."""
     t0 = wall_monotonic_s()
     loop = Loop.UDP if mavlink else Loop.IN_PROCESS if faults is None else Loop.LOOPBACK
-    res = run_scenario(sc, RunOptions(loop=loop, quiet=True, faults=faults))
+    in_process = loop is Loop.IN_PROCESS
+    opts = RunOptions(
+        loop=loop,
+        quiet=True,
+        faults=faults,
+        stop_when_settled_s=SETTLED_STOP_S if early and in_process else None,
+        stop_under_m=stop_under_m if in_process else None,
+    )
+    res = run_scenario(sc, opts)
+    stopped = res.results["run"].get("stopped")
+    flown = sc.duration_s if stopped is None else float(stopped["t_s"])
     results = {k: v for k, v in res.results.items() if k != "run"}
-    return results, wall_monotonic_s() - t0
+    return results, wall_monotonic_s() - t0, flown
 
 
 def run_draw(
-    spec: SweepSpec, index: int, mavlink: bool = False, paper: bool = True
+    spec: SweepSpec, index: int, mavlink: bool = False, paper: bool = True, early: bool = True
 ) -> dict[str, Any]:
     """One draw's row (flown twice when ``paper``: as the service decides, and as the
-    paper's rule would)."""
+    paper's rule would). ``early``: an in-process flight ends once nothing is left that
+    could bring two vehicles closer (``FleetGuidance.settled``), and the paper rule's
+    flight at its first loss of separation."""
     d = draw(spec, index)
     sc = parse_scenario(d.text, f"{spec.name} draw {index}")
     p = sc.design.params
@@ -86,18 +109,22 @@ def run_draw(
         "duration_s": sc.duration_s,
     }
     try:
-        res, wall = _fly(sc, mavlink, d.faults)
+        res, wall, flown = _fly(sc, mavlink, d.faults, early=early)
     except Exception as exc:  # a crash is a failing draw, with its reason
-        row.update(ok=False, lost=True, error=f"{type(exc).__name__}: {exc}", wall_s=0.0)
+        row.update(
+            ok=False, lost=True, error=f"{type(exc).__name__}: {exc}", wall_s=0.0, flown_s=0.0
+        )
         row.update(_empty_outcome())
         return row
     row["wall_s"] = round(wall, 3)
+    row["flown_s"] = round(flown, 2)
     row["error"] = ""
     row.update(_outcome(sc, res, d_s))
     if paper:
         paper_sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, paper_rule=True))
         try:
-            pres, _ = _fly(paper_sc, False)
+            loss_m = d_s - LOSS_ALLOWANCE_M
+            pres, _, _ = _fly(paper_sc, False, early=early, stop_under_m=loss_m if early else None)
             ms = pres["min_separation"]
             row["paper_min_separation_m"] = None if ms is None else ms["m"]
             row["paper_lost"] = ms is not None and ms["m"] < d_s - LOSS_ALLOWANCE_M
@@ -191,12 +218,14 @@ class Progress:
     done: int = 0
     failures: int = 0
     started_s: float = 0.0
+    resumed: int = 0
+    """Draws done before this run (a resumed campaign): not counted in the rate."""
 
     def update(self, row: dict[str, Any]) -> None:
         self.done += 1
         self.failures += int(failed(row))
         elapsed = max(wall_monotonic_s() - self.started_s, 1e-9)
-        rate = self.done / elapsed
+        rate = (self.done - self.resumed) / elapsed
         left = (self.total - self.done) / rate if rate > 0 else math.inf
         width = 30
         filled = int(width * self.done / max(self.total, 1))
@@ -212,6 +241,56 @@ class Progress:
         self.out.flush()
 
 
+ROWS_FILE = "rows.jsonl"
+"""Each finished draw's row, appended and flushed as it comes (after a header line that
+names the campaign): what ``--resume`` continues from, and nothing is lost on Ctrl-C."""
+
+
+class CampaignError(ValueError):
+    """A campaign that cannot start as asked (names the file and what differs)."""
+
+
+def _header(spec: SweepSpec, mavlink: bool, paper: bool, early: bool) -> dict[str, Any]:
+    fingerprint = hashlib.sha256(repr(dataclasses.replace(spec, path=None)).encode()).hexdigest()
+    return {
+        "campaign": spec.name,
+        "seed": spec.seed,
+        "spec_sha256": fingerprint[:16],
+        "loop": "mavlink" if mavlink else "in-process",
+        "paper": paper,
+        "early": early,
+    }
+
+
+def _earlier_rows(path: Path, header: dict[str, Any]) -> list[dict[str, Any]]:
+    """The rows a resumed campaign keeps (those of the same campaign, flown the same
+    way); a last line cut short by a kill is dropped."""
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    if not lines:
+        return []
+    try:
+        first = json.loads(lines[0])
+    except json.JSONDecodeError as exc:
+        raise CampaignError(f"{path}: line 1: not a campaign header ({exc})") from exc
+    if first != header:
+        diff = ", ".join(
+            f"{k} {first.get(k)!r} there, {v!r} now" for k, v in header.items() if first.get(k) != v
+        )
+        raise CampaignError(
+            f"{path}: another campaign ({diff}): --resume needs the same spec, loop and "
+            f"options, or use another --out"
+        )
+    rows = []
+    for line in lines[1:]:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
 def run_campaign(
     spec: SweepSpec,
     out_dir: Path,
@@ -219,13 +298,17 @@ def run_campaign(
     draws: int | None = None,
     mavlink: bool = False,
     paper: bool = True,
+    early: bool = True,
+    resume: bool = False,
     scheduler: str | None = None,
     workers: int | None = None,
     progress: TextIO | Literal["stderr"] | None = "stderr",
     on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Every draw on dask.distributed; writes ``results.parquet``, ``summary.png`` and
-    ``failures/draw-K.yaml`` under ``out_dir``; returns the rows in draw order."""
+    """Every draw on dask.distributed; writes ``rows.jsonl`` as draws finish, then
+    ``results.parquet``, ``summary.png`` and ``failures/draw-K.yaml`` under
+    ``out_dir`` (the table and plot also when interrupted); returns the rows in draw
+    order. ``resume``: keep the rows already in ``rows.jsonl`` and fly the rest."""
     import importlib
 
     dist: Any = importlib.import_module("dask.distributed")  # untyped: used as Any
@@ -233,46 +316,68 @@ def run_campaign(
     n = spec.draws if draws is None else draws
     out_dir.mkdir(parents=True, exist_ok=True)
     fail_dir = out_dir / "failures"
-    cluster = None
-    if scheduler is None:
-        cluster = dist.LocalCluster(
-            n_workers=workers or 2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=40,
-        )
-        client = dist.Client(cluster)
-    else:
-        client = dist.Client(scheduler)
+    header = _header(spec, mavlink, paper, early)
+    rows_path = out_dir / ROWS_FILE
     rows: list[dict[str, Any]] = []
+    if resume:
+        rows = [r for r in _earlier_rows(rows_path, header) if r["draw"] < n]
+    done = {r["draw"] for r in rows}
+    todo = [k for k in range(n) if k not in done]
+    rows_file = rows_path.open("w")
+    rows_file.write(json.dumps(header) + "\n")
+    for row in rows:
+        rows_file.write(json.dumps(row) + "\n")
+    rows_file.flush()
     out = sys.stderr if progress == "stderr" else progress  # the stream of the moment
     bar = Progress(n, out) if out is not None else None
     if bar is not None:
+        bar.done = len(rows)
+        bar.failures = sum(failed(r) for r in rows)
+        bar.resumed = len(rows)
         bar.started_s = wall_monotonic_s()
+    cluster = client = None
     try:
-        futures = [client.submit(run_draw, spec, k, mavlink, paper, pure=False) for k in range(n)]
-        for fut in dist.as_completed(futures):
-            row = fut.result()
-            rows.append(row)
-            if failed(row):
-                fail_dir.mkdir(exist_ok=True)
-                why = row["error"] or row["problems"] or f"{row['refusals']} refusals"
-                text = draw(spec, row["draw"]).text
-                (fail_dir / f"draw-{row['draw']}.yaml").write_text(f"# failed: {why}\n{text}")
-            if bar is not None:
-                bar.update(row)
-            if on_row is not None:
-                on_row(row)
+        if todo:
+            if scheduler is None:
+                cluster = dist.LocalCluster(
+                    n_workers=workers or 2,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=40,
+                )
+                client = dist.Client(cluster)
+            else:
+                client = dist.Client(scheduler)
+            futures = [
+                client.submit(run_draw, spec, k, mavlink, paper, early, pure=False) for k in todo
+            ]
+            for fut in dist.as_completed(futures):
+                row = fut.result()
+                rows.append(row)
+                rows_file.write(json.dumps(row) + "\n")
+                rows_file.flush()
+                if failed(row):
+                    fail_dir.mkdir(exist_ok=True)
+                    why = row["error"] or row["problems"] or f"{row['refusals']} refusals"
+                    text = draw(spec, row["draw"]).text
+                    (fail_dir / f"draw-{row['draw']}.yaml").write_text(f"# failed: {why}\n{text}")
+                if bar is not None:
+                    bar.update(row)
+                if on_row is not None:
+                    on_row(row)
     finally:
+        rows_file.close()
         if bar is not None:
             bar.close()
-        client.close()
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
-    rows.sort(key=lambda r: r["draw"])
-    write_table(rows, out_dir / "results.parquet")
-    write_summary_plot(rows, out_dir / "summary.png")
+        rows.sort(key=lambda r: r["draw"])
+        if rows:
+            write_table(rows, out_dir / "results.parquet")
+            write_summary_plot(rows, out_dir / "summary.png")
     return rows
 
 
