@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.launch import sim_params
 from bridge.scenario import Scenario
-from bridge.station import Station
+from bridge.station import SettledWatch, Station
 from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
@@ -151,7 +151,7 @@ def fly_in_process(
     served = {sid: [i] for i, sid in enumerate(sysids)}
     interrupted: str | None = None
     stopped: tuple[float, str] | None = None
-    settled_since: float | None = None
+    watch = None if stop_when_settled_s is None else SettledWatch(stop_when_settled_s)
     with sim:
         sim.begin()
         end_ticks = sim.clock.ticks_for(sc.duration_s + frame_s)
@@ -162,14 +162,9 @@ def fly_in_process(
                     station.step(t)
                     if on_step is not None:
                         on_step(station)
-                    if stop_when_settled_s is not None:
-                        if not station.guidance.settled(t, station.fleet):
-                            settled_since = None
-                        elif settled_since is None:
-                            settled_since = t
-                        elif t - settled_since >= stop_when_settled_s - 1e-9:
-                            stopped = (t, f"settled for {stop_when_settled_s:g} s")
-                            break
+                    if watch is not None and watch.update(station):
+                        stopped = watch.stopped
+                        break
                     near = sim.closest
                     if stop_under_m is not None and near is not None and near[0] < stop_under_m:
                         stopped = (t, f"two vehicles closer than {stop_under_m:g} m")

@@ -30,7 +30,7 @@ from bridge.launch import read_connections, start_process, stop_process
 from bridge.report import build_results, failure_results, truth_separation
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation
-from bridge.station import MavlinkStation, Report, ServiceAbort, Station
+from bridge.station import MavlinkStation, Report, ServiceAbort, SettledWatch, Station
 from mavcodec.signing import SigningKey
 from sim.logs import TRUTH_DTYPE, read_truth
 from sim.network import Port
@@ -70,8 +70,9 @@ class RunOptions:
     out: tuple[str, ...] = ()
     """Forward every vehicle's frames to these UDP addresses (``udp:HOST:PORT``)."""
     stop_when_settled_s: float | None = None
-    """In process: end the flight once the guidance has been settled this long
-    (``FleetGuidance.settled``), before the scenario's duration (campaigns)."""
+    """In process and over UDP, every vehicle simulated: end the flight once the
+    guidance has been settled this long (``FleetGuidance.settled``), before the
+    scenario's duration (campaigns)."""
     stop_under_m: float | None = None
     """In process: end the flight at the first tick with two vehicles closer than this."""
 
@@ -134,6 +135,8 @@ class _Flown:
     interrupted: str | None = None
     """The signal that stopped the flight early."""
     faults: dict[str, int] | None = None
+    stopped: tuple[float, str] | None = None
+    """(scenario time, why) of an early stop (``RunOptions.stop_when_settled_s``)."""
 
 
 def _keys(sc: Scenario, opts: RunOptions) -> dict[int, SigningKey]:
@@ -184,16 +187,33 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             forward=open_forwards(opts.out),
         )
         flown = _Flown(gcs.station)
+        hold = opts.stop_when_settled_s
+        watch = None if hold is None else SettledWatch(hold)
+        station = gcs.station
+        if watch is not None:
+
+            def after_step() -> None:
+                assert watch is not None
+                watch.update(station)  # sets watch.stopped: ``alive`` ends the run
+
+            gcs.on_step = after_step
+
+        def alive() -> bool:
+            settled = watch is not None and watch.stopped is not None
+            return (proc is None or proc.poll() is None) and not settled
+
         try:
-            gcs.run(sc.duration_s, alive=lambda: proc is None or proc.poll() is None)
+            gcs.run(sc.duration_s, alive=alive)
         except ServiceAbort as exc:
             flown.abort = str(exc)
         except KeyboardInterrupt as exc:
             flown.interrupted = interrupt_name(exc)
         flown.flight_wall_s = gcs.flight_wall_s
-        alive = proc is None or proc.poll() is None
+        if watch is not None:
+            flown.stopped = watch.stopped
+        running = proc is None or proc.poll() is None
         code = None if proc is None else proc.returncode
-        if not alive and flown.abort is None and flown.interrupted is None:
+        if not running and flown.abort is None and flown.interrupted is None:
             end = sc.duration_s - opts.frame_s - 1e-6
             if gcs.station.t < end:
                 flown.abort = (
@@ -305,10 +325,12 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
     if sc.external and opts.loop is not Loop.UDP:
         ids = ", ".join(str(v.id) for v in sc.external)
         raise ValueError(f"vehicle(s) {ids} external: only the UDP loop can reach them")
-    early = opts.stop_when_settled_s is not None or opts.stop_under_m is not None
-    if early and opts.loop is not Loop.IN_PROCESS:
-        raise ValueError("an early stop is for the in-process loop only")
-    stopped: tuple[float, str] | None = None
+    if opts.stop_under_m is not None and opts.loop is not Loop.IN_PROCESS:
+        raise ValueError("stop_under_m is for the in-process loop only")
+    if opts.stop_when_settled_s is not None and opts.loop is Loop.LOOPBACK:
+        raise ValueError("stop_when_settled_s: the in-process and UDP loops only")
+    if opts.stop_when_settled_s is not None and sc.external:
+        raise ValueError("stop_when_settled_s: every vehicle simulated only")
     wall0 = wall_monotonic_s()
     cpu0 = cpu_process_s()
     svc_log: TextIO = open(os.devnull, "w") if opts.quiet else log  # noqa: SIM115
@@ -330,9 +352,9 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
                 stop_when_settled_s=opts.stop_when_settled_s,
                 stop_under_m=opts.stop_under_m,
             )
-            stopped = run.stopped
             flown = _Flown(run.station, flight_wall_s=wall_monotonic_s() - wall0)
             flown.interrupted = run.interrupted
+            flown.stopped = run.stopped
             if online and run.simulator.closest is not None:
                 m, t, a, b = run.simulator.closest
                 closest = MinSeparation(m, t, (a, b))
@@ -381,8 +403,9 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
         "wall_s": round(wall, 3),
         "simulator_exit_code": flown.sim_exit_code,
     }
-    if stopped is not None:
-        results["run"]["stopped"] = {"t_s": round(stopped[0], 2), "why": stopped[1]}
+    if flown.stopped is not None:
+        t_s, why = flown.stopped
+        results["run"]["stopped"] = {"t_s": round(t_s, 2), "why": why}
     if opts.faults is not None:
         results["run"]["faults"] = {"spec": str(opts.faults), **(flown.faults or {})}
     res = RunResult(

@@ -509,6 +509,28 @@ class Station:
         return set(self.release_pending)
 
 
+@dataclass
+class SettledWatch:
+    """An early stop: ``update`` after each step says when the station's guidance has
+    been settled (``FleetGuidance.settled``) for ``hold_s``; ``stopped`` then holds
+    (scenario time, why)."""
+
+    hold_s: float
+    since_t_s: float | None = None
+    stopped: tuple[float, str] | None = None
+
+    def update(self, station: Station) -> bool:
+        t = station.t
+        if not station.guidance.settled(t, station.fleet):
+            self.since_t_s = None
+        elif self.since_t_s is None:
+            self.since_t_s = t
+        elif t - self.since_t_s >= self.hold_s - 1e-9:
+            self.stopped = (t, f"settled for {self.hold_s:g} s")
+            return True
+        return False
+
+
 class MavlinkUplink:
     """The station's MAVLink links: one ``Link`` (codec and reader) per transport, any
     number of vehicles on each; a vehicle's messages count only on its own link."""

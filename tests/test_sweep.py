@@ -180,12 +180,14 @@ def test_an_early_stop_keeps_every_figure_of_the_draw(index: int) -> None:
         assert early["paper_min_separation_m"] >= full["paper_min_separation_m"]
 
 
-def test_settled_waits_for_every_merge_and_for_the_room_to_be_given_back() -> None:
+@pytest.mark.parametrize("loop", ["in-process", "udp"])
+def test_settled_waits_for_every_merge_and_for_the_room_to_be_given_back(loop: str) -> None:
     from bridge.runner import Loop, RunOptions, run_scenario
     from bridge.scenario import load_scenario
 
     sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
-    res = run_scenario(sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True, stop_when_settled_s=5.0))
+    res = run_scenario(sc, RunOptions(loop=Loop(loop), quiet=True, stop_when_settled_s=5.0))
+    assert res.ok, res.results["problems"]
     stopped = res.results["run"]["stopped"]
     merged = [e["t_s"] for e in res.results["events"] if e["event"] == "merged"]
     speeds = [e["t_s"] for e in res.results["events"] if e["event"] == "speed_command"]
@@ -193,7 +195,8 @@ def test_settled_waits_for_every_merge_and_for_the_room_to_be_given_back() -> No
     assert stopped["why"] == "settled for 5 s"
     full = run_scenario(sc, RunOptions(loop=Loop.IN_PROCESS, quiet=True))
     assert res.results["min_separation"] == full.results["min_separation"]
-    with pytest.raises(ValueError, match="in-process loop only"):
+    assert res.results["decisions"] == full.results["decisions"]
+    with pytest.raises(ValueError, match="in-process and UDP loops only"):
         run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, stop_when_settled_s=5.0))
 
 

@@ -63,8 +63,8 @@ def _fly(
     stop_under_m: float | None = None,
 ) -> tuple[dict[str, Any], float, float]:
     """Over UDP (``mavlink``), else in process; a draw with faults needs MAVLink bytes,
-    so without ``mavlink`` it flies over loopback transports. ``early`` (in process):
-    stop once the guidance is settled (``SETTLED_STOP_S``); ``stop_under_m``: at the
+    so without ``mavlink`` it flies over loopback transports. ``early`` (in process or
+    over UDP): stop once the guidance is settled (``SETTLED_STOP_S``); ``stop_under_m``: at the
     first tick closer than that. Returns the results, the wall time and the scenario
     seconds flown."""
     t0 = wall_monotonic_s()
@@ -74,7 +74,7 @@ def _fly(
         loop=loop,
         quiet=True,
         faults=faults,
-        stop_when_settled_s=SETTLED_STOP_S if early and in_process else None,
+        stop_when_settled_s=SETTLED_STOP_S if early and loop is not Loop.LOOPBACK else None,
         stop_under_m=stop_under_m if in_process else None,
     )
     res = run_scenario(sc, opts)
