@@ -71,7 +71,7 @@ def build_results(
     phases: dict[int, Phase],
     commands_sent: int,
     sep: MinSeparation | None,
-    loiter_tracking: dict[int, dict[str, float]] | None = None,
+    loiter_tracking: dict[int, dict[str, float | None]] | None = None,
 ) -> dict[str, Any]:
     d_s = sc.design.params.safety_distance_m
     problems: list[str] = []

@@ -252,7 +252,7 @@ class Station:
     def phases(self) -> dict[int, Phase]:
         return {sid: p.phase for sid, p in self.guidance.plans.items()}
 
-    def loiter_tracking(self) -> dict[int, dict[str, float]]:
+    def loiter_tracking(self) -> dict[int, dict[str, float | None]]:
         """Each vehicle's slot keeping on the loiter circle (``LoiterTracking``)."""
         return {
             sid: p.tracking.to_json(self.frame_s)

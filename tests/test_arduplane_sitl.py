@@ -143,6 +143,8 @@ def test_arduplane_sitl_joins_is_reinserted_and_released(tmp_path: Path, instanc
     for d in r["decisions"]:  # and why a pass of D was deferred
         for why in d.get("rejected", []) if d["kind"] == "defer" else []:
             print(f"  vehicle {d['vehicle']} at {d['t_s']:.2f} s: {why}")
+    for sid, track in r["loiter_tracking"].items():
+        print(f"  vehicle {sid} in its slot: {track}")
     assert r["ok"], format_timeline(res)
     d_s = sc.design.params.safety_distance_m
     ids = [v.id for v in sc.external]

@@ -140,6 +140,9 @@ def _held_to_the_arduplane_bar(r: dict[str, Any], d_s: float) -> None:
     assert abs(merged["t_s"] - merged["planned_t_s"]) < 1.0 and abs(merged["cross_track_m"]) < 5.0
     track = r["loiter_tracking"]["1"]
     assert track["cross_track_max_m"] < 3.0 and track["slot_error_max_m"] < 5.0, track
+    start, end = track["from_t_s"], track["from_t_s"] + track["seconds"]
+    assert start - 0.1 <= track["cross_track_max_t_s"] <= end + 0.1, track
+    assert start - 0.1 <= track["slot_error_max_t_s"] <= end + 0.1, track
     assert r["min_separation_estimate"]["m"] >= d_s
     assert not r["refusals"]
     assert not [e for e in r["events"] if e["event"] == "release_unacknowledged"]

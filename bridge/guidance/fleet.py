@@ -46,6 +46,16 @@ from units import wrap_pi
 
 JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
+"""A join onto the main lane ends within these of its point in the traffic."""
+JOIN_SLOT_ALONG_TOL_M = 4.0
+JOIN_SLOT_CROSS_TOL_M = 2.5
+JOIN_SLOT_SPEED_TOL_M_S = 1.0
+"""A join into a loiter slot ends only within these of the slot (along, across) and of
+the slot speed (its speed low-passed, ``SLOT_SPEED_SMOOTH_S``): in its slot by the
+loiter bar (3 m across, 5 m along) with a margin, and no longer closing on it fast.
+Measured against ArduPlane SITL at 3x with 10 m and no speed condition: a plane that
+joined 7.4 m behind its slot was still 6.5 m off it 10 s later, when it was planned
+from D."""
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
 """Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
@@ -337,21 +347,36 @@ class LoiterTracking:
     slot_max_m: float = 0.0
     cross_sq: float = 0.0
     slot_sq: float = 0.0
+    since_t_s: float | None = None
+    cross_max_t_s: float | None = None
+    slot_max_t_s: float | None = None
+    """When the largest errors were (scenario time)."""
 
-    def add(self, cross_m: float, slot_m: float) -> None:
+    def add(self, t_s: float, cross_m: float, slot_m: float) -> None:
+        if self.since_t_s is None:
+            self.since_t_s = t_s
         self.frames += 1
-        self.cross_max_m = max(self.cross_max_m, abs(cross_m))
-        self.slot_max_m = max(self.slot_max_m, abs(slot_m))
+        if abs(cross_m) > self.cross_max_m:
+            self.cross_max_m, self.cross_max_t_s = abs(cross_m), t_s
+        if abs(slot_m) > self.slot_max_m:
+            self.slot_max_m, self.slot_max_t_s = abs(slot_m), t_s
         self.cross_sq += cross_m * cross_m
         self.slot_sq += slot_m * slot_m
 
-    def to_json(self, frame_s: float) -> dict[str, float]:
+    def to_json(self, frame_s: float) -> dict[str, float | None]:
         n = max(self.frames, 1)
+
+        def at(t: float | None) -> float | None:
+            return None if t is None else round(t, 1)
+
         return {
             "seconds": round(self.frames * frame_s, 1),
+            "from_t_s": at(self.since_t_s),
             "cross_track_max_m": round(self.cross_max_m, 2),
+            "cross_track_max_t_s": at(self.cross_max_t_s),
             "cross_track_rms_m": round(math.sqrt(self.cross_sq / n), 2),
             "slot_error_max_m": round(self.slot_max_m, 2),
+            "slot_error_max_t_s": at(self.slot_max_t_s),
             "slot_error_rms_m": round(math.sqrt(self.slot_sq / n), 2),
         }
 
@@ -535,9 +560,15 @@ class FleetGuidance:
             cmd, speed = self._loiter(plan, est, t_s, x, y)
             assert plan.slot is not None
             along = self.slots.along_track_error_m(plan.slot, t_s, x, y)
+            flown = est.speed_m_s if plan.speed_smooth_m_s is None else plan.speed_smooth_m_s
+            settled = (
+                abs(cmd.cross_track_m) < JOIN_SLOT_CROSS_TOL_M
+                and abs(along) < JOIN_SLOT_ALONG_TOL_M
+                and abs(flown - self.design.params.slot_speed_m_s) < JOIN_SLOT_SPEED_TOL_M_S
+            )
         else:
             cmd, speed, along = self._join_main(plan, est, t_s, x, y)
-        settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
+            settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
         if not settled:
             plan.settled_since_t_s = None
         elif plan.settled_since_t_s is None:
@@ -748,7 +779,7 @@ class FleetGuidance:
             elif t_s - plan.loiter_since_t_s >= TRACK_SETTLE_S:
                 if plan.tracking is None:
                     plan.tracking = LoiterTracking()
-                plan.tracking.add(cmd.cross_track_m, err)
+                plan.tracking.add(t_s, cmd.cross_track_m, err)
         # No faster than the circle can be held (90 % of the lateral-acceleration limit).
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
         brake = SLOT_BRAKE_SHARE * self._accel.get(plan.sysid, self.planner.accel_m_s2)
