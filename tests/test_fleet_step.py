@@ -636,3 +636,44 @@ def test_a_joining_vehicle_on_the_circle_near_its_slot_comes_straight_in(
     g._loiter(plan, est, 0.0, est.x_m, est.y_m)
     assert plan.join_descending and not plan.join_ring
     assert not [e for e in g._events if e.event == "join_holding"]
+
+
+def test_a_joining_vehicle_gives_way_by_speed_to_a_predicted_conflict(tmp_path: Path) -> None:
+    """The join guard: a joining vehicle on a course that crosses another vehicle's at
+    the same time changes speed until its own command is predicted clear; of two
+    joining vehicles only the one with the higher id gives way."""
+    from bridge.guidance.fleet import JOIN_GUARD_BUFFER_M, Setpoint
+
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    assert g.plans[1].phase is Phase.JOIN and g.plans[2].phase is Phase.MAIN
+    d_s = g.design.params.safety_distance_m
+    # Both 275 m from the crossing at 25 m/s: there together in 11 s.
+    joiner = Estimate(0.0, 0.0, -275.0, 25.0, math.pi / 2)
+    other = Estimate(0.0, -275.0, 0.0, 25.0, 0.0)
+    fleet = {1: joiner, 2: other}
+    setpoints = {1: Setpoint(math.pi / 2, 0.0, 25.0), 2: Setpoint(0.0, 0.0, 25.0)}
+    g._join_guard(0.0, fleet, setpoints)
+    given = setpoints[1].speed_m_s
+    assert given in (g.v_lo, g.top_speed_m_s(1)) and setpoints[2].speed_m_s == 25.0
+    (event,) = [e for e in g._events if e.event == "join_give_way"]
+    assert event.detail["to"] == 2 and event.detail["predicted_m"] < d_s
+    assert event.detail["predicted_m"] < 1.0 and event.detail["clears_m"] > d_s
+    # Held while its own command would still bring them within d_s + buffer (+ release).
+    setpoints = {1: Setpoint(math.pi / 2, 0.0, 25.0), 2: Setpoint(0.0, 0.0, 25.0)}
+    g._join_guard(0.1, fleet, setpoints)
+    assert setpoints[1].speed_m_s == given
+    # Far apart: left alone, and released.
+    fleet = {1: joiner, 2: Estimate(0.0, -2000.0, 0.0, 25.0, 0.0)}
+    setpoints = {1: Setpoint(math.pi / 2, 0.0, 25.0), 2: Setpoint(0.0, 0.0, 25.0)}
+    g._join_guard(0.2, fleet, setpoints)
+    assert setpoints[1].speed_m_s == 25.0 and g._join_guarded == {}
+    # Two joining vehicles: the higher id gives way, the lower keeps its command.
+    g.plans[2].phase = Phase.JOIN
+    fleet = {1: joiner, 2: other}
+    setpoints = {1: Setpoint(math.pi / 2, 0.0, 25.0), 2: Setpoint(0.0, 0.0, 25.0)}
+    g._join_guard(0.3, fleet, setpoints)
+    assert setpoints[1].speed_m_s == 25.0 and setpoints[2].speed_m_s != 25.0
+    path_1 = [(1, g._path(1, joiner, 0.3, 25.0))]
+    assert g._closest(2, other, 0.3, setpoints[2].speed_m_s, path_1)[0] > d_s
+    assert g._closest(2, other, 0.3, 25.0, path_1)[0] < d_s + JOIN_GUARD_BUFFER_M

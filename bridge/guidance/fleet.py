@@ -46,16 +46,21 @@ from units import wrap_pi
 
 JOIN_ALONG_TOL_M = 10.0
 JOIN_CROSS_TOL_M = 10.0
-"""A join onto the main lane ends within these of its point in the traffic."""
-JOIN_SLOT_ALONG_TOL_M = 4.0
-JOIN_SLOT_CROSS_TOL_M = 2.5
-JOIN_SLOT_SPEED_TOL_M_S = 1.0
-"""A join into a loiter slot ends only within these of the slot (along, across) and of
-the slot speed (its speed low-passed, ``SLOT_SPEED_SMOOTH_S``): in its slot by the
-loiter bar (3 m across, 5 m along) with a margin, and no longer closing on it fast.
-Measured against ArduPlane SITL at 3x with 10 m and no speed condition: a plane that
-joined 7.4 m behind its slot was still 6.5 m off it 10 s later, when it was planned
-from D."""
+"""A join ends within these of its slot or of its point in the traffic (for 2 s)."""
+IN_SLOT_ALONG_M = 4.0
+IN_SLOT_CROSS_M = 2.5
+IN_SLOT_SPEED_M_S = 1.5
+IN_SLOT_COURSE_DEG = 5.0
+IN_SLOT_HOLD_S = 3.0
+"""A loiter UAV is in its slot once it has been within these of the slot (along,
+across), of the slot speed (its speed low-passed, ``SLOT_SPEED_SMOOTH_S``) and of the
+circle's course for ``IN_SLOT_HOLD_S`` on end: inside the loiter bar (5 m along, 3 m
+across) with a margin, and no longer closing on the slot or the circle fast. Its slot
+keeping is measured (``LoiterTracking``) from then, and an external vehicle is planned
+from D only ``EXTERNAL_DECIDE_SETTLE_S`` after it. Measured against
+ArduPlane SITL at 3x with the measure and the plan counted from the join (10 m): a
+plane that joined 7.4 m behind its slot was still 6.5 m off it 10 s later, when it was
+planned from D."""
 JOIN_SETTLE_S = 2.0
 JOIN_WRAP_HYSTERESIS = 0.05
 """Joining a slot: the half-lap wrap of its error is moved by this share of a lap."""
@@ -102,8 +107,6 @@ SLOT_SPEED_SMOOTH_S = 1.5
 it fed the autopilot's own speed loop back on itself (a 2 s, 3.5 m/s limit cycle in
 ArduPlane SITL at 3x)."""
 SLOT_INT_MAX = 2.0
-TRACK_SETTLE_S = 10.0
-"""Loiter tracking is measured from this long after a vehicle is in its slot."""
 JOIN_AIM_UPSTREAM_M = 150.0
 DECIDE_ALONG_TOL_M = 15.0
 DECIDE_ACROSS_TOL_M = 5.0
@@ -112,12 +115,21 @@ its plan starts where it is; across, the branch would not start on its line)."""
 DIVERT_RETRY_S = 2.0
 """A scripted diversion with no clear plan is tried again this much later."""
 EXTERNAL_DECIDE_SETTLE_S = 10.0
-"""An external vehicle is planned from D only after this long in its slot: straight
-after its join its speed is still off the slot's (ArduPlane SITL, 3x, two planes: a
-plan 4 s after a join was flown 5 m behind, then caught up 0.4 s early, 47.5 m from a
-main-lane UAV)."""
+"""An external vehicle is planned from D only after this long in its slot
+(``IN_SLOT_*``): straight after its join its speed is still off the slot's (ArduPlane
+SITL, 3x, two planes: a plan 4 s after a join was flown 5 m behind, then caught up
+0.4 s early, 47.5 m from a main-lane UAV)."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
+JOIN_GUARD_HORIZON_S = 12.0
+JOIN_GUARD_STEP_S = 0.5
+JOIN_GUARD_BUFFER_M = 10.0
+JOIN_GUARD_RELEASE_M = 5.0
+"""The join guard: a joining vehicle predicted (both on their present arcs, each at its
+command, speed changes at its identified rate) to come within d_s + ``BUFFER`` of
+another vehicle in the next ``HORIZON`` gives way by speed (V_min, or its top speed,
+whichever keeps them further apart), until its own command is predicted clear by
+``RELEASE`` more. Of two joining vehicles the one with the higher system id gives way."""
 GUARD_FLOOR_M = 0.25
 """The spacing guard holds main-lane pairs at d_s plus this, at least."""
 GUARD_DECEL_SHARE = 0.7
@@ -332,14 +344,16 @@ class VehiclePlan:
     speed_smooth_m_s: float | None = None
     """Its speed, low-passed over ``SLOT_SPEED_SMOOTH_S`` (slot keeping's damping)."""
     loiter_since_t_s: float | None = None
-    """In its slot since (the first step, or its join)."""
+    """In its slot (``IN_SLOT_*``) since."""
+    in_slot_near_t_s: float | None = None
+    """Within ``IN_SLOT_*`` on end since (not yet ``IN_SLOT_HOLD_S``)."""
     tracking: LoiterTracking | None = None
 
 
 @dataclass
 class LoiterTracking:
-    """How well a vehicle keeps its slot on the loiter circle, from ``TRACK_SETTLE_S``
-    after it got there until it leaves: cross-track error (off the circle) and slot
+    """How well a vehicle keeps its slot on the loiter circle, from when it is in its
+    slot (``IN_SLOT_*``) until it leaves: cross-track error (off the circle) and slot
     error (along the circle), the largest and the RMS, from its estimates."""
 
     frames: int = 0
@@ -427,6 +441,8 @@ class FleetGuidance:
         self._decisions: list[Decision] = []
         self._prev_t_s: float | None = None
         self._guarded: set[int] = set()
+        self._join_guarded: dict[int, tuple[int, float]] = {}
+        """Joining vehicles giving way: the other vehicle and the speed held."""
         self._lat_ratio: dict[int, float] = {}
         self._accel: dict[int, float] = {}
         self._top_speed: dict[int, float] = {}
@@ -483,10 +499,106 @@ class FleetGuidance:
                 # The airframe turns with only part of the lateral acceleration asked
                 # for (it sideslips): ask for that much more, within its bank limit.
                 lat = min(lat / ratio, self.gains.accel_max_m_s2)
-            sp = Setpoint(cmd.course_rad, lat, speed, accel)
-            self._last_setpoint[sid] = sp
-            setpoints[sid] = sp
+            setpoints[sid] = Setpoint(cmd.course_rad, lat, speed, accel)
+        self._join_guard(t_s, fleet, setpoints)
+        self._last_setpoint.update(setpoints)
         return StepResult(setpoints, self._events, self._decisions)
+
+    def _path(
+        self, sid: int, est: Estimate, t_s: float, speed_cmd: float
+    ) -> list[tuple[float, float]]:
+        """Where a vehicle will be every ``JOIN_GUARD_STEP_S`` over the join guard's
+        horizon: on its present arc (turn rate held), changing speed toward
+        ``speed_cmd`` at its identified rate."""
+        x, y = est.at(t_s)
+        w = est.turn_rate_rad_s
+        c = est.course_rad + w * (t_s - est.t_s)
+        v = est.speed_m_s
+        dv_max = self._accel.get(sid, self.planner.accel_m_s2) * JOIN_GUARD_STEP_S
+        step = JOIN_GUARD_STEP_S
+        out = [(x, y)]
+        for _ in range(round(JOIN_GUARD_HORIZON_S / step)):
+            v_new = v + min(max(speed_cmd - v, -dv_max), dv_max)
+            ds = 0.5 * (v + v_new) * step
+            mid = c + 0.5 * w * step
+            x, y = x + ds * math.cos(mid), y + ds * math.sin(mid)
+            c += w * step
+            v = v_new
+            out.append((x, y))
+        return out
+
+    def _closest(
+        self,
+        sid: int,
+        est: Estimate,
+        t_s: float,
+        speed_cmd: float,
+        others: list[tuple[int, list[tuple[float, float]]]],
+    ) -> tuple[float, int]:
+        """The closest predicted approach of ``sid`` at ``speed_cmd`` to ``others``
+        (their predicted paths), and to which."""
+        mine = self._path(sid, est, t_s, speed_cmd)
+        best, who = math.inf, -1
+        for oid, path in others:
+            m = min(math.hypot(a[0] - b[0], a[1] - b[1]) for a, b in zip(mine, path, strict=True))
+            if m < best:
+                best, who = m, oid
+        return best, who
+
+    def _join_guard(
+        self, t_s: float, fleet: dict[int, Estimate], setpoints: dict[int, Setpoint]
+    ) -> None:
+        """Joining vehicles give way by speed to predicted conflicts (``JOIN_GUARD_*``):
+        a join comes from anywhere, across other vehicles' lanes and joins, with nothing
+        else to keep it clear of them."""
+        joining = [sid for sid in setpoints if self.plans[sid].phase is JOIN]
+        if not joining:
+            self._join_guarded.clear()
+            return
+        d_s = self.design.params.safety_distance_m
+        clear = d_s + JOIN_GUARD_BUFFER_M
+        reach = 2.0 * self.v_hi * JOIN_GUARD_HORIZON_S + clear
+        guarded: dict[int, tuple[int, float]] = {}
+        for sid in joining:
+            me, sp = fleet[sid], setpoints[sid]
+            mx, my = me.at(t_s)
+            others = []
+            for oid, other in fleet.items():
+                if oid == sid or other.lost:
+                    continue
+                if self.plans[oid].phase is JOIN and oid > sid:
+                    continue  # the higher id gives way: this pair is its to resolve
+                ox, oy = other.at(t_s)
+                if math.hypot(ox - mx, oy - my) > reach:
+                    continue
+                told = setpoints.get(oid)
+                v_other = told.speed_m_s if told is not None else other.speed_m_s
+                others.append((oid, self._path(oid, other, t_s, v_other)))
+            if not others:
+                continue
+
+            own, who = self._closest(sid, me, t_s, sp.speed_m_s, others)
+            held = self._join_guarded.get(sid)
+            if own >= clear + (JOIN_GUARD_RELEASE_M if held is not None else 0.0):
+                continue
+            top = self.top_speed_m_s(sid)
+            options = [(self._closest(sid, me, t_s, v, others)[0], v) for v in (self.v_lo, top)]
+            best_m, best_v = max(options)
+            if best_m <= own:
+                continue  # no speed does better than its own command
+            guarded[sid] = (who, best_v)
+            setpoints[sid] = replace(sp, speed_m_s=best_v, accel_m_s2=0.0)
+            if held is None or held[1] != best_v:
+                self._event(
+                    t_s,
+                    sid,
+                    "join_give_way",
+                    to=who,
+                    predicted_m=round(own, 1),
+                    speed_m_s=round(best_v, 2),
+                    clears_m=round(best_m, 1),
+                )
+        self._join_guarded = guarded
 
     def settled(self, t_s: float, fleet: dict[int, Estimate]) -> bool:
         """Nothing left to change: every vehicle heard, commandable and on its lane (none
@@ -560,15 +672,9 @@ class FleetGuidance:
             cmd, speed = self._loiter(plan, est, t_s, x, y)
             assert plan.slot is not None
             along = self.slots.along_track_error_m(plan.slot, t_s, x, y)
-            flown = est.speed_m_s if plan.speed_smooth_m_s is None else plan.speed_smooth_m_s
-            settled = (
-                abs(cmd.cross_track_m) < JOIN_SLOT_CROSS_TOL_M
-                and abs(along) < JOIN_SLOT_ALONG_TOL_M
-                and abs(flown - self.design.params.slot_speed_m_s) < JOIN_SLOT_SPEED_TOL_M_S
-            )
         else:
             cmd, speed, along = self._join_main(plan, est, t_s, x, y)
-            settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
+        settled = abs(cmd.cross_track_m) < JOIN_CROSS_TOL_M and abs(along) < JOIN_ALONG_TOL_M
         if not settled:
             plan.settled_since_t_s = None
         elif plan.settled_since_t_s is None:
@@ -773,13 +879,6 @@ class FleetGuidance:
             ringed = self._join_ring(plan, est, t_s, x, y, err)
             if ringed is not None:
                 return ringed
-        if plan.phase is LOITER:
-            if plan.loiter_since_t_s is None:
-                plan.loiter_since_t_s = t_s
-            elif t_s - plan.loiter_since_t_s >= TRACK_SETTLE_S:
-                if plan.tracking is None:
-                    plan.tracking = LoiterTracking()
-                plan.tracking.add(t_s, cmd.cross_track_m, err)
         # No faster than the circle can be held (90 % of the lateral-acceleration limit).
         v_turn = math.sqrt(0.9 * self.gains.accel_max_m_s2 * self.design.loiter_radius_m)
         brake = SLOT_BRAKE_SHARE * self._accel.get(plan.sysid, self.planner.accel_m_s2)
@@ -805,7 +904,44 @@ class FleetGuidance:
             plan.speed_smooth_m_s = smooth
             gain = smooth - p.slot_speed_m_s  # how fast it closes on the slot
             speed = min(max(speed - share * SLOT_DAMPING * gain, self.v_lo), top)
+        if plan.phase is LOITER:
+            self._slot_kept(plan, est, t_s, cmd.cross_track_m, err)
         return cmd, speed
+
+    def _slot_kept(
+        self, plan: VehiclePlan, est: Estimate, t_s: float, cross_m: float, err_m: float
+    ) -> None:
+        """In its slot once within ``IN_SLOT_*`` for ``IN_SLOT_HOLD_S``; its slot
+        keeping is measured from then."""
+        if plan.loiter_since_t_s is None:
+            flown = est.speed_m_s if plan.speed_smooth_m_s is None else plan.speed_smooth_m_s
+            x, y = est.x_m, est.y_m
+            tangent = math.atan2(y, x) + 0.5 * math.pi
+            near = (
+                abs(cross_m) < IN_SLOT_CROSS_M
+                and abs(err_m) < IN_SLOT_ALONG_M
+                and abs(flown - self.design.params.slot_speed_m_s) < IN_SLOT_SPEED_M_S
+                and abs(wrap_pi(est.course_rad - tangent)) < math.radians(IN_SLOT_COURSE_DEG)
+            )
+            if not near:
+                plan.in_slot_near_t_s = None
+                return
+            if plan.in_slot_near_t_s is None:
+                plan.in_slot_near_t_s = t_s
+            if t_s - plan.in_slot_near_t_s >= IN_SLOT_HOLD_S - 1e-9:
+                plan.loiter_since_t_s = t_s
+                if plan.external:
+                    self._event(
+                        t_s,
+                        plan.sysid,
+                        "in_slot",
+                        along_error_m=round(err_m, 2),
+                        cross_track_m=round(cross_m, 2),
+                    )
+        if plan.loiter_since_t_s is not None:
+            if plan.tracking is None:
+                plan.tracking = LoiterTracking()
+            plan.tracking.add(t_s, cross_m, err_m)
 
     def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
         """An external vehicle is planned with its own capabilities, identified from
@@ -893,13 +1029,18 @@ class FleetGuidance:
             return
         since = plan.loiter_since_t_s
         if plan.external and (since is None or t_pass - since < EXTERNAL_DECIDE_SETTLE_S):
-            held = 0.0 if since is None else t_pass - since
+            where = (
+                "not yet in its slot"
+                if since is None
+                else f"in its slot for {t_pass - since:.1f} s"
+            )
             self._defer(
                 plan,
                 t_pass,
-                f"in its slot for {held:.1f} s: an external vehicle is planned once it has "
-                f"held its slot for {EXTERNAL_DECIDE_SETTLE_S:g} s (its speed settled to the "
-                f"slot's, so that its plan starts true)",
+                f"{where}: an external vehicle is planned once it has held its slot "
+                f"(within {IN_SLOT_ALONG_M:g} m along, {IN_SLOT_CROSS_M:g} m across and "
+                f"{IN_SLOT_SPEED_M_S:g} m/s of the slot speed) for "
+                f"{EXTERNAL_DECIDE_SETTLE_S:g} s, so that its plan starts true",
             )
             return
         est = fleet[plan.sysid]
@@ -1203,7 +1344,7 @@ class FleetGuidance:
             )
             plan.phase = LOITER
             plan.incoming = None
-            plan.loiter_since_t_s = None
+            plan.loiter_since_t_s = plan.in_slot_near_t_s = None
             plan.slot_int_m_s = 0.0
             plan.tracking = None
             return self._loiter(plan, est, t_s, x, y)
