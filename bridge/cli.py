@@ -390,8 +390,11 @@ def _positive_int(text: str) -> int:
 
 
 def cmd_sweep(ns: argparse.Namespace) -> int:
+    from bridge.runner import interrupt_name, terminate_on_sigterm
     from bridge.sweep.campaign import CampaignError, run_campaign, summarize
     from bridge.sweep.families import SweepSpecError, load_sweep
+
+    terminate_on_sigterm()
 
     try:
         spec = load_sweep(ns.spec)
@@ -426,9 +429,10 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
     except CampaignError as exc:
         print(f"loiter-sitl sweep: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print(
-            f"loiter-sitl sweep: interrupted; the draws done are in {out}/ (--resume continues)",
+            f"loiter-sitl sweep: interrupted by {interrupt_name(exc)}; the draws done are "
+            f"in {out}/ (--resume continues)",
             file=sys.stderr,
         )
         return EXIT_FAILED

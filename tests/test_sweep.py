@@ -226,3 +226,35 @@ def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(tmp_path
     code = main(["sweep", str(CI_SWEEP), "--draws", "4", "--out", str(out), "--resume",
                  "--full-duration", "--no-paper"])  # fmt: skip
     assert code == 2
+
+
+@pytest.mark.slow
+def test_a_sweep_stopped_by_sigterm_keeps_its_draws_and_resumes(tmp_path: Path) -> None:
+    """SIGTERM (a batch system, systemd) stops a campaign like Ctrl-C: the table and the
+    plot of the draws done are written, and ``--resume`` flies only the rest."""
+    import signal
+
+    out = tmp_path / "ci"
+    cmd = [sys.executable, "-m", "bridge.cli", "sweep", str(CI_SWEEP), "--out", str(out),
+           "--no-paper", "--workers", "1", "--draws", "40"]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    rows_file = out / "rows.jsonl"
+    for _ in range(1200):
+        if rows_file.exists() and len(rows_file.read_text().splitlines()) >= 3:
+            break
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert b"interrupted by SIGTERM" in err and b"--resume continues" in err
+    done = len(_rows(out / "results.parquet"))
+    assert 2 <= done < 40
+    flown: list[int] = []
+    from bridge.sweep.campaign import run_campaign
+
+    rows = run_campaign(
+        load_sweep(CI_SWEEP), out, draws=done + 1, paper=False, workers=1, progress=None,
+        resume=True, on_row=lambda r: flown.append(int(r["draw"])),
+    )  # fmt: skip
+    assert len(rows) == done + 1 and len(flown) <= 2
