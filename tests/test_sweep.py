@@ -258,3 +258,15 @@ def test_a_sweep_stopped_by_sigterm_keeps_its_draws_and_resumes(tmp_path: Path) 
         resume=True, on_row=lambda r: flown.append(int(r["draw"])),
     )  # fmt: skip
     assert len(rows) == done + 1 and len(flown) <= 2
+
+
+@pytest.mark.slow
+def test_a_leaver_still_on_its_way_at_the_end_is_reported_with_its_planned_merge() -> None:
+    """Draw 100 of the traffic families: deferrals push its last leaver's decision so
+    late that the planned merge falls after the draw's duration; the row says so."""
+    from bridge.sweep.campaign import run_draw
+
+    row = run_draw(load_sweep(ROOT / "scenarios" / "sweeps" / "traffic.yaml"), 100, paper=False)
+    assert row["never_merged"] == 1 and not row["lost"] and row["problems"] == ""
+    assert "merge planned at" in row["never_merged_reasons"]
+    assert f"after the run's end at {row['duration_s']:g} s" in row["never_merged_reasons"]

@@ -141,6 +141,7 @@ class Decision:
             "rejected": list(self.rejected),
             "patch_vehicles": list(self.patch_ids),
             "next_attempt_s": r(self.next_attempt_s),
+            "merge_t_s": r(self.merge_t_s),
         }
         if self.room is not None:
             out["speed_up"] = list(self.room.ahead_ids)

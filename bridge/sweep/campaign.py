@@ -175,7 +175,15 @@ def _outcome(sc: Scenario, res: dict[str, Any], d_s: float) -> dict[str, Any]:
     reasons = []
     for v in never:
         last = [dec for dec in res["decisions"] if dec["vehicle"] == v]
-        reasons.append(f"{v}: {last[-1]['reason'] if last else 'no decision'}")
+        merge_t = last[-1].get("merge_t_s") if last else None
+        if merge_t is not None and merge_t > sc.duration_s:
+            dec = last[-1]
+            reasons.append(
+                f"{v}: left at {dec['t_s']:g} s ({dec['kind']}), merge planned at "
+                f"{merge_t:g} s, after the run's end at {sc.duration_s:g} s"
+            )
+        else:
+            reasons.append(f"{v}: {last[-1]['reason'] if last else 'no decision'}")
     out = {
         "ok": bool(res["ok"]),
         "min_separation_m": None if ms is None else ms["m"],
