@@ -265,6 +265,12 @@ class Estimate:
         return Estimate(t_s, x, y, self.speed_m_s, course, self.lost, self.commandable, w)
 
 
+def _off_tangent_rad(course_rad: float, x_m: float, y_m: float) -> float:
+    """How far a course is from the counter-clockwise tangent of a circle about the
+    loiter centre through (x, y): the loiter circle's, or its holding ring's, way round."""
+    return abs(wrap_pi(course_rad - math.atan2(y_m, x_m) - 0.5 * math.pi))
+
+
 def _slowed(v_m_s: float, aim_m_s: float, decel_m_s2: float, dt_s: float) -> tuple[float, float]:
     """A speed slowing toward ``aim_m_s`` at ``decel_m_s2`` for ``dt_s``: the speed then,
     and the ground lost against holding ``v_m_s`` (0 when the aim is not slower)."""
@@ -441,8 +447,8 @@ class FleetGuidance:
         self._decisions: list[Decision] = []
         self._prev_t_s: float | None = None
         self._guarded: set[int] = set()
-        self._join_guarded: dict[int, tuple[int, float]] = {}
-        """Joining vehicles giving way: the other vehicle and the speed held."""
+        self._join_guarded: dict[int, float] = {}
+        """Joining vehicles giving way: the speed each holds."""
         self._lat_ratio: dict[int, float] = {}
         self._accel: dict[int, float] = {}
         self._top_speed: dict[int, float] = {}
@@ -510,10 +516,9 @@ class FleetGuidance:
         """Where a vehicle will be every ``JOIN_GUARD_STEP_S`` over the join guard's
         horizon: on its present arc (turn rate held), changing speed toward
         ``speed_cmd`` at its identified rate."""
-        x, y = est.at(t_s)
-        w = est.turn_rate_rad_s
-        c = est.course_rad + w * (t_s - est.t_s)
-        v = est.speed_m_s
+        now = est.advanced(t_s)
+        x, y, c, v = now.x_m, now.y_m, now.course_rad, now.speed_m_s
+        w = now.turn_rate_rad_s
         dv_max = self._accel.get(sid, self.planner.accel_m_s2) * JOIN_GUARD_STEP_S
         step = JOIN_GUARD_STEP_S
         out = [(x, y)]
@@ -558,7 +563,7 @@ class FleetGuidance:
         d_s = self.design.params.safety_distance_m
         clear = d_s + JOIN_GUARD_BUFFER_M
         reach = 2.0 * self.v_hi * JOIN_GUARD_HORIZON_S + clear
-        guarded: dict[int, tuple[int, float]] = {}
+        guarded: dict[int, float] = {}
         for sid in joining:
             me, sp = fleet[sid], setpoints[sid]
             mx, my = me.at(t_s)
@@ -576,7 +581,6 @@ class FleetGuidance:
                 others.append((oid, self._path(oid, other, t_s, v_other)))
             if not others:
                 continue
-
             own, who = self._closest(sid, me, t_s, sp.speed_m_s, others)
             held = self._join_guarded.get(sid)
             if own >= clear + (JOIN_GUARD_RELEASE_M if held is not None else 0.0):
@@ -586,9 +590,9 @@ class FleetGuidance:
             best_m, best_v = max(options)
             if best_m <= own:
                 continue  # no speed does better than its own command
-            guarded[sid] = (who, best_v)
+            guarded[sid] = best_v
             setpoints[sid] = replace(sp, speed_m_s=best_v, accel_m_s2=0.0)
-            if held is None or held[1] != best_v:
+            if held != best_v:
                 self._event(
                     t_s,
                     sid,
@@ -746,8 +750,7 @@ class FleetGuidance:
             # On the circle near its slot and flying the circle's way round: straight in.
             # Flying the other way (or across), it would turn round on the circle and
             # chase a slot that has moved on: the ring instead (it turns round out there).
-            tangent = math.atan2(y, x) + 0.5 * math.pi
-            aligned = abs(wrap_pi(est.course_rad - tangent)) < JOIN_ALIGNED_RAD
+            aligned = _off_tangent_rad(est.course_rad, x, y) < JOIN_ALIGNED_RAD
             on_circle = abs(radial) < JOIN_SLOT_NEAR_M and aligned
             if on_circle and abs(err) <= window:
                 plan.join_descending = True
@@ -783,7 +786,7 @@ class FleetGuidance:
         # Chosen again once it flies the ring, the ring's way round: not while it turns
         # onto it (an autopilot that turns wide overshoots the ring by tens of metres,
         # and a come-in window passes meanwhile).
-        heading = abs(wrap_pi(course_rad - math.atan2(y, x) - 0.5 * math.pi))
+        heading = _off_tangent_rad(course_rad, x, y)
         settled = (
             self.ring is not None
             and abs(r - self.ring[0]) < JOIN_RING_SETTLED_M
@@ -915,13 +918,12 @@ class FleetGuidance:
         keeping is measured from then."""
         if plan.loiter_since_t_s is None:
             flown = est.speed_m_s if plan.speed_smooth_m_s is None else plan.speed_smooth_m_s
-            x, y = est.x_m, est.y_m
-            tangent = math.atan2(y, x) + 0.5 * math.pi
             near = (
                 abs(cross_m) < IN_SLOT_CROSS_M
                 and abs(err_m) < IN_SLOT_ALONG_M
                 and abs(flown - self.design.params.slot_speed_m_s) < IN_SLOT_SPEED_M_S
-                and abs(wrap_pi(est.course_rad - tangent)) < math.radians(IN_SLOT_COURSE_DEG)
+                and _off_tangent_rad(est.course_rad, est.x_m, est.y_m)
+                < math.radians(IN_SLOT_COURSE_DEG)
             )
             if not near:
                 plan.in_slot_near_t_s = None

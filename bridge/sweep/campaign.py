@@ -127,7 +127,7 @@ def run_draw(
             pres, _, _ = _fly(paper_sc, False, early=early, stop_under_m=loss_m if early else None)
             ms = pres["min_separation"]
             row["paper_min_separation_m"] = None if ms is None else ms["m"]
-            row["paper_lost"] = ms is not None and ms["m"] < d_s - LOSS_ALLOWANCE_M
+            row["paper_lost"] = ms is not None and ms["m"] < loss_m
         except Exception:
             row["paper_min_separation_m"], row["paper_lost"] = None, None
     else:
