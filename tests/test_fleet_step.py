@@ -341,10 +341,15 @@ def test_a_vehicle_that_stops_speeding_up_below_its_command_is_at_its_top_speed(
 
 
 def _guard(
-    g: Any, t: float, ests: dict[int, Estimate], out: dict[int, float], merging: Any = None
+    g: Any,
+    t: float,
+    ests: dict[int, Estimate],
+    out: dict[int, float],
+    merging: Any = None,
+    room_led: frozenset[int] = frozenset(),
 ) -> tuple[set[int], dict[int, float]]:
     out = dict(out)
-    guarded = g._spacing_guard(t, ests, sorted(out), out, merging)
+    guarded = g._spacing_guard(t, ests, sorted(out), out, merging, room_led)
     return guarded, out
 
 
@@ -384,6 +389,48 @@ def test_the_spacing_guard_follows_a_braking_leader_down() -> None:
     }
     guarded, out = _guard(g, 10.0, ests, {1: v_m, 2: v_m + 12.6})
     assert guarded == {2} and out[2] < v_m + 12.0
+
+
+def test_the_spacing_guard_takes_a_train_down_to_its_slowest_speed() -> None:
+    """Draw 1502 of the traffic campaign: a UAV capped for a slow one ahead is taken
+    down to that one's speed, not to its cap of the frame; the UAV behind it is judged
+    on where it is taken (judged on the cap, it had room and came to 0.8 m under d_s)."""
+    st, _ = _station()
+    g = st.guidance
+    v_m, slow = 25.0, 15.0
+    train = {
+        1: Estimate(10.0, 0.0, 0.0, slow, 0.0),
+        2: Estimate(10.0, -64.0, 0.0, v_m, 0.0),
+        3: Estimate(10.0, -119.0, 0.0, v_m, 0.0),
+    }
+    guarded, out = _guard(g, 10.0, train, {1: slow, 2: v_m, 3: v_m})
+    assert guarded == {2, 3}
+    assert slow < out[2] < v_m and out[3] < v_m
+    # The same pair 2-3 with 2 flying its cap for good: 3 has room.
+    alone = {2: Estimate(10.0, -64.0, 0.0, v_m, 0.0), 3: train[3]}
+    guarded, _ = _guard(g, 10.0, alone, {2: out[2], 3: v_m})
+    assert guarded == set()
+
+
+def test_the_spacing_guard_leaves_a_gap_to_the_room_that_holds_it() -> None:
+    """A UAV slowing behind an insertion under Algorithm 2 keeps its own distance to the
+    one behind it (it gets back to V_m as that room runs out): the follower is not held
+    back for it, unless the gap is already under the guard's floor."""
+    st, _ = _station()
+    g = st.guidance
+    d_s, v_m, slow = 50.0, 25.0, 15.0
+
+    def follower(gap_m: float, room_led: frozenset[int]) -> set[int]:
+        ests = {
+            1: Estimate(10.0, 0.0, 0.0, slow, 0.0),
+            2: Estimate(10.0, -gap_m, 0.0, v_m, 0.0),
+        }
+        guarded, _ = _guard(g, 10.0, ests, {1: slow, 2: v_m}, room_led=room_led)
+        return guarded
+
+    assert follower(64.0, frozenset()) == {2}
+    assert follower(64.0, frozenset({1})) == set()
+    assert follower(d_s - 1.0, frozenset({1})) == {2}
 
 
 def test_the_spacing_guard_allows_for_a_late_fix() -> None:

@@ -1386,6 +1386,7 @@ class FleetGuidance:
         main: list[int],
         out: dict[int, float],
         merging: dict[int, tuple[Estimate, float]] | None = None,
+        room_led: frozenset[int] = frozenset(),
     ) -> set[int]:
         """The safety net under every plan: no main-lane UAV closes on the one ahead
         faster than it could stop closing before ``GUARD_FLOOR_M`` above d_s (braking at
@@ -1397,8 +1398,19 @@ class FleetGuidance:
         last fix toward its commanded speed at the planner's rate (the fastest it can
         slow), and the follower to hold its speed for ``GUARD_LATENCY_S`` plus its fix's
         age before a cap takes hold; a leader above V_m may come back to V_m at any
-        time, so the follower must be able to follow it down. The guarded vehicles'
-        commands are capped in ``out``."""
+        time, so the follower must be able to follow it down. A leader under the guard
+        is taken down to its own leader's end speed, not to its cap of this frame (a
+        train slows as one: each follower knows how far its leader will go).
+
+        A leader in ``room_led`` (slowing under Algorithm 2 behind an insertion, on the
+        room's commands) keeps its distance to the vehicle behind it itself: it comes
+        back to V_m as that room runs out, and the plan that started the room was
+        verified with it doing so. Its follower is not capped for it unless the gap is
+        already under the floor (the room-making has failed). Capping it anyway
+        would be a second law on the same gap: the leader counts on its follower
+        getting back to V_m, the guard holds the follower back for the leader, and the
+        two slow each other down, off every plan, into the traffic behind (traffic
+        draw 1502). The guarded vehicles' commands are capped in ``out``."""
         floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
         v_m = self.design.params.main_lane_speed_m_s
         a_max = self.planner.accel_m_s2
@@ -1409,6 +1421,7 @@ class FleetGuidance:
         x = {sid: est.at(t_s)[0] for sid, est in ests.items()}
         ahead = sorted(ests, key=lambda sid: -x[sid])
         guarded: set[int] = set()
+        held_to: dict[int, float] = {}
         for leader, sid in itertools.pairwise(ahead):
             if sid not in out:
                 continue  # a leaver on its link keeps to its plan
@@ -1427,14 +1440,26 @@ class FleetGuidance:
             v_end = min(v_l_tau, cmds[leader])
             if v_end > v_m:
                 v_end = v_m
+            # A leader under the guard is brought down to its own leader's end speed:
+            # its cap of this frame is not where it stops slowing.
+            v_end = min(v_end, held_to.get(leader, v_end))
             gap += (v_l_tau - v_end) ** 2 / (2.0 * a_max)
             decel = GUARD_DECEL_SHARE * min(a_max, self._accel.get(sid, 1e9))
+            if (
+                leader in room_led
+                and leader not in guarded
+                and not lead.lost
+                and out[sid] <= v_m
+                and gap >= floor
+            ):
+                continue  # the room's law holds this gap (above)
             if gap >= floor:
                 allowed = v_end + math.sqrt(2.0 * decel * (gap - floor))
             else:
                 allowed = v_end - GUARD_GAIN_1_S * (floor - gap)
             if out[sid] > allowed and me.speed_m_s > allowed - GUARD_SLACK_M_S:
                 out[sid] = cmds[sid] = max(allowed, self.v_lo)
+                held_to[sid] = min(v_end, out[sid])
                 guarded.add(sid)
                 if sid not in self._guarded:
                     self._event(t_s, sid, "spacing_guard", ahead=leader, gap_m=round(gap, 2))
@@ -1512,7 +1537,13 @@ class FleetGuidance:
             plan = self.plans[sid]
             if plan.external and sid not in kept:
                 out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
-        guarded = self._spacing_guard(t_s, fleet, main, out, self._merging(t_s, fleet))
+        room_led = frozenset(
+            sid
+            for room, _ in self.rooms
+            for sid in room.behind_ids
+            if sid in out and sid not in kept
+        )
+        guarded = self._spacing_guard(t_s, fleet, main, out, self._merging(t_s, fleet), room_led)
         for sid, v in out.items():
             if sid in kept or sid in guarded:
                 continue
