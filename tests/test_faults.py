@@ -149,3 +149,16 @@ def test_scenarios_keep_separation_through_faults_in_lockstep(scenario: str, fau
         back = [e for e in r["events"] if e["event"] == "link_recovered"]
         assert len(lost) == 1 and b.start_s < lost[0]["t_s"] <= b.start_s + 3.2
         assert len(back) == 1 and b.end_s <= back[0]["t_s"] <= b.end_s + 0.5
+
+
+@pytest.mark.slow
+def test_a_follower_still_speeding_up_is_caught_through_faults() -> None:
+    """Draw 288 of the faults sweep, flown through its own faults (the file's comment)."""
+    path = ROOT / "tests" / "cases" / "faults_speeding_up.yaml"
+    line = next(ln for ln in path.read_text().splitlines() if "--faults" in ln)
+    spec = parse_faults(line.split("--faults", 1)[1].strip())
+    sc = load_scenario(path)
+    res = run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, quiet=True, faults=spec))
+    r = res.results
+    assert r["min_separation"]["m"] >= sc.design.params.safety_distance_m - 0.5, r["min_separation"]
+    assert r["ok"], r["problems"]

@@ -433,6 +433,28 @@ def test_the_spacing_guard_leaves_a_gap_to_the_room_that_holds_it() -> None:
     assert follower(d_s - 1.0, frozenset({1})) == {2}
 
 
+def test_the_spacing_guard_allows_for_a_follower_still_speeding_up() -> None:
+    """Draws 129 and 288 of the faults sweep (30 % loss, 0-200 ms jitter): an ahead UAV
+    of a room, told V_max, went on speeding up toward the UAV in front until a cap
+    reached it, and came to 2.1 m under d_s. The same pair 0.2 m over the floor: holding
+    its speed it has room; speeding up until a cap takes hold, it is capped now."""
+    st, _ = _station()
+    g = st.guidance
+    d_s, v_m = 50.0, 25.0
+
+    def capped(told_m_s: float) -> bool:
+        g._last_setpoint[2] = Setpoint(0.0, 1.0, told_m_s)
+        ests = {
+            1: Estimate(10.0, 0.0, 0.0, v_m, 0.0),
+            2: Estimate(10.0, -(d_s + 0.25 + 0.2), 0.0, v_m, 0.0),
+        }
+        guarded, _ = _guard(g, 10.0, ests, {1: v_m, 2: told_m_s})
+        return guarded == {2}
+
+    assert not capped(v_m)
+    assert capped(35.0)
+
+
 def test_the_spacing_guard_allows_for_a_late_fix() -> None:
     st, _ = _station()
     g = st.guidance

@@ -281,6 +281,16 @@ def _slowed(v_m_s: float, aim_m_s: float, decel_m_s2: float, dt_s: float) -> tup
     return v, 0.5 * decel_m_s2 * t * t + (v_m_s - v) * (dt_s - t)
 
 
+def _sped_up(v_m_s: float, aim_m_s: float, accel_m_s2: float, dt_s: float) -> tuple[float, float]:
+    """A speed rising toward ``aim_m_s`` at ``accel_m_s2`` for ``dt_s``: the speed then,
+    and the ground gained against holding ``v_m_s`` (0 when the aim is not faster)."""
+    if aim_m_s <= v_m_s or dt_s <= 0.0:
+        return v_m_s, 0.0
+    t = min(dt_s, (aim_m_s - v_m_s) / accel_m_s2)
+    v = v_m_s + accel_m_s2 * t
+    return v, 0.5 * accel_m_s2 * t * t + (v - v_m_s) * (dt_s - t)
+
+
 @dataclass(frozen=True, slots=True)
 class Setpoint:
     course_rad: float
@@ -1431,10 +1441,17 @@ class FleetGuidance:
             aim = min(cmds[leader], told.speed_m_s if told is not None else cmds[leader])
             age_l = max(t_s - lead.t_s, 0.0)
             v_l, lost_m = _slowed(lead.speed_m_s, aim, a_max, age_l)
-            # Until a cap takes hold: the follower holds its speed, the leader slows on.
+            # Until a cap takes hold the leader slows on, and the follower keeps to what
+            # it was last told: it holds its speed or, told faster (an ahead UAV of a
+            # room on its way to V_max), goes on speeding up at up to a_max.
             tau = GUARD_LATENCY_S + self.frame_s + max(t_s - me.t_s, 0.0)
             v_l_tau, lost_tau_m = _slowed(v_l, aim, a_max, tau)
+            told_me = self._last_setpoint.get(sid)
+            v_me_tau, gained_tau_m = _sped_up(
+                me.speed_m_s, told_me.speed_m_s if told_me is not None else 0.0, a_max, tau
+            )
             gap = x[leader] - lost_m - x[sid] + (v_l - me.speed_m_s) * tau - lost_tau_m
+            gap -= gained_tau_m
             # The leader's speed to come, and the ground it covers settling to it: every
             # main-lane UAV faster than V_m comes back to V_m, perhaps at once.
             v_end = min(v_l_tau, cmds[leader])
@@ -1457,7 +1474,7 @@ class FleetGuidance:
                 allowed = v_end + math.sqrt(2.0 * decel * (gap - floor))
             else:
                 allowed = v_end - GUARD_GAIN_1_S * (floor - gap)
-            if out[sid] > allowed and me.speed_m_s > allowed - GUARD_SLACK_M_S:
+            if out[sid] > allowed and v_me_tau > allowed - GUARD_SLACK_M_S:
                 out[sid] = cmds[sid] = max(allowed, self.v_lo)
                 held_to[sid] = min(v_end, out[sid])
                 guarded.add(sid)
