@@ -444,7 +444,11 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
     print(f"  table: {out / 'results.parquet'}, plot: {out / 'summary.png'}")
     bad = s["lost"] + s["errors"] + (1 if s["refusals"] else 0)
     if bad:
-        print(f"  failing draws: {out / 'failures'}/ (replay: loiter-sitl run FILE --in-process)")
+        if any(r.get("faults") for r in rows):
+            how = "the command in each file's header, through its faults"
+        else:
+            how = "loiter-sitl run FILE" + ("" if ns.mavlink else " --in-process")
+        print(f"  failing draws: {out / 'failures'}/ (replay: {how})")
     return EXIT_OK if not bad else EXIT_FAILED
 
 
