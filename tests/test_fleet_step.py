@@ -455,6 +455,33 @@ def test_the_spacing_guard_allows_for_a_follower_still_speeding_up() -> None:
     assert capped(35.0)
 
 
+def test_an_external_vehicle_under_the_guard_is_trimmed_for_its_bias() -> None:
+    """The guard's cap is a speed to fly: an autopilot that flies 0.5 m/s over its
+    command is sent the cap less its trim (sent the bare cap, a plane in a two-plane
+    ArduPlane SITL run settled 1.1 m under d_s behind the UAV ahead)."""
+    sc = load_scenario(ROOT / "scenarios" / "sitl_arduplane.yaml")
+    st = Station(sc, Recorder(), clock=SteppedClock(), log=io.StringIO())
+    g = st.guidance
+    ext, sim = sc.external[0].id, sc.simulated[0].id
+    d_s = sc.design.params.safety_distance_m
+    v_m = sc.design.params.main_lane_speed_m_s
+    y = g.corridor.main_lane_y_m
+    for sid in (ext, sim):
+        g.plans[sid].phase = Phase.MAIN
+    fleet = {
+        sim: Estimate(10.0, 0.0, y, v_m, 0.0),
+        ext: Estimate(10.0, -(d_s - 1.0), y, v_m, 0.0),  # 1 m under d_s behind it
+    }
+
+    def sent(trim_m_s: float) -> float:
+        g.plans[ext].speed_trim_m_s = trim_m_s
+        return g._main_lane_speeds(10.0, fleet)[ext]
+
+    bare = sent(0.0)
+    assert bare < v_m - 0.5  # capped under V_m: it drops back
+    assert sent(-0.5) == pytest.approx(bare - 0.5)
+
+
 def test_the_spacing_guard_allows_for_a_late_fix() -> None:
     st, _ = _station()
     g = st.guidance

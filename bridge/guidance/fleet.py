@@ -166,6 +166,16 @@ room from the main-lane vehicles on both sides (``PlannerConfig.merge_margin_m``
 EXTERNAL_LINK_TURN_SHARE = 0.7
 """An external vehicle's plans fly its transit link at no more than this share of the
 lateral acceleration it achieves at its bank limit."""
+EXTERNAL_LOITER_RADIAL_K2_S = 0.8
+"""An external vehicle's radial-rate gain on the loiter circle (``FollowerGains``'
+``radial_k2_s``, 0.4 for the simulated ones). ArduPlane SITL's bank follows its command
+with a lag that the simulator's airframe does not have: at 0.4 a plane that joined
+5-9 m off the circle swung through it every 18 s, each swing 0.7-0.8 of the last, and
+was still 3.8 m off it 9 s after the join (the loiter bar is 3 m). At 0.8, three
+joins 0.3-9.3 m off overshot by at most 0.45 of their offset and held the circle
+within 2.0 m once in their slots (3x speedup). From the join on: while joining, the
+gain of the simulated vehicles keeps the approach quick (at 0.8 the simulator's
+ArduPlane profile took just over the 60 s bar to join)."""
 LAT_RATIO_GAIN = 0.05
 LAT_RATIO_MIN = 0.4
 LAT_RATIO_MIN_ERROR_DEG = 25.0
@@ -446,6 +456,7 @@ class FleetGuidance:
         """The operator's hold: no new reinsertion decisions (plans already committed fly
         on; requests wait for the first pass of D after the hold ends)."""
         self.gains = gains
+        self._external_loiter_gains = replace(gains, radial_k2_s=EXTERNAL_LOITER_RADIAL_K2_S)
         self.frame_s = frame_s
         self.plans: dict[int, VehiclePlan] = {p.sysid: p for p in plans}
         self.v_lo, self.v_hi = command_limits(self.design.params)
@@ -866,7 +877,11 @@ class FleetGuidance:
         self, plan: VehiclePlan, est: Estimate, t_s: float, x: float, y: float
     ) -> tuple[CourseCommand, float]:
         p = self.design.params
-        cmd = self._follow(Lane.LOITER, x, y, est)
+        # Joined (not while joining: the approach stays as quick as it was).
+        held = plan.external and plan.phase is LOITER
+        gains = self._external_loiter_gains if held else self.gains
+        circle = self.corridor.segments[Lane.LOITER]
+        cmd = follow(circle, x, y, est.course_rad, est.speed_m_s, gains)
         assert plan.slot is not None
         err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
         if plan.phase is JOIN:
@@ -1550,10 +1565,6 @@ class FleetGuidance:
             if t_s < plan.keep_until_t_s and plan.committed is not None:
                 kept.add(sid)
                 out[sid] = self._keep_to_plan(plan, t_s, length + fleet[sid].at(t_s)[0] - q_x)
-        for sid in main:
-            plan = self.plans[sid]
-            if plan.external and sid not in kept:
-                out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
         room_led = frozenset(
             sid
             for room, _ in self.rooms
@@ -1561,6 +1572,14 @@ class FleetGuidance:
             if sid in out and sid not in kept
         )
         guarded = self._spacing_guard(t_s, fleet, main, out, self._merging(t_s, fleet), room_led)
+        # The speeds above are what each vehicle is to fly, the guard's caps among
+        # them: an external vehicle's command is trimmed for its autopilot's bias last
+        # (trimmed before the guard, a plane flying 0.5 m/s over its cap settled 1-2 m
+        # under the guard's floor, 1.1 m under d_s in a two-plane ArduPlane SITL run).
+        for sid in main:
+            plan = self.plans[sid]
+            if plan.external and sid not in kept:
+                out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
         for sid, v in out.items():
             if sid in kept or sid in guarded:
                 continue
