@@ -201,7 +201,10 @@ def test_settled_waits_for_every_merge_and_for_the_room_to_be_given_back(loop: s
 
 
 @pytest.mark.slow
-def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(tmp_path: Path) -> None:
+def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from bridge.sweep import campaign
     from bridge.sweep.campaign import ROWS_FILE, CampaignError, run_campaign
 
     spec = load_sweep(CI_SWEEP)
@@ -226,6 +229,11 @@ def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(tmp_path
     code = main(["sweep", str(CI_SWEEP), "--draws", "4", "--out", str(out), "--resume",
                  "--full-duration", "--no-paper"])  # fmt: skip
     assert code == 2
+    # Rows flown by other code are another campaign's.
+    assert json.loads(lines[0])["code_sha256"] == campaign.code_fingerprint()
+    monkeypatch.setattr(campaign, "code_fingerprint", lambda: "0" * 16)
+    with pytest.raises(CampaignError, match="code_sha256"):
+        run_campaign(spec, out, draws=4, paper=False, workers=1, progress=None, resume=True)
 
 
 @pytest.mark.slow

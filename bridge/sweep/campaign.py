@@ -258,12 +258,29 @@ class CampaignError(ValueError):
     """A campaign that cannot start as asked (names the file and what differs)."""
 
 
+CODE_PACKAGES = ("bridge", "sim", "units", "transport", "mavcodec", "inputs")
+"""The packages whose sources fly a draw and write its row."""
+
+
+def code_fingerprint() -> str:
+    """A digest of every Python source of ``CODE_PACKAGES`` (names and contents): rows
+    flown by other code are not the same campaign."""
+    root = Path(__file__).resolve().parents[2]
+    digest = hashlib.sha256()
+    for package in CODE_PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+            digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def _header(spec: SweepSpec, mavlink: bool, paper: bool, early: bool) -> dict[str, Any]:
     fingerprint = hashlib.sha256(repr(dataclasses.replace(spec, path=None)).encode()).hexdigest()
     return {
         "campaign": spec.name,
         "seed": spec.seed,
         "spec_sha256": fingerprint[:16],
+        "code_sha256": code_fingerprint(),
         "loop": "mavlink" if mavlink else "in-process",
         "paper": paper,
         "early": early,
@@ -287,8 +304,9 @@ def _earlier_rows(path: Path, header: dict[str, Any]) -> list[dict[str, Any]]:
             f"{k} {first.get(k)!r} there, {v!r} now" for k, v in header.items() if first.get(k) != v
         )
         raise CampaignError(
-            f"{path}: another campaign ({diff}): --resume needs the same spec, loop and "
-            f"options, or use another --out"
+            f"{path}: another campaign ({diff}): --resume needs the same spec, loop, "
+            f"options and code (code_sha256: the sources of {', '.join(CODE_PACKAGES)}), "
+            f"or use another --out"
         )
     rows = []
     for line in lines[1:]:
