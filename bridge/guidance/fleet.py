@@ -679,8 +679,11 @@ class FleetGuidance:
             self._lat_ratio[sid] = ratio
         return ratio
 
-    def _follow(self, lane: Lane, x: float, y: float, est: Estimate) -> CourseCommand:
-        return follow(self.corridor.segments[lane], x, y, est.course_rad, est.speed_m_s, self.gains)
+    def _follow(
+        self, lane: Lane, x: float, y: float, est: Estimate, gains: FollowerGains | None = None
+    ) -> CourseCommand:
+        seg = self.corridor.segments[lane]
+        return follow(seg, x, y, est.course_rad, est.speed_m_s, gains or self.gains)
 
     # -- join ------------------------------------------------------------------------
     def _join(
@@ -880,8 +883,7 @@ class FleetGuidance:
         # Joined (not while joining: the approach stays as quick as it was).
         held = plan.external and plan.phase is LOITER
         gains = self._external_loiter_gains if held else self.gains
-        circle = self.corridor.segments[Lane.LOITER]
-        cmd = follow(circle, x, y, est.course_rad, est.speed_m_s, gains)
+        cmd = self._follow(Lane.LOITER, x, y, est, gains)
         assert plan.slot is not None
         err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
         if plan.phase is JOIN:
