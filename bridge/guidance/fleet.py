@@ -183,6 +183,9 @@ LAT_RATIO_DEADBAND = 0.95
 """A vehicle's lateral-acceleration ratio is identified from frames spent at its limit
 (course error over 25 degrees), smoothed over about 20 of them; under 0.95 its commands
 are scaled up by it."""
+CROSS_INT_BAND_M = 10.0
+"""Cross-track integral action only this close to the segment followed (further off,
+the proportional laws bring the vehicle in without winding the integral up)."""
 MERGE_CROSS_TOL_M = 5.0
 MERGE_HEADING_TOL_DEG = 15.0
 """A merge is on the main lane: this close to it across and to its course."""
@@ -475,6 +478,8 @@ class FleetGuidance:
         self._top_speed: dict[int, float] = {}
         self._last_speed: dict[int, tuple[float, float]] = {}
         self._last_setpoint: dict[int, Setpoint] = {}
+        self._cross_int: dict[int, tuple[Segment, float]] = {}
+        """Each vehicle's integrated cross-track error (m s) on the segment it follows."""
         self.ring = self._ring()
         """The holding ring of joining vehicles (``_ring``), fixed by the corridor."""
 
@@ -511,7 +516,7 @@ class FleetGuidance:
             elif plan.phase is MAIN:
                 if plan.merge_pending:
                     self._merge_check(plan, est, t_s, y)
-                cmd = self._follow(Lane.MAIN, x, y, est)
+                cmd = self._follow(sid, Lane.MAIN, x, y, est)
                 speed = main_speeds.get(sid, self.design.params.main_lane_speed_m_s)
             elif plan.phase is LOITER:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
@@ -680,10 +685,35 @@ class FleetGuidance:
         return ratio
 
     def _follow(
-        self, lane: Lane, x: float, y: float, est: Estimate, gains: FollowerGains | None = None
+        self,
+        sid: int,
+        path: Lane | Segment,
+        x: float,
+        y: float,
+        est: Estimate,
+        gains: FollowerGains | None = None,
+        ff_speed_m_s: float | None = None,
     ) -> CourseCommand:
-        seg = self.corridor.segments[lane]
-        return follow(seg, x, y, est.course_rad, est.speed_m_s, gains or self.gains)
+        """Follow a lane (or a segment of a route) with integral action: the vehicle's
+        cross-track error is integrated while it is within ``CROSS_INT_BAND_M`` of the
+        same segment, and starts again from zero on the next."""
+        seg = self.corridor.segments[path] if isinstance(path, Lane) else path
+        held = self._cross_int.get(sid)
+        integral = held[1] if held is not None and held[0] is seg else 0.0
+        g = gains or self.gains
+        cmd = follow(
+            seg, x, y, est.course_rad, est.speed_m_s, g, ff_speed_m_s, cross_int_m_s=integral
+        )
+        if abs(cmd.cross_track_m) < CROSS_INT_BAND_M:
+            integral += cmd.cross_track_m * self.frame_s
+            # No further than either law can use (anti-windup).
+            cap = max(
+                g.radial_int_max_m_s2 / g.radial_ki_s3 if g.radial_ki_s3 > 0.0 else 0.0,
+                g.line_int_max_m / g.line_ki_1_s if g.line_ki_1_s > 0.0 else 0.0,
+            )
+            integral = min(max(integral, -cap), cap)
+        self._cross_int[sid] = (seg, integral)
+        return cmd
 
     # -- join ------------------------------------------------------------------------
     def _join(
@@ -863,7 +893,7 @@ class FleetGuidance:
         y_m = self.corridor.main_lane_y_m
         near = abs(along) < JOIN_AIM_UPSTREAM_M and abs(y - y_m) < 60.0
         if near:
-            cmd = self._follow(Lane.MAIN, x, y, est)
+            cmd = self._follow(plan.sysid, Lane.MAIN, x, y, est)
             speed = p.main_lane_speed_m_s - 0.15 * along
         else:
             aim_x, aim_y = target_x - JOIN_AIM_UPSTREAM_M, y_m
@@ -883,7 +913,7 @@ class FleetGuidance:
         # Joined (not while joining: the approach stays as quick as it was).
         held = plan.external and plan.phase is LOITER
         gains = self._external_loiter_gains if held else self.gains
-        cmd = self._follow(Lane.LOITER, x, y, est, gains)
+        cmd = self._follow(plan.sysid, Lane.LOITER, x, y, est, gains)
         assert plan.slot is not None
         err = self.slots.along_track_error_m(plan.slot, t_s, x, y)
         if plan.phase is JOIN:
@@ -1186,19 +1216,24 @@ class FleetGuidance:
             plan.out_segment += 1
         if s >= self.corridor.outgoing_path_m:
             plan.phase = MAIN
-            return self._follow(Lane.MAIN, x, y, est), self._keep_to_plan(plan, t_s, s), 0.0
+            return (
+                self._follow(plan.sysid, Lane.MAIN, x, y, est),
+                self._keep_to_plan(plan, t_s, s),
+                0.0,
+            )
         speed = self._keep_to_plan(plan, t_s, s)
-        return self._follow_on_plan(route.segments[plan.out_segment], x, y, est, speed), speed, 0.0
+        seg = route.segments[plan.out_segment]
+        return self._follow_on_plan(plan.sysid, seg, x, y, est, speed), speed, 0.0
 
     def _follow_on_plan(
-        self, seg: Segment, x: float, y: float, est: Estimate, speed: float
+        self, sid: int, seg: Segment, x: float, y: float, est: Estimate, speed: float
     ) -> CourseCommand:
         """Follow ``seg`` while plan keeping commands ``speed``: on an arc while the speed
         changes, the feed-forward V^2/R is for the speed the vehicle will have halfway
         through the frame, not the one it had."""
         step = 0.5 * self.planner.accel_m_s2 * self.frame_s
         v_ff = min(max(speed, est.speed_m_s - step), est.speed_m_s + step)
-        return follow(seg, x, y, est.course_rad, est.speed_m_s, self.gains, ff_speed_m_s=v_ff)
+        return self._follow(sid, seg, x, y, est, ff_speed_m_s=v_ff)
 
     def _merge_check(self, plan: VehiclePlan, est: Estimate, t_s: float, y_m: float) -> None:
         """A leaver past Q has merged once it is on the main lane: within
@@ -1378,7 +1413,8 @@ class FleetGuidance:
             plan.tracking = None
             return self._loiter(plan, est, t_s, x, y)
         speed = self._keep_to_plan(plan, t_s, s)
-        return self._follow_on_plan(route.segments[plan.out_segment], x, y, est, speed), speed
+        seg = route.segments[plan.out_segment]
+        return self._follow_on_plan(plan.sysid, seg, x, y, est, speed), speed
 
     # -- making room -------------------------------------------------------------------
     def _merging(self, t_s: float, fleet: dict[int, Estimate]) -> dict[int, tuple[Estimate, float]]:

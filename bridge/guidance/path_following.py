@@ -9,6 +9,9 @@ commanded course with its lateral acceleration capped at the command's limit p3.
   arc's end), with the limit set to the arc's feed-forward V^2/R
   corrected by the radial error and rate, so the autopilot turns at exactly the
   acceleration that flies the arc.
+- On both, integral action on the cross-track error (its integral kept by the caller,
+  per vehicle and segment): what an autopilot's bias or a sideslipping airframe leaves
+  in steady state is trimmed out.
 """
 
 from __future__ import annotations
@@ -37,6 +40,17 @@ class FollowerGains:
     """Lead added per metre outside an arc (taken off inside), at most 30 deg."""
     radial_k1_s2: float = 0.04
     radial_k2_s: float = 0.4
+    radial_ki_s3: float = 0.002
+    """Integral action on an arc: lateral acceleration per metre-second of the
+    integrated radial error (well under the k1 k2 stability bound, 0.016, at an achieved
+    lateral-acceleration ratio of 0.6: it trims what the ratio's identification leaves)."""
+    radial_int_max_m_s2: float = 1.0
+    """The most the arc's integral adds or takes off its lateral acceleration."""
+    line_ki_1_s: float = 0.05
+    """Integral action on a line: cross-track metres added per metre-second of the
+    integrated error (the line law's own rate is 1 / ``lookahead_s``)."""
+    line_int_max_m: float = 10.0
+    """The most the line's integral adds to its cross-track error."""
     accel_max_m_s2: float = G_M_S2 * math.tan(math.radians(45.0))
 
 
@@ -60,23 +74,31 @@ def follow(
     speed_m_s: float,
     gains: FollowerGains = FollowerGains(),
     ff_speed_m_s: float | None = None,
+    cross_int_m_s: float = 0.0,
 ) -> CourseCommand:
     """``ff_speed_m_s``: the speed an arc's feed-forward V^2/R is computed with (the
     speed the vehicle will have over the command's frame, when it is accelerating);
-    the measured speed when None."""
+    the measured speed when None. ``cross_int_m_s``: the integral over time of the
+    cross-track error on this segment (the caller keeps it), for integral action."""
     if isinstance(seg, Arc):
-        return follow_arc(seg, x_m, y_m, course_rad, speed_m_s, gains, ff_speed_m_s)
+        return follow_arc(seg, x_m, y_m, course_rad, speed_m_s, gains, ff_speed_m_s, cross_int_m_s)
     if isinstance(seg, Line):
-        return follow_line(seg, x_m, y_m, speed_m_s, gains)
+        return follow_line(seg, x_m, y_m, speed_m_s, gains, cross_int_m_s)
     raise TypeError(f"cannot follow {type(seg).__name__}")
 
 
 def follow_line(
-    seg: Line, x_m: float, y_m: float, speed_m_s: float, gains: FollowerGains = FollowerGains()
+    seg: Line,
+    x_m: float,
+    y_m: float,
+    speed_m_s: float,
+    gains: FollowerGains = FollowerGains(),
+    cross_int_m_s: float = 0.0,
 ) -> CourseCommand:
     proj = seg.project(x_m, y_m)
     look = max(gains.min_lookahead_m, gains.lookahead_s * speed_m_s)
-    course = wrap_pi(seg.course - math.atan2(proj.cross_m, look))
+    trim = min(max(gains.line_ki_1_s * cross_int_m_s, -gains.line_int_max_m), gains.line_int_max_m)
+    course = wrap_pi(seg.course - math.atan2(proj.cross_m + trim, look))
     return CourseCommand(course, gains.line_accel_m_s2, proj.cross_m, proj.along_m)
 
 
@@ -88,6 +110,7 @@ def follow_arc(
     speed_m_s: float,
     gains: FollowerGains = FollowerGains(),
     ff_speed_m_s: float | None = None,
+    cross_int_m_s: float = 0.0,
 ) -> CourseCommand:
     proj = seg.project(x_m, y_m)
     s = proj.along_m
@@ -132,7 +155,10 @@ def follow_arc(
     radial_rate = -d * speed_m_s * math.sin(delta)
     v_ff = speed_m_s if ff_speed_m_s is None else ff_speed_m_s
     v2r = v_ff * v_ff / seg.radius
-    a = v2r + gains.radial_k1_s2 * outward + gains.radial_k2_s * radial_rate
+    # The integral of the outward error (cross-track error is d (R - r)).
+    trim = -d * gains.radial_ki_s3 * cross_int_m_s
+    trim = min(max(trim, -gains.radial_int_max_m_s2), gains.radial_int_max_m_s2)
+    a = v2r + gains.radial_k1_s2 * outward + gains.radial_k2_s * radial_rate + trim
     a = min(max(a, 0.3 * v2r), gains.accel_max_m_s2)
     return CourseCommand(course, a, proj.cross_m, s)
 
