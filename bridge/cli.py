@@ -421,6 +421,7 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
             draws=draws,
             mavlink=ns.mavlink,
             paper=not ns.no_paper,
+            paper_every=ns.paper_every,
             early=not ns.full_duration,
             resume=ns.resume,
             scheduler=ns.scheduler,
@@ -596,6 +597,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_sw.add_argument(
         "--no-paper", action="store_true", help="skip the paper-rule comparison flight"
+    )
+    p_sw.add_argument(
+        "--paper-every",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="fly the paper-rule comparison on one draw in N (draws 0, N, 2N, ...; "
+        "default every draw)",
     )
     p_sw.add_argument(
         "--resume",

@@ -180,6 +180,22 @@ def test_an_early_stop_keeps_every_figure_of_the_draw(index: int) -> None:
         assert early["paper_min_separation_m"] >= full["paper_min_separation_m"]
 
 
+def test_the_paper_rule_is_flown_on_one_draw_in_paper_every() -> None:
+    """``--paper-every N``: draws 0, N, 2N ... carry the paper rule's figures, the
+    others None (left out of its loss rate); the service's own flight is the same."""
+    from bridge.sweep.campaign import run_draw, summarize
+
+    spec = load_sweep(ROOT / "scenarios" / "sweeps" / "ci.yaml")
+    skipped = run_draw(spec, 3, paper_every=2)
+    assert skipped["paper_lost"] is None and skipped["paper_min_separation_m"] is None
+    flown = run_draw(spec, 3, paper_every=3)
+    assert flown["paper_min_separation_m"] is not None
+    assert {k: skipped[k] for k in _OUTCOME} == {k: flown[k] for k in _OUTCOME}
+    assert summarize([skipped, flown])["paper_draws"] == 1
+    with pytest.raises(ValueError, match="paper_every"):
+        run_draw(spec, 3, paper_every=0)
+
+
 @pytest.mark.parametrize("loop", ["in-process", "udp"])
 def test_settled_waits_for_every_merge_and_for_the_room_to_be_given_back(loop: str) -> None:
     from bridge.runner import Loop, RunOptions, run_scenario

@@ -85,12 +85,20 @@ def _fly(
 
 
 def run_draw(
-    spec: SweepSpec, index: int, mavlink: bool = False, paper: bool = True, early: bool = True
+    spec: SweepSpec,
+    index: int,
+    mavlink: bool = False,
+    paper: bool = True,
+    early: bool = True,
+    paper_every: int = 1,
 ) -> dict[str, Any]:
-    """One draw's row (flown twice when ``paper``: as the service decides, and as the
-    paper's rule would). ``early``: an in-process flight ends once nothing is left that
-    could bring two vehicles closer (``FleetGuidance.settled``), and the paper rule's
-    flight at its first loss of separation."""
+    """One draw's row (flown twice when ``paper`` and the draw is one of every
+    ``paper_every``: as the service decides, and as the paper's rule would; the paper
+    fields are None in the others). ``early``: an in-process flight ends once nothing
+    is left that could bring two vehicles closer (``FleetGuidance.settled``), and the
+    paper rule's flight at its first loss of separation."""
+    if paper_every < 1:
+        raise ValueError(f"paper_every: expected a whole number of draws >= 1, got {paper_every}")
     d = draw(spec, index)
     sc = parse_scenario(d.text, f"{spec.name} draw {index}")
     p = sc.design.params
@@ -120,7 +128,7 @@ def run_draw(
     row["flown_s"] = round(flown, 2)
     row["error"] = ""
     row.update(_outcome(sc, res, d_s))
-    if paper:
+    if paper and index % paper_every == 0:
         paper_sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, paper_rule=True))
         try:
             loss_m = d_s - LOSS_ALLOWANCE_M
@@ -274,7 +282,9 @@ def code_fingerprint() -> str:
     return digest.hexdigest()[:16]
 
 
-def _header(spec: SweepSpec, mavlink: bool, paper: bool, early: bool) -> dict[str, Any]:
+def _header(
+    spec: SweepSpec, mavlink: bool, paper: bool, early: bool, paper_every: int
+) -> dict[str, Any]:
     fingerprint = hashlib.sha256(repr(dataclasses.replace(spec, path=None)).encode()).hexdigest()
     return {
         "campaign": spec.name,
@@ -283,6 +293,7 @@ def _header(spec: SweepSpec, mavlink: bool, paper: bool, early: bool) -> dict[st
         "code_sha256": code_fingerprint(),
         "loop": "mavlink" if mavlink else "in-process",
         "paper": paper,
+        "paper_every": paper_every if paper else None,
         "early": early,
     }
 
@@ -325,6 +336,7 @@ def run_campaign(
     mavlink: bool = False,
     paper: bool = True,
     early: bool = True,
+    paper_every: int = 1,
     resume: bool = False,
     scheduler: str | None = None,
     workers: int | None = None,
@@ -334,7 +346,9 @@ def run_campaign(
     """Every draw on dask.distributed; writes ``rows.jsonl`` as draws finish, then
     ``results.parquet``, ``summary.png`` and ``failures/draw-K.yaml`` under
     ``out_dir`` (the table and plot also when interrupted); returns the rows in draw
-    order. ``resume``: keep the rows already in ``rows.jsonl`` and fly the rest."""
+    order. ``resume``: keep the rows already in ``rows.jsonl`` and fly the rest.
+    ``paper_every``: the paper rule's comparison flight on one draw in that many (its
+    loss rate is then that sample's)."""
     import importlib
 
     dist: Any = importlib.import_module("dask.distributed")  # untyped: used as Any
@@ -342,7 +356,9 @@ def run_campaign(
     n = spec.draws if draws is None else draws
     out_dir.mkdir(parents=True, exist_ok=True)
     fail_dir = out_dir / "failures"
-    header = _header(spec, mavlink, paper, early)
+    if paper_every < 1:
+        raise ValueError(f"paper_every: expected a whole number of draws >= 1, got {paper_every}")
+    header = _header(spec, mavlink, paper, early, paper_every)
     rows_path = out_dir / ROWS_FILE
     rows: list[dict[str, Any]] = []
     if resume:
@@ -376,7 +392,8 @@ def run_campaign(
             else:
                 client = dist.Client(scheduler)
             futures = [
-                client.submit(run_draw, spec, k, mavlink, paper, early, pure=False) for k in todo
+                client.submit(run_draw, spec, k, mavlink, paper, early, paper_every, pure=False)
+                for k in todo
             ]
             for fut in dist.as_completed(futures):
                 row = fut.result()
