@@ -25,9 +25,15 @@ def scenario_with(
     profile: str = "arduplane",
     lane: str = "loiter",
     slot: int | str | None = None,
+    stay_s: float | None = None,
 ) -> Path:
+    """``stay_s``: the request that long after the join (the scenario's 20 s else)."""
     doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
     doc["duration_s"] = 180
+    if stay_s is not None:
+        for r in doc["requests"]:
+            r["reinsert_after_s"] = stay_s
+        doc["duration_s"] = round(stay_s + 160)
     for v in doc["vehicles"]:
         if v.get("source") == "external":
             v["connection"] = connection
@@ -101,11 +107,12 @@ def fly_against(
     profile: str = "arduplane",
     lane: str = "loiter",
     slot: int | str | None = None,
+    stay_s: float | None = None,
 ) -> tuple[Scenario, RunResult]:
     """Start the external vehicle (``external_sim_args``) and fly the SITL scenario
     against it in real time at ``SPEEDUP``."""
     with running_sim(args, count=1) as ext:
-        sc = load_scenario(scenario_with(ext.connections[1], tmp, profile, lane, slot))
+        sc = load_scenario(scenario_with(ext.connections[1], tmp, profile, lane, slot, stay_s))
         res = run_scenario(sc, RunOptions(lockstep=False, speedup=SPEEDUP, quiet=True))
     return sc, res
 
@@ -146,6 +153,18 @@ def _held_to_the_arduplane_bar(r: dict[str, Any], d_s: float) -> None:
     assert r["min_separation_estimate"]["m"] >= d_s
     assert not r["refusals"]
     assert not [e for e in r["events"] if e["event"] == "release_unacknowledged"]
+
+
+def test_the_loiter_bar_holds_over_two_minutes_in_the_slot(tmp_path: Path) -> None:
+    """The issue's loiter bar is for the steady state: held two minutes in its slot
+    before its request, the calibrated profile (a sideslipping, bank-lagged airframe
+    with ArduPlane's slow speed loop) stays within 3 m across and 5 m along."""
+    args = external_sim_args(tmp_path, tcp=True)
+    sc, res = fly_against(args, tmp_path, stay_s=120.0)
+    r = res.results
+    track = r["loiter_tracking"]["1"]
+    assert track["seconds"] > 110.0, track
+    _held_to_the_arduplane_bar(r, sc.design.params.safety_distance_m)
 
 
 def test_a_fixed_slot_is_joined_as_given(tmp_path: Path) -> None:
