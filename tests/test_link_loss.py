@@ -19,6 +19,12 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
 
 
+SPEEDUP = 2.0
+"""Real time sped up: the 3 s of silence that makes a link lost is 1.5 s of wall time
+(at 5x, 0.6 s: a simulator starved of CPU on a shared machine for that long was taken
+for a lost link before the test had silenced it)."""
+
+
 def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
     doc = yaml.safe_load((ROOT / "scenarios" / "paper_case1.yaml").read_text())
     sc_path = tmp_path / "s.yaml"
@@ -27,10 +33,11 @@ def test_silent_vehicle_is_reported_lost(tmp_path: Path) -> None:
     fleet = tmp_path / "fleet.yaml"
     fleet.write_text(sc.fleet_yaml())
     with running_sim(
-        ["--fleet", str(fleet), "--base-port", "0", "--speedup", "5"], count=len(sc.vehicles)
+        ["--fleet", str(fleet), "--base-port", "0", "--speedup", f"{SPEEDUP:g}"],
+        count=len(sc.vehicles),
     ) as sim:
         links = {sid: open_client(c) for sid, c in sim.connections.items()}
-        gcs = MavlinkStation(sc, links, lockstep=False, speedup=5.0, log=io.StringIO())
+        gcs = MavlinkStation(sc, links, lockstep=False, speedup=SPEEDUP, log=io.StringIO())
         try:
             gcs.run(6.0, alive=lambda: True)
             assert not [e for e in gcs.station.report.events if e.event == "link_lost"]
