@@ -70,7 +70,7 @@ _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK = struct.Struct("<HB")  # command, result (then the extensions)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Fix:
     t_s: float
     x_m: float
@@ -81,7 +81,7 @@ class Fix:
     """Corridor course: 0 = +x (the main-lane flow), counter-clockwise."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Heartbeat:
     custom_mode: int
     autopilot: int
@@ -98,7 +98,7 @@ class Heartbeat:
         )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Ack:
     command: int
     result: int
@@ -119,7 +119,7 @@ class StatusText:
     text: str
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class FrameMarker:
     """The simulator's lockstep request: the frame at ``t_ns`` of simulated time is done."""
 
@@ -174,6 +174,31 @@ class Decoder:
             lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s
         )
         return Fix(time_boot_ms / 1000.0, x, y, up, speed, course)
+
+    def fixes(
+        self,
+        time_boot_ms: list[int],
+        lat_e7: np.ndarray,
+        lon_e7: np.ndarray,
+        alt_mm: np.ndarray,
+        vx_cm_s: np.ndarray,
+        vy_cm_s: np.ndarray,
+    ) -> list[Fix | None]:
+        """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values."""
+        rows = self.anchor.fixes_to_corridor(lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s).tolist()
+        out: list[Fix | None] = []
+        hypot = math.hypot
+        columns = (lat_e7.tolist(), lon_e7.tolist(), vx_cm_s.tolist(), vy_cm_s.tolist())
+        for t_ms, lat, lon, vx, vy, (x, y, up, course) in zip(
+            time_boot_ms, *columns, rows, strict=True
+        ):
+            speed = hypot(vx, vy)
+            if abs(lat) > 900_000_000 or abs(lon) > 1_800_000_000 or speed > MAX_FIX_SPEED_CM_S:
+                self.bad_fixes += 1
+                out.append(None)
+                continue
+            out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
+        return out
 
     def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:
         """A checked frame -> a typed value: the messages every frame brings unpacked

@@ -22,6 +22,7 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from bridge.edge import Ack
 from bridge.launch import sim_params
 from bridge.scenario import Scenario
 from bridge.station import SettledWatch, Station
@@ -77,18 +78,23 @@ class _ToStation:
     def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None:
         if msg_id != M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return
-        fix = self.decoder.fix
         deliver = self.station.deliver
-        rows = payload[["time_boot_ms", "lat", "lon", "alt", "vx", "vy"]].tolist()
-        for i, (t_ms, lat, lon, alt, vx, vy) in zip(idx.tolist(), rows, strict=True):
-            value = fix(t_ms, lat, lon, alt, vx, vy)
+        sysids = self.sysids
+        values = self.decoder.fixes(
+            payload["time_boot_ms"].tolist(),
+            payload["lat"], payload["lon"], payload["alt"], payload["vx"], payload["vy"],
+        )  # fmt: skip
+        for i, value in zip(idx.tolist(), values, strict=True):
             if value is not None:
-                deliver(self.sysids[i], value)
+                deliver(sysids[i], value)
 
     def message(self, i: int, msg: Any) -> None:
         value = self.decoder.decode(msg)
         if value is not None:
             self.station.deliver(self.sysids[i], value)
+
+    def ack(self, i: int, command: int, result: int) -> None:
+        self.station.deliver(self.sysids[i], Ack(command, result))
 
 
 class _ToSimulator:

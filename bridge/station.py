@@ -263,7 +263,7 @@ class Station:
     # -- inbound ---------------------------------------------------------------------
     def deliver(self, sysid: int, value: Inbound) -> None:
         """One typed message from vehicle ``sysid``."""
-        if isinstance(value, FrameMarker):
+        if type(value) is not Fix and isinstance(value, FrameMarker):
             self._marker(sysid, value.t_ns)
             return
         ls = self.links.get(sysid)

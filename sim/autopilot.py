@@ -62,8 +62,10 @@ class Failsafe(IntEnum):
 
 
 # Members as module constants for the per-command paths: looking one up through its
-# class goes through EnumType.__getattr__ on Python 3.11.
-_GUIDED, _HOLDING, _NONE = Mode.GUIDED, Failsafe.HOLDING, Failsafe.NONE
+# class goes through EnumType.__getattr__ on Python 3.11. The ones compared with numpy
+# array elements as plain ints: numpy probes an IntEnum's type for its array protocol,
+# through that same slow path, on every comparison.
+_GUIDED, _HOLDING, _NONE = int(Mode.GUIDED), int(Failsafe.HOLDING), int(Failsafe.NONE)
 _ACCEPTED, _FAILED, _DENIED = Result.ACCEPTED, Result.FAILED, Result.DENIED
 
 

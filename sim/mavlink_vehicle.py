@@ -129,6 +129,10 @@ class DirectSink(Protocol):
 
     def message(self, i: int, msg: Any) -> None: ...
 
+    def ack(self, i: int, command: int, result: int) -> None:
+        """A COMMAND_ACK's two fields: the one message every command brings back."""
+        ...
+
 
 class FleetMavlink:
     """Telemetry and command handling for every vehicle of a fleet."""
@@ -407,6 +411,9 @@ class FleetMavlink:
 
     # -- commands -------------------------------------------------------------
     def ack(self, i: int, command: int, result: Result, requester: Any) -> None:
+        if self.direct is not None:
+            self.direct.ack(i, command, int(result))
+            return
         self.send_msg(
             i,
             M.MAVLink_command_ack_message(
@@ -539,7 +546,7 @@ class FleetMavlink:
         c = msg.command
         p1, p2, p3 = msg.param1, msg.param2, msg.param3
         is_int = msg.get_type() == "COMMAND_INT"
-        if not all(math.isfinite(v) for v in (p1, p2, p3)):
+        if not (math.isfinite(p1) and math.isfinite(p2) and math.isfinite(p3)):
             return Result.DENIED  # NaN or infinity where every command here wants a number
         if c == M.MAV_CMD_GUIDED_CHANGE_SPEED:
             return f.guided_change_speed(i, t, p1, p2, p3)

@@ -134,3 +134,29 @@ def test_the_failure_classes_of_issue_9_fly_safely(path: Path) -> None:
     assert res["min_separation"]["m"] >= d_s - 0.5
     assert res["refusals"] == []
     assert not math.isnan(res["min_separation"]["m"])
+
+
+def test_a_profile_read_at_one_time_gives_the_array_reading_to_the_bit() -> None:
+    """The guidance reads each leaver's plan once a frame in plain floats
+    (``distance_at_s``), the verification in arrays (``distance_at``): the same
+    distance, bit for bit, before the start, at every breakpoint and past the end."""
+    rng = np.random.default_rng(5)
+    checked = 0
+    for k in range(600):
+        v_min, v_max = float(rng.uniform(15, 20)), float(rng.uniform(28, 35))
+        prof = solve_profile(
+            float(rng.uniform(300, 2000)),
+            float(rng.uniform(20, 80)),
+            v_start_m_s=float(rng.uniform(v_min, v_max)),
+            v_end_m_s=None if k % 3 == 0 else float(rng.uniform(v_min, v_max)),
+            accel_m_s2=float(rng.uniform(0.5, 3.0)),
+            v_min_m_s=v_min,
+            v_max_m_s=v_max,
+        )
+        if prof is None:
+            continue
+        times = [*rng.uniform(-5.0, prof.duration_s + 20.0, 20).tolist(), *prof.times_s]
+        for t in times:
+            assert prof.distance_at_s(t) == float(prof.distance_at(np.asarray(t)))
+            checked += 1
+    assert checked > 3000

@@ -524,6 +524,9 @@ def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
         def s_at(self, tau: Any) -> Any:
             return np.asarray(planned_s_m)
 
+        def s_at_s(self, tau: float) -> float:
+            return planned_s_m
+
     plan.committed = Plan()  # type: ignore[assignment]
     q_x, y = c.Q[0], c.main_lane_y_m
     ests = {

@@ -7,6 +7,7 @@ import pytest
 
 from bridge.corridor import Corridor, GeoAnchor, Lane, course_to_heading_deg, heading_to_course_rad
 from bridge.corridor.geometry import Arc, Line
+from bridge.edge import Decoder
 from units import wrap_pi
 
 
@@ -189,3 +190,33 @@ def test_the_fused_fix_conversion_gives_the_same_bits_as_the_chain() -> None:
             math.hypot(vn, ve) / 100.0,
             course,
         )
+
+
+def test_a_frame_of_fixes_converts_to_the_same_bits_as_one_at_a_time() -> None:
+    """The in-process loop decodes each tick's fixes in one compiled loop
+    (``Decoder.fixes``), the MAVLink loops one datagram at a time (``Decoder.fix``): the
+    two give the same bits, or an in-process run would drift from its lockstep twin.
+    Off-globe positions and impossible speeds are dropped by both."""
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        a = GeoAnchor(
+            float(rng.uniform(-80, 80)),
+            float(rng.uniform(-180, 180)),
+            float(rng.uniform(-100, 3000)),
+            float(rng.uniform(0, 360)),
+        )
+        n = 500
+        lat = np.round((a.lat_deg + rng.uniform(-0.05, 0.05, n)) * 1e7).astype(np.int32)
+        lon = np.round((a.lon_deg + rng.uniform(-0.05, 0.05, n)) * 1e7).astype(np.int32)
+        alt = rng.integers(-100_000, 3_000_000, n).astype(np.int32)
+        vx = rng.integers(-32000, 32000, n).astype(np.int16)
+        vy = rng.integers(-32000, 32000, n).astype(np.int16)
+        lat[::97] = 950_000_000  # off the globe
+        t_ms = rng.integers(0, 2**32, n).tolist()
+        one, batch = Decoder(a), Decoder(a)
+        singles = [
+            one.fix(int(t), int(la), int(lo), int(al), int(x), int(y))
+            for t, la, lo, al, x, y in zip(t_ms, lat, lon, alt, vx, vy, strict=True)
+        ]
+        assert batch.fixes(t_ms, lat, lon, alt, vx, vy) == singles
+        assert batch.bad_fixes == one.bad_fixes > 0

@@ -55,3 +55,44 @@ def enu_to_geodetic(
         lat_deg[i] = math.degrees(lat)
         lon_deg[i] = math.degrees(lon)
         alt_m[i] = alt
+
+
+@jit
+def fixes_to_corridor(
+    rot: np.ndarray,
+    base: np.ndarray,
+    sin_bearing: float,
+    cos_bearing: float,
+    bearing_deg: float,
+    lat_e7: np.ndarray,
+    lon_e7: np.ndarray,
+    alt_mm: np.ndarray,
+    vn_cm_s: np.ndarray,
+    ve_cm_s: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """GLOBAL_POSITION_INT rows -> corridor (x, y, up, course) into ``out`` (n by 4):
+    ``GeoAnchor.fix_to_corridor`` for a whole frame of fixes, the same operations in
+    the same order, so the same bits (a test checks). The speed is left to the caller:
+    CPython's ``math.hypot`` is its own algorithm, not C's."""
+    deg = math.pi / 180.0
+    to_deg = 180.0 / math.pi
+    two_pi = 2.0 * math.pi
+    for i in range(lat_e7.size):
+        lat = (lat_e7[i] / 1e7) * deg
+        lon = (lon_e7[i] / 1e7) * deg
+        alt = alt_mm[i] / 1000.0
+        sin_lat, cos_lat = math.sin(lat), math.cos(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * (sin_lat * sin_lat))
+        dx = (n + alt) * cos_lat * math.cos(lon) - base[0]
+        dy = (n + alt) * cos_lat * math.sin(lon) - base[1]
+        dz = (n * (1.0 - WGS84_E2) + alt) * sin_lat - base[2]
+        east = rot[0, 0] * dx + rot[0, 1] * dy
+        north = rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz
+        up = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
+        heading = (math.atan2(float(ve_cm_s[i]), float(vn_cm_s[i])) * to_deg) % 360.0
+        course = ((bearing_deg - heading) * deg + math.pi) % two_pi - math.pi
+        out[i, 0] = east * sin_bearing + north * cos_bearing
+        out[i, 1] = -east * cos_bearing + north * sin_bearing
+        out[i, 2] = up
+        out[i, 3] = course

@@ -19,7 +19,10 @@ WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
     lat = math.radians(lat_deg)
     lon = math.radians(lon_deg)
-    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+    # The square as a product, as the compiled kernels and numpy square (CPython's
+    # ``** 2`` is C's pow, one ulp off the product about once in a thousand).
+    s = math.sin(lat)
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * (s * s))
     return (
         (n + alt_m) * math.cos(lat) * math.cos(lon),
         (n + alt_m) * math.cos(lat) * math.sin(lon),
@@ -35,7 +38,8 @@ def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]
     lat = math.atan2(z, p * (1.0 - WGS84_E2))
     alt = 0.0
     for _ in range(6):
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+        s = math.sin(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * (s * s))
         alt = p / math.cos(lat) - n
         lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
     return math.degrees(lat), math.degrees(lon), alt

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from units import (
     WGS84_A_M,
     WGS84_E2,
@@ -91,7 +93,7 @@ class GeoAnchor:
         lon = math.radians(lon_e7 / 1e7)
         alt = alt_mm / 1000.0
         sin_lat, cos_lat = math.sin(lat), math.cos(lat)
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat**2)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * (sin_lat * sin_lat))
         dx = (n + alt) * cos_lat * math.cos(lon) - x0
         dy = (n + alt) * cos_lat * math.sin(lon) - y0
         dz = (n * (1.0 - WGS84_E2) + alt) * sin_lat - z0
@@ -103,6 +105,26 @@ class GeoAnchor:
         heading_deg = math.degrees(math.atan2(ve_cm_s, vn_cm_s)) % 360.0
         course = (math.radians(self.bearing_deg - heading_deg) + math.pi) % TWO_PI - math.pi
         return east * sb + north * cb, -east * cb + north * sb, up, speed, course
+
+    def fixes_to_corridor(
+        self,
+        lat_e7: np.ndarray,
+        lon_e7: np.ndarray,
+        alt_mm: np.ndarray,
+        vn_cm_s: np.ndarray,
+        ve_cm_s: np.ndarray,
+    ) -> np.ndarray:
+        """``fix_to_corridor`` for a frame of fixes at once (one compiled loop, the
+        same bits): rows of corridor (x, y, up, course); the speed is not in it."""
+        from units.compiled import fixes_to_corridor
+
+        out = np.empty((lat_e7.size, 4))
+        frame = self._frame
+        fixes_to_corridor(
+            frame.ecef_rotation, frame.ecef_origin, self._sb, self._cb, self.bearing_deg,
+            lat_e7, lon_e7, alt_mm, vn_cm_s, ve_cm_s, out,
+        )  # fmt: skip
+        return out
 
     def course_to_heading_deg(self, course_rad: float) -> float:
         return course_to_heading_deg(course_rad, self.bearing_deg)

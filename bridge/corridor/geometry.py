@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -21,7 +22,7 @@ FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Projection:
     """Where a point falls on a segment."""
 
@@ -88,11 +89,17 @@ class Line:
     def curvature_1_m(self, s_m: float) -> float:
         return 0.0
 
+    @cached_property
+    def _cos_sin(self) -> tuple[float, float]:
+        """The course's cosine and sine, worked out once (every vehicle on the line
+        is projected on it every frame)."""
+        return math.cos(self.course), math.sin(self.course)
+
     def project(self, x_m: float, y_m: float) -> Projection:
         dx = x_m - self.start[0]
         dy = y_m - self.start[1]
-        c, s = math.cos(self.course), math.sin(self.course)
-        return Projection(along_m=dx * c + dy * s, cross_m=-dx * s + dy * c)
+        c, s = self._cos_sin
+        return Projection(dx * c + dy * s, -dx * s + dy * c)
 
 
 @dataclass(frozen=True)

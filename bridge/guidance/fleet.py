@@ -241,9 +241,14 @@ class Event:
         return f"vehicle {self.vehicle}: {self.event} {extra}".rstrip()
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Estimate:
-    """What the guidance knows of a vehicle this step (from its last fix)."""
+    """What the guidance knows of a vehicle this step (from its last fix).
+
+    A value, never changed once made; not a frozen dataclass only because it is made
+    for every vehicle every frame, and a frozen one costs five times as much to build
+    (so too ``Setpoint``, the edge's ``Fix`` and ``Ack``, ``CourseCommand`` and
+    ``Projection``)."""
 
     t_s: float
     """Time of the fix."""
@@ -304,7 +309,7 @@ def _sped_up(v_m_s: float, aim_m_s: float, accel_m_s2: float, dt_s: float) -> tu
     return v, 0.5 * accel_m_s2 * t * t + (v - v_m_s) * (dt_s - t)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Setpoint:
     course_rad: float
     """Corridor course."""
@@ -504,10 +509,12 @@ class FleetGuidance:
                 self._scripted_divert(plan, t_s, fleet)
         main_speeds = self._main_lane_speeds(t_s, fleet)
         setpoints: dict[int, Setpoint] = {}
+        v_m = self.design.params.main_lane_speed_m_s
+        plans = self.plans
         for sid, raw in fleet.items():
             if raw.lost or not raw.commandable:
                 continue
-            plan = self.plans[sid]
+            plan = plans[sid]
             est = raw.advanced(t_s)
             x, y = est.x_m, est.y_m
             accel = 0.0
@@ -517,7 +524,7 @@ class FleetGuidance:
                 if plan.merge_pending:
                     self._merge_check(plan, est, t_s, y)
                 cmd = self._follow(sid, Lane.MAIN, x, y, est)
-                speed = main_speeds.get(sid, self.design.params.main_lane_speed_m_s)
+                speed = main_speeds.get(sid, v_m)
             elif plan.phase is LOITER:
                 cmd, speed = self._loiter(plan, est, t_s, x, y)
             elif plan.phase is INCOMING:
@@ -706,11 +713,7 @@ class FleetGuidance:
         )
         if abs(cmd.cross_track_m) < CROSS_INT_BAND_M:
             integral += cmd.cross_track_m * self.frame_s
-            # No further than either law can use (anti-windup).
-            cap = max(
-                g.radial_int_max_m_s2 / g.radial_ki_s3 if g.radial_ki_s3 > 0.0 else 0.0,
-                g.line_int_max_m / g.line_ki_1_s if g.line_ki_1_s > 0.0 else 0.0,
-            )
+            cap = g.cross_int_cap_m_s
             integral = min(max(integral, -cap), cap)
         self._cross_int[sid] = (seg, integral)
         return cmd
@@ -1259,7 +1262,7 @@ class FleetGuidance:
         c: Leaver | Diverter | None = plan.incoming if plan.phase is INCOMING else plan.committed
         assert c is not None
         tau = t_s - c.start_t_s
-        s_plan = float(c.s_at(np.array(tau)))
+        s_plan = c.s_at_s(tau)
         v_plan = float(c.profile.speed_at(np.array(tau + self.frame_s / 2.0)))
         error = s_plan - s_m
         if abs(error) > OFF_PLAN_M and not plan.off_plan:
@@ -1433,7 +1436,7 @@ class FleetGuidance:
             c = plan.committed
             if plan.phase is not OUTGOING or plan.out_s_m < link_m or est.lost or c is None:
                 continue
-            late_m = float(c.s_at(np.array(plan.out_s_t_s - c.start_t_s))) - plan.out_s_m
+            late_m = c.s_at_s(plan.out_s_t_s - c.start_t_s) - plan.out_s_m
             if late_m < GUARD_LATE_M:
                 continue
             x = q_x - (path_m - plan.out_s_m) + est.speed_m_s * (t_s - plan.out_s_t_s)

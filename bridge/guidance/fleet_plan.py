@@ -68,6 +68,10 @@ class Leaver:
         out: FloatArray = self.s0_m + self.profile.distance_at(tau_s)
         return out
 
+    def s_at_s(self, tau_s: float) -> float:
+        """``s_at`` for one time, in plain floats (``SpeedProfile.distance_at_s``)."""
+        return self.s0_m + self.profile.distance_at_s(tau_s)
+
 
 @dataclass(frozen=True)
 class Diverter:
@@ -89,6 +93,9 @@ class Diverter:
     def s_at(self, tau_s: FloatArray) -> FloatArray:
         out: FloatArray = self.profile.distance_at(tau_s)
         return out
+
+    def s_at_s(self, tau_s: float) -> float:
+        return self.profile.distance_at_s(tau_s)
 
     @property
     def leave_main_m(self) -> float:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from bridge.corridor.geometry import Arc, Line, Segment
 from units import G_M_S2, wrap_pi
@@ -53,8 +54,18 @@ class FollowerGains:
     """The most the line's integral adds to its cross-track error."""
     accel_max_m_s2: float = G_M_S2 * math.tan(math.radians(45.0))
 
+    @cached_property
+    def cross_int_cap_m_s(self) -> float:
+        """The furthest the integrated cross-track error (m s) goes: no further than
+        either law can use (anti-windup); 0 with both integral gains off. Worked out
+        once per set of gains (it is read every frame for every vehicle)."""
+        return max(
+            self.radial_int_max_m_s2 / self.radial_ki_s3 if self.radial_ki_s3 > 0.0 else 0.0,
+            self.line_int_max_m / self.line_ki_1_s if self.line_ki_1_s > 0.0 else 0.0,
+        )
 
-@dataclass(frozen=True)
+
+@dataclass(slots=True)
 class CourseCommand:
     course_rad: float
     """Corridor course (0 = +x, counter-clockwise)."""

@@ -268,10 +268,7 @@ def plan_in_fleet(
         ahead = None
         lane_now = np.array(
             [v.upstream_m for v in state.main]
-            + [
-                corridor.outgoing_path_m - float(lv.s_at(np.array(t0 - lv.start_t_s)))
-                for lv in state.leavers
-            ]
+            + [corridor.outgoing_path_m - lv.s_at_s(t0 - lv.start_t_s) for lv in state.leavers]
         )
     lane_ids = [v.id for v in state.main] + [v.id for v in state.leavers]
     upstream = np.asarray(lane_now, dtype=np.float64)

@@ -10,8 +10,10 @@ constant-speed profile is the one with no final change (final speed = cruise spe
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cached_property
 
 import numpy as np
 
@@ -44,6 +46,32 @@ class SpeedProfile:
 
     def speed_at(self, t_s: FloatArray) -> FloatArray:
         return np.interp(t_s, self.times_s, self.speeds_m_s)
+
+    @cached_property
+    def _cumulative_m(self) -> tuple[float, ...]:
+        """The distance at each breakpoint, summed as ``distance_at`` sums it."""
+        cum = [0.0]
+        t, v = self.times_s, self.speeds_m_s
+        for k in range(len(t) - 1):
+            cum.append(cum[-1] + (t[k + 1] - t[k]) * (v[k + 1] + v[k]) / 2)
+        return tuple(cum)
+
+    def distance_at_s(self, t_s: float) -> float:
+        """``distance_at`` for one time, in plain floats (the guidance asks it for every
+        leaver every frame, where numpy's call overheads cost ten times the sums): the
+        same operations in the same order, so the same bits (a test checks)."""
+        times, speeds, cum = self.times_s, self.speeds_m_s, self._cumulative_m
+        last = len(times) - 1
+        if t_s >= times[last]:
+            return cum[last] + speeds[last] * (t_s - times[last])
+        idx = bisect_right(times, t_s) - 1
+        idx = min(max(idx, 0), last)
+        t0, v0 = times[idx], speeds[idx]
+        nxt = min(idx + 1, last)
+        span = times[nxt] - t0
+        slope = (speeds[nxt] - v0) / span if span > 0 else 0.0
+        dt = t_s - t0
+        return cum[idx] + v0 * dt + 0.5 * slope * dt * dt
 
     def distance_at(self, t_s: FloatArray) -> FloatArray:
         """Distance covered by ``t_s`` (past the end, at the final speed)."""

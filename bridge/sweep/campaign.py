@@ -84,6 +84,11 @@ def _fly(
     return results, wall_monotonic_s() - t0, flown
 
 
+def _check_paper_every(paper_every: int) -> None:
+    if paper_every < 1:
+        raise ValueError(f"paper_every: expected a whole number of draws >= 1, got {paper_every}")
+
+
 def run_draw(
     spec: SweepSpec,
     index: int,
@@ -97,8 +102,7 @@ def run_draw(
     fields are None in the others). ``early``: an in-process flight ends once nothing
     is left that could bring two vehicles closer (``FleetGuidance.settled``), and the
     paper rule's flight at its first loss of separation."""
-    if paper_every < 1:
-        raise ValueError(f"paper_every: expected a whole number of draws >= 1, got {paper_every}")
+    _check_paper_every(paper_every)
     d = draw(spec, index)
     sc = parse_scenario(d.text, f"{spec.name} draw {index}")
     p = sc.design.params
@@ -356,8 +360,7 @@ def run_campaign(
     n = spec.draws if draws is None else draws
     out_dir.mkdir(parents=True, exist_ok=True)
     fail_dir = out_dir / "failures"
-    if paper_every < 1:
-        raise ValueError(f"paper_every: expected a whole number of draws >= 1, got {paper_every}")
+    _check_paper_every(paper_every)
     header = _header(spec, mavlink, paper, early, paper_every)
     rows_path = out_dir / ROWS_FILE
     rows: list[dict[str, Any]] = []
