@@ -379,14 +379,22 @@ def _port(text: str) -> int:
     return value
 
 
-def _positive_int(text: str) -> int:
+def _int_at_least(text: str, low: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {value}")
     return value
+
+
+def _whole_int(text: str) -> int:
+    return _int_at_least(text, 0)
+
+
+def _positive_int(text: str) -> int:
+    return _int_at_least(text, 1)
 
 
 def cmd_sweep(ns: argparse.Namespace) -> int:
@@ -413,7 +421,8 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
     loop = "full MAVLink lockstep" if ns.mavlink else "in process"
     if not ns.mavlink and any(f.faults is not None for f in spec.families):
         loop += " (families with faults over loopback transports)"
-    print(f"sweep {spec.name}: {draws} draws {loop} on {where}; results in {out}/")
+    which = f"{draws} draws" if ns.first == 0 else f"draws {ns.first}-{draws - 1} of {draws}"
+    print(f"sweep {spec.name}: {which} {loop} on {where}; results in {out}/")
     try:
         rows = run_campaign(
             spec,
@@ -424,6 +433,7 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
             paper_every=ns.paper_every,
             early=not ns.full_duration,
             resume=ns.resume,
+            first=ns.first,
             scheduler=ns.scheduler,
             workers=ns.workers,
         )
@@ -450,6 +460,44 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
         else:
             how = "loiter-sitl run FILE" + ("" if ns.mavlink else " --in-process")
         print(f"  failing draws: {out / 'failures'}/ (replay: {how})")
+    return EXIT_OK if not bad else EXIT_FAILED
+
+
+def cmd_sweep_report(ns: argparse.Namespace) -> int:
+    from bridge.sweep.campaign import (
+        ROWS_FILE,
+        CampaignError,
+        draw_ranges,
+        failed,
+        merge_slices,
+        summarize,
+        write_summary_plot,
+        write_table,
+    )
+
+    paths = [d / ROWS_FILE if d.is_dir() else d for d in ns.dirs]
+    try:
+        header, rows = merge_slices(paths)
+    except CampaignError as exc:
+        print(f"loiter-sitl sweep-report: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    runs = ", ".join(
+        f"{a}-{b}" if a != b else f"{a}" for a, b in draw_ranges([r["draw"] for r in rows])
+    )
+    print(
+        f"campaign {header['campaign']} (seed {header['seed']}, {header['loop']}, code "
+        f"{header['code_sha256']}): {len(rows)} draws from {len(paths)} file(s): {runs}"
+    )
+    s = summarize(rows)
+    print(json.dumps(s, indent=2))
+    if ns.out is not None and rows:
+        ns.out.mkdir(parents=True, exist_ok=True)
+        write_table(rows, ns.out / "results.parquet")
+        write_summary_plot(rows, ns.out / "summary.png")
+        print(f"  table: {ns.out / 'results.parquet'}, plot: {ns.out / 'summary.png'}")
+    bad = [r["draw"] for r in rows if failed(r)]
+    if bad:
+        print(f"  failing draws: {', '.join(str(k) for k in bad)}")
     return EXIT_OK if not bad else EXIT_FAILED
 
 
@@ -617,7 +665,30 @@ def build_parser() -> argparse.ArgumentParser:
         help="fly every in-process draw to its duration (default: stop once settled, "
         "and the paper rule's flight at its first loss)",
     )
+    p_sw.add_argument(
+        "--first",
+        type=_whole_int,
+        default=0,
+        metavar="K",
+        help="fly draws K to N-1 only: a slice of the campaign, flown on another machine "
+        "or another day (sweep-report merges slices; default 0)",
+    )
     p_sw.set_defaults(func=cmd_sweep)
+    p_sr = sub.add_parser(
+        "sweep-report",
+        help="the summary of a campaign flown in slices: their rows merged and checked",
+    )
+    p_sr.add_argument(
+        "dirs",
+        type=Path,
+        nargs="+",
+        metavar="DIR",
+        help="a sweep's output directory (or its rows.jsonl), one per slice",
+    )
+    p_sr.add_argument(
+        "--out", type=Path, metavar="DIR", help="write the merged results.parquet and summary.png"
+    )
+    p_sr.set_defaults(func=cmd_sweep_report)
     p_sv = sub.add_parser(
         "serve",
         help="the ground station as an operator service: web view, HTTP API, until stopped",

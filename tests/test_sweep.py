@@ -252,6 +252,48 @@ def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(
         run_campaign(spec, out, draws=4, paper=False, workers=1, progress=None, resume=True)
 
 
+def test_a_campaign_flown_in_slices_is_the_campaign_flown_whole(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--first K`` flies draws K..N-1 only (on another machine, another day), and
+    ``sweep-report`` merges the slices: the same rows as one campaign of every draw,
+    with the draws covered named; slices of other campaigns, or overlapping, are
+    refused with the file and what differs."""
+    from bridge.sweep import campaign
+    from bridge.sweep.campaign import ROWS_FILE, CampaignError, merge_slices, run_campaign
+
+    spec = load_sweep(CI_SWEEP)
+    whole = run_campaign(spec, tmp_path / "whole", draws=3, paper=False, workers=1, progress=None)
+    assert main(["sweep", str(CI_SWEEP), "--draws", "1", "--no-paper", "--workers", "1",
+                 "--out", str(tmp_path / "a")]) == 0  # fmt: skip
+    assert main(["sweep", str(CI_SWEEP), "--draws", "3", "--first", "1", "--no-paper",
+                 "--workers", "1", "--out", str(tmp_path / "b")]) == 0  # fmt: skip
+    capsys.readouterr()
+    header, rows = merge_slices([tmp_path / "b" / ROWS_FILE, tmp_path / "a" / ROWS_FILE])
+    assert "first" not in header and header["campaign"] == spec.name
+    drop = ("wall_s",)
+    assert [{k: v for k, v in r.items() if k not in drop} for r in rows] == [
+        {k: v for k, v in r.items() if k not in drop} for r in whole
+    ]
+    assert main(["sweep-report", str(tmp_path / "a"), str(tmp_path / "b"),
+                 "--out", str(tmp_path / "merged")]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "3 draws from 2 file(s): 0-2" in out and '"lost": 0' in out
+    assert len(_rows(tmp_path / "merged" / "results.parquet")) == 3
+    # Overlapping slices, and a slice of another campaign.
+    with pytest.raises(CampaignError, match="draw 1 is in"):
+        merge_slices([tmp_path / "whole" / ROWS_FILE, tmp_path / "b" / ROWS_FILE])
+    run_campaign(spec, tmp_path / "paper", draws=4, first=3, workers=1, progress=None)
+    assert main(["sweep-report", str(tmp_path / "a"), str(tmp_path / "paper")]) == 2
+    assert "paper_every" in capsys.readouterr().err
+    monkeypatch.setattr(campaign, "code_fingerprint", lambda: "0" * 16)
+    run_campaign(spec, tmp_path / "c", draws=4, first=3, paper=False, workers=1, progress=None)
+    with pytest.raises(CampaignError, match="code_sha256"):
+        merge_slices([tmp_path / "a" / ROWS_FILE, tmp_path / "c" / ROWS_FILE])
+    with pytest.raises(CampaignError, match="first draw 4"):
+        run_campaign(spec, tmp_path / "d", draws=4, first=4, workers=1, progress=None)
+
+
 @pytest.mark.slow
 def test_a_sweep_stopped_by_sigterm_keeps_its_draws_and_resumes(tmp_path: Path) -> None:
     """SIGTERM (a batch system, systemd) stops a campaign like Ctrl-C: the table and the

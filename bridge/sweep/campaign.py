@@ -287,7 +287,7 @@ def code_fingerprint() -> str:
 
 
 def _header(
-    spec: SweepSpec, mavlink: bool, paper: bool, early: bool, paper_every: int
+    spec: SweepSpec, mavlink: bool, paper: bool, early: bool, paper_every: int, first: int = 0
 ) -> dict[str, Any]:
     fingerprint = hashlib.sha256(repr(dataclasses.replace(spec, path=None)).encode()).hexdigest()
     return {
@@ -299,7 +299,78 @@ def _header(
         "paper": paper,
         "paper_every": paper_every if paper else None,
         "early": early,
+        "first": first,
     }
+
+
+SLICE_KEY = "first"
+"""The one header key in which slices of one campaign differ."""
+
+
+def read_rows(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """A campaign's ``rows.jsonl``: its header and rows (a last line cut short by a
+    kill is dropped)."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise CampaignError(f"{path}: cannot read the campaign's rows ({exc.strerror})") from exc
+    try:
+        header = json.loads(lines[0]) if lines else None
+    except json.JSONDecodeError:
+        header = None
+    if not isinstance(header, dict) or "campaign" not in header:
+        raise CampaignError(f"{path}: line 1: not a campaign header")
+    rows = []
+    for line in lines[1:]:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return header, rows
+
+
+def merge_slices(paths: list[Path]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The rows of one campaign flown in slices (``run_campaign(first=...)``, on other
+    machines or other days): every file must name the same campaign, flown the same
+    way by the same code, and no draw may be in two. Returns the first file's header
+    (without ``first``) and the rows in draw order."""
+    if not paths:
+        raise CampaignError("no campaign rows to merge")
+    merged: dict[str, Any] | None = None
+    where: dict[int, Path] = {}
+    rows: list[dict[str, Any]] = []
+    for path in paths:
+        header, these = read_rows(path)
+        header = {k: v for k, v in header.items() if k != SLICE_KEY}
+        if merged is None:
+            merged = header
+        elif header != merged:
+            diff = ", ".join(
+                f"{k} {header.get(k)!r} there, {v!r} in {paths[0]}"
+                for k, v in merged.items()
+                if header.get(k) != v
+            )
+            raise CampaignError(f"{path}: another campaign ({diff})")
+        for row in these:
+            k = int(row["draw"])
+            if k in where:
+                raise CampaignError(f"{path}: draw {k} is in {where[k]} too")
+            where[k] = path
+            rows.append(row)
+    assert merged is not None
+    rows.sort(key=lambda r: r["draw"])
+    return merged, rows
+
+
+def draw_ranges(draws: list[int]) -> list[tuple[int, int]]:
+    """Sorted draw numbers as inclusive runs: [0, 1, 2, 5] -> [(0, 2), (5, 5)]."""
+    out: list[tuple[int, int]] = []
+    for k in sorted(draws):
+        if out and k == out[-1][1] + 1:
+            out[-1] = (out[-1][0], k)
+        else:
+            out.append((k, k))
+    return out
 
 
 def _earlier_rows(path: Path, header: dict[str, Any]) -> list[dict[str, Any]]:
@@ -342,6 +413,7 @@ def run_campaign(
     early: bool = True,
     paper_every: int = 1,
     resume: bool = False,
+    first: int = 0,
     scheduler: str | None = None,
     workers: int | None = None,
     progress: TextIO | Literal["stderr"] | None = "stderr",
@@ -352,29 +424,35 @@ def run_campaign(
     ``out_dir`` (the table and plot also when interrupted); returns the rows in draw
     order. ``resume``: keep the rows already in ``rows.jsonl`` and fly the rest.
     ``paper_every``: the paper rule's comparison flight on one draw in that many (its
-    loss rate is then that sample's)."""
+    loss rate is then that sample's). ``first``: fly draws ``first`` to ``draws - 1``
+    only, a slice of the campaign (``merge_slices`` puts slices back together)."""
     import importlib
 
     dist: Any = importlib.import_module("dask.distributed")  # untyped: used as Any
 
     n = spec.draws if draws is None else draws
+    if not 0 <= first < n:
+        raise CampaignError(
+            f"first draw {first}: expected a whole number from 0 to {n - 1} (the campaign "
+            f"has {n} draws)"
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
     fail_dir = out_dir / "failures"
     _check_paper_every(paper_every)
-    header = _header(spec, mavlink, paper, early, paper_every)
+    header = _header(spec, mavlink, paper, early, paper_every, first)
     rows_path = out_dir / ROWS_FILE
     rows: list[dict[str, Any]] = []
     if resume:
-        rows = [r for r in _earlier_rows(rows_path, header) if r["draw"] < n]
+        rows = [r for r in _earlier_rows(rows_path, header) if first <= r["draw"] < n]
     done = {r["draw"] for r in rows}
-    todo = [k for k in range(n) if k not in done]
+    todo = [k for k in range(first, n) if k not in done]
     rows_file = rows_path.open("w")
     rows_file.write(json.dumps(header) + "\n")
     for row in rows:
         rows_file.write(json.dumps(row) + "\n")
     rows_file.flush()
     out = sys.stderr if progress == "stderr" else progress  # the stream of the moment
-    bar = Progress(n, out) if out is not None else None
+    bar = Progress(n - first, out) if out is not None else None
     if bar is not None:
         bar.done = len(rows)
         bar.failures = sum(failed(r) for r in rows)
