@@ -166,17 +166,22 @@ def test_anchor_rejects_polar_origin() -> None:
         GeoAnchor(lat_deg=89.0, lon_deg=0.0, alt_m=0.0, bearing_deg=0.0)
 
 
+def _random_anchor(rng: np.random.Generator) -> GeoAnchor:
+    """A corridor anywhere on Earth off the poles, at any height and bearing."""
+    return GeoAnchor(
+        float(rng.uniform(-80, 80)),
+        float(rng.uniform(-180, 180)),
+        float(rng.uniform(-100, 3000)),
+        float(rng.uniform(0, 360)),
+    )
+
+
 def test_the_fused_fix_conversion_gives_the_same_bits_as_the_chain() -> None:
     """``GeoAnchor.fix_to_corridor`` (the station's hot path) is geodetic_to_corridor
     plus heading_to_course_rad of the velocity, bit for bit, anywhere on Earth."""
     rng = np.random.default_rng(7)
     for _ in range(3000):
-        a = GeoAnchor(
-            float(rng.uniform(-80, 80)),
-            float(rng.uniform(-180, 180)),
-            float(rng.uniform(-100, 3000)),
-            float(rng.uniform(0, 360)),
-        )
+        a = _random_anchor(rng)
         lat = round((a.lat_deg + float(rng.uniform(-0.05, 0.05))) * 1e7)
         lon = round((a.lon_deg + float(rng.uniform(-0.05, 0.05))) * 1e7)
         alt = int(rng.integers(-100_000, 3_000_000))
@@ -199,12 +204,7 @@ def test_a_frame_of_fixes_converts_to_the_same_bits_as_one_at_a_time() -> None:
     Off-globe positions and impossible speeds are dropped by both."""
     rng = np.random.default_rng(11)
     for _ in range(40):
-        a = GeoAnchor(
-            float(rng.uniform(-80, 80)),
-            float(rng.uniform(-180, 180)),
-            float(rng.uniform(-100, 3000)),
-            float(rng.uniform(0, 360)),
-        )
+        a = _random_anchor(rng)
         n = 500
         lat = np.round((a.lat_deg + rng.uniform(-0.05, 0.05, n)) * 1e7).astype(np.int32)
         lon = np.round((a.lon_deg + rng.uniform(-0.05, 0.05, n)) * 1e7).astype(np.int32)
