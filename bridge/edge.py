@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from bridge.corridor.frames import GeoAnchor
 from bridge.guidance.fleet import Setpoint
 from bridge.guidance.limits import wire_speed
-from mavcodec import Frame, FrameReader
+from mavcodec import Frame, FrameReader, payload_dtype
 
 GCS_SYSID = 255
 GCS_COMPID = M.MAV_COMP_ID_MISSIONPLANNER
@@ -60,8 +60,10 @@ UNREAD_STREAMS = (
 with ``trim_telemetry`` it turns these off on each simulated vehicle it discovers."""
 
 # Wire layouts (pymavlink's own formats) of the messages that arrive every frame.
-_GPI_ID = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+FIX_MSG_ID = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+"""The message a position fix comes in (``Decoder.fix_frames`` reads runs of it)."""
 _GPI = M.MAVLink_global_position_int_message.unpacker
+_GPI_ROWS = payload_dtype(M.MAVLink_global_position_int_message)
 _TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
 _TIMESYNC = struct.Struct("<qq")  # tc1, ts1 (then the target extensions)
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
@@ -200,11 +202,20 @@ class Decoder:
             out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
         return out
 
+    def fix_frames(self, payloads: list[bytes]) -> list[Fix | None]:
+        """``fix`` for the payloads of many GLOBAL_POSITION_INT frames at once (full
+        length, as ``Frame.payload`` has them): the same values as one at a time."""
+        rows = np.frombuffer(b"".join(payloads), dtype=_GPI_ROWS)
+        return self.fixes(
+            rows["time_boot_ms"].tolist(),
+            rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"],
+        )  # fmt: skip
+
     def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:
         """A checked frame -> a typed value: the messages every frame brings unpacked
         here with one ``struct`` call each, the rest through pymavlink."""
         mid = frame.msg_id
-        if mid == _GPI_ID:
+        if mid == FIX_MSG_ID:
             t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(frame.payload)
             return self.fix(t_ms, lat, lon, alt, vx, vy)
         if mid == _TIMESYNC_ID:

@@ -23,7 +23,6 @@ from typing import Any, TextIO
 import numpy as np
 
 from bridge.clock import cpu_process_s, wall_monotonic_s
-from bridge.edge import frame_answer
 from bridge.guidance.planner import warm_up
 from bridge.in_process import fly_in_process, sim_config
 from bridge.launch import read_connections, start_process, stop_process
@@ -270,10 +269,7 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
                     gcs.poll(-1.0)
                     if gcs.station.marker is not None:
                         ts, gcs.station.marker = gcs.station.marker, None
-                        gcs.drain()
-                        gcs.station.step(ts / 1e9)
-                        assert gcs._marker_link is not None
-                        gcs._marker_link.send(frame_answer(ts))
+                        gcs.step_frame(ts)
                 sim.advance_frame()
             sim.flush()
     except ServiceAbort as exc:

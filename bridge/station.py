@@ -30,6 +30,7 @@ from bridge.clock import Clock, Pacer, WallClock
 from bridge.edge import (
     CMD_HEADING,
     CMD_SET_MESSAGE_INTERVAL,
+    FIX_MSG_ID,
     MODE_GUIDED,
     UNREAD_STREAMS,
     Ack,
@@ -672,21 +673,42 @@ class MavlinkStation:
             self.net.broadcast(gcs_heartbeat())
 
     def poll(self, deadline_s: float) -> None:
+        """Read and deliver what arrives until ``deadline_s``. A run of position fixes
+        (a tick's telemetry of many vehicles) is converted in one batch, delivered in
+        the order it came, before whatever follows it."""
         st = self.station
         by_vehicle = self.net.by_vehicle
         decode = st.decoder.decode_frame
+        deliver = st.deliver
+        fix_sids: list[int] = []
+        fix_payloads: list[bytes] = []
         for link, frame in self.net.receive(deadline_s, st.say):
             sid = frame.sysid
             if by_vehicle.get(sid) is not link:
                 continue
             for out in self.forward:
                 out.send(frame.raw)
+            if frame.msg_id == FIX_MSG_ID:
+                fix_sids.append(sid)
+                fix_payloads.append(frame.payload)
+                continue
+            if fix_sids:
+                self._deliver_fixes(fix_sids, fix_payloads)
+                fix_sids, fix_payloads = [], []
             value = decode(frame, link.reader)
             if value is None:
                 continue
             if isinstance(value, FrameMarker):
                 self._marker_link = link
-            st.deliver(sid, value)
+            deliver(sid, value)
+        if fix_sids:
+            self._deliver_fixes(fix_sids, fix_payloads)
+
+    def _deliver_fixes(self, sids: list[int], payloads: list[bytes]) -> None:
+        deliver = self.station.deliver
+        for sid, fix in zip(sids, self.station.decoder.fix_frames(payloads), strict=True):
+            if fix is not None:
+                deliver(sid, fix)
 
     def drain(self) -> None:
         """Read what has arrived, at most ``DRAIN_ROUNDS`` reads of each link."""
@@ -716,14 +738,7 @@ class MavlinkStation:
                 if st.marker is None:
                     continue
                 ts, st.marker = st.marker, None
-                self.drain()
-                self._flown(self.clock.monotonic_s())
-                with self.step_lock:
-                    st.step(ts / 1e9)
-                    if self.on_step is not None:
-                        self.on_step()
-                if self._marker_link is not None:
-                    self._marker_link.send(frame_answer(ts))
+                self.step_frame(ts)
             else:
                 self.poll(min(now + 0.05, st.pacer.deadline_for(next_step)))
                 t = st.pacer.scenario_time_s()
@@ -736,6 +751,19 @@ class MavlinkStation:
                     next_step += st.frame_s
                     if next_step < t:  # fell behind: do not try to catch up
                         next_step = t + st.frame_s
+
+    def step_frame(self, marker_ns: int) -> None:
+        """Lockstep: the frame whose marker ``marker_ns`` arrived. Read what is left of
+        it, step (the commands go out as they are made) and answer."""
+        st = self.station
+        self.drain()
+        self._flown(self.clock.monotonic_s())
+        with self.step_lock:
+            st.step(marker_ns / 1e9)
+            if self.on_step is not None:
+                self.on_step()
+        if self._marker_link is not None:
+            self._marker_link.send(frame_answer(marker_ns))
 
     def check_peers(self) -> None:
         """Datagrams from an address other than a link's vehicle are dropped by the

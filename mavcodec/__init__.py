@@ -7,10 +7,11 @@
   never swallows the next); a stream (TCP) keeps a buffer per connection. Bad
   frames are counted, never raised.
 - ``Framer``: vectorised framing of one fixed-layout message for many systems at once,
-  byte for byte what pymavlink's ``pack`` gives.
+  byte for byte what pymavlink's ``pack`` gives; ``payload_dtype`` is its row layout,
+  for reading many payloads of one message at once.
 """
 
-from mavcodec.framer import Framer, crc_x25
+from mavcodec.framer import Framer, crc_x25, payload_dtype
 from mavcodec.reader import Frame, FrameReader
 
-__all__ = ["Frame", "FrameReader", "Framer", "crc_x25"]
+__all__ = ["Frame", "FrameReader", "Framer", "crc_x25", "payload_dtype"]

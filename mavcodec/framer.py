@@ -38,17 +38,24 @@ def crc_x25(data: bytes) -> int:
     return int(mcrf4xx(data, 0xFFFF))
 
 
+def payload_dtype(msg_cls: Any) -> np.dtype[np.void]:
+    """The numpy layout of a message's full-length payload (wire field order, little
+    endian), for a message without array fields: rows of it are payloads as they are
+    framed (``Framer``) or read (``np.frombuffer`` of frames' payloads)."""
+    if any(n > 1 for n in msg_cls.lengths):
+        raise ValueError(f"{msg_cls.msgname} has array fields: not supported here")
+    fmt = bytes(msg_cls.native_format).decode()[1:]
+    return np.dtype(
+        [(name, _NUMPY_OF[c]) for name, c in zip(msg_cls.ordered_fieldnames, fmt, strict=True)]
+    )
+
+
 class Framer:
     """Frames payloads of one message type (no arrays in it) for many systems."""
 
     def __init__(self, msg_cls: Any, component: int = 1) -> None:
-        if any(n > 1 for n in msg_cls.lengths):
-            raise ValueError(f"{msg_cls.msgname} has array fields: not supported here")
-        fmt = bytes(msg_cls.native_format).decode()[1:]
         self.msg_cls = msg_cls
-        self.dtype = np.dtype(
-            [(name, _NUMPY_OF[c]) for name, c in zip(msg_cls.ordered_fieldnames, fmt, strict=True)]
-        )
+        self.dtype = payload_dtype(msg_cls)
         self.msgid = int(msg_cls.id)
         self.crc_extra = bytes([msg_cls.crc_extra])
         self.component = component

@@ -8,10 +8,12 @@ Lockstep handshake (on standard MAVLink, for any ground station):
 2. The lockstep peer (sysid ``peer_sysid``, 255 by default) reads all telemetry up to
    that point, sends its commands for the frame, and then answers with a TIMESYNC
    ``tc1 = any non-zero value, ts1 = t_frame_ns`` to the same port.
-3. On that answer the simulator reads every socket once more (on loopback, all that
-   was sent before the answer has arrived), applies the commands and runs the next
-   frame. Answers from other systems, or for another frame, are ignored; TIMESYNC
-   requests from anybody are answered as usual.
+3. The simulator sleeps on the first vehicle's endpoint only (one wake-up a frame;
+   the other ports are read at least every 0.5 s meanwhile). On the answer it reads
+   every socket once more (on loopback, all that was sent before the answer has
+   arrived), applies the commands and runs the next frame. Answers from other
+   systems, or for another frame, are ignored; TIMESYNC requests from anybody are
+   answered as usual.
 
 The request is repeated every 0.5 s of wall time until answered. A peer silent for
 ``warn_s`` gets a warning on stderr every ``warn_s``; after ``timeout_s`` (once a peer
@@ -37,7 +39,7 @@ from sim.kernels import closest_pair, warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
-from transport import Address, Poller
+from transport import Address, Poller, coalesce
 
 DRAIN_ROUNDS = 4
 """Reads of every port per drain (each read at most the transport's READ_LIMIT)."""
@@ -118,6 +120,10 @@ class Simulator:
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
+        self._holding = False
+        self._held: dict[int, tuple[Port, list[bytes]]] = {}
+        self.datagrams_out = 0
+        """Datagrams of telemetry sent (``_send_due``)."""
         self.bad_messages = 0
         """Messages whose handling raised (logged, dropped, never fatal)."""
         self._bad_kinds: set[tuple[str, str]] = set()
@@ -158,6 +164,10 @@ class Simulator:
                 table.setdefault(self.fleet.sysids[i], []).append(i)
             self._served_by[id(port)] = table
         self._poller = Poller(self.clock.wall)
+        self._marker_poller = Poller(self.clock.wall)
+        """Only the first vehicle's port: where lockstep answers arrive."""
+        if ports:
+            self._marker_poller.add(self._port_of[0].transport)
         self._port_by_transport = {id(p.transport): p for p in ports}
         for port in ports:
             self._poller.add(port.transport)
@@ -174,12 +184,36 @@ class Simulator:
 
     # -- I/O -------------------------------------------------------------------------
     def _send(self, i: int, packets: list[bytes]) -> None:
-        self._port_of[i].send(b"".join(packets))
+        port = self._port_of[i]
+        if self._holding:
+            held = self._held.get(id(port))
+            if held is None:
+                self._held[id(port)] = (port, list(packets))
+            else:
+                held[1].extend(packets)
+        else:
+            port.send(b"".join(packets))
         self.packets_out += len(packets)
         if self.tlog is not None:
             stamp = self.clock.unix_time_us()
             for packet in packets:
                 self.tlog.write(stamp, packet)
+
+    def _send_due(self) -> None:
+        """The telemetry due at this tick: each port's packets, of every vehicle it
+        serves, in order and in as few datagrams as ``transport.coalesce`` fits them
+        in (a fleet on one port: one or a few datagrams a tick, not one per vehicle).
+        What else the simulator sends (ACKs, parameters, STATUSTEXT) leaves at once."""
+        self._holding = True
+        try:
+            self.mav.send_due()
+        finally:
+            self._holding = False
+        held, self._held = self._held, {}
+        for port, packets in held.values():
+            for datagram in coalesce(packets):
+                port.send(datagram)
+                self.datagrams_out += 1
 
     def _on_event(self, i: int, text: str) -> None:
         sid = self.fleet.sysids[i]
@@ -272,7 +306,7 @@ class Simulator:
             if j >= 0 and (self.closest is None or m < self.closest[0]):
                 ids = self.fleet.sysids
                 self.closest = (m, self.clock.t_s, ids[i], ids[j])
-        self.mav.send_due()
+        self._send_due()
 
     # -- lockstep, step by step (a driver in the same process uses these) --------
     @property
@@ -312,7 +346,7 @@ class Simulator:
     def begin(self) -> None:
         """Start the clock and send the telemetry due at t = 0."""
         self.clock.start()
-        self.mav.send_due()
+        self._send_due()
 
     def advance_frame(self) -> None:
         """Handle what has arrived, then run the ticks of one frame (lockstep)."""
@@ -349,7 +383,10 @@ class Simulator:
                         f"lockstep peer sysid {self.cfg.peer_sysid} silent for {silent:.1f} s "
                         f"at t = {self.clock.t_s:.2f} s; stopping"
                     )
-            self.poll(min(last_send + 0.5, next_warn))
+            # Sleep on the port the answer comes to (the peer sends it after its other
+            # datagrams), then read them all: one wake-up per frame.
+            self._marker_poller.wait(min(last_send + 0.5, next_warn))
+            self.poll(-1.0)
         self._ever_answered = True
         self.drain()
 
@@ -420,6 +457,7 @@ class Simulator:
             port.transport.close()
         if hasattr(self, "_poller"):
             self._poller.close()
+            self._marker_poller.close()
 
     def __enter__(self) -> Simulator:
         return self

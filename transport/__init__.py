@@ -17,6 +17,7 @@ other side hung up.
 """
 
 from transport.base import (
+    DATAGRAM_BYTES,
     Address,
     AddressError,
     Datagram,
@@ -24,6 +25,7 @@ from transport.base import (
     Transport,
     TransportClosed,
     TransportError,
+    coalesce,
 )
 from transport.clock import SteppedClock, WallClock
 from transport.connection import Connection, parse_address, parse_connection
@@ -39,6 +41,7 @@ from transport.sockets import (
 )
 
 __all__ = [
+    "DATAGRAM_BYTES",
     "Address",
     "AddressError",
     "Connection",
@@ -56,6 +59,7 @@ __all__ = [
     "UdpClient",
     "UdpServer",
     "WallClock",
+    "coalesce",
     "loopback_pair",
     "open_client",
     "parse_address",

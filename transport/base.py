@@ -36,6 +36,30 @@ class Datagram:
     stream: int = 0
 
 
+DATAGRAM_BYTES = 1400
+"""The most a coalesced datagram carries: whole packets only, and under the 1,472 bytes
+of UDP payload an Ethernet frame holds, so a datagram is never fragmented on the way."""
+
+
+def coalesce(packets: list[bytes], limit: int = DATAGRAM_BYTES) -> list[bytes]:
+    """``packets`` joined, in order, into as few datagrams as fit in ``limit`` bytes
+    each; a packet is never split (one longer than ``limit`` goes alone). MAVLink
+    readers (pymavlink, MAVSDK, MAVProxy, this project's) parse every frame in a
+    datagram."""
+    out: list[bytes] = []
+    run: list[bytes] = []
+    size = 0
+    for packet in packets:
+        if run and size + len(packet) > limit:
+            out.append(b"".join(run))
+            run, size = [], 0
+        run.append(packet)
+        size += len(packet)
+    if run:
+        out.append(b"".join(run))
+    return out
+
+
 class MonotonicClock(Protocol):
     """What a transport's waiting needs of a clock (each package's clock module has one)."""
 
