@@ -147,6 +147,15 @@ class Refusal:
         )
 
 
+def _plausible(lat_e7: int, lon_e7: int, speed_cm_s: float) -> bool:
+    """A fix on the globe, at a speed a fixed wing flies."""
+    return (
+        abs(lat_e7) <= 900_000_000
+        and abs(lon_e7) <= 1_800_000_000
+        and speed_cm_s <= MAX_FIX_SPEED_CM_S
+    )
+
+
 class Decoder:
     """pymavlink messages -> typed values, in the corridor frame of ``anchor``.
 
@@ -165,11 +174,7 @@ class Decoder:
         """GLOBAL_POSITION_INT's fields (north ``vx``, east ``vy``) -> a corridor fix;
         None (counted in ``bad_fixes``) for a position off the globe or a speed no
         fixed wing flies."""
-        if (
-            abs(lat_e7) > 900_000_000
-            or abs(lon_e7) > 1_800_000_000
-            or math.hypot(vx_cm_s, vy_cm_s) > MAX_FIX_SPEED_CM_S
-        ):
+        if not _plausible(lat_e7, lon_e7, math.hypot(vx_cm_s, vy_cm_s)):
             self.bad_fixes += 1
             return None
         x, y, up, speed, course = self.anchor.fix_to_corridor(
@@ -195,7 +200,7 @@ class Decoder:
             time_boot_ms, *columns, rows, strict=True
         ):
             speed = hypot(vx, vy)
-            if abs(lat) > 900_000_000 or abs(lon) > 1_800_000_000 or speed > MAX_FIX_SPEED_CM_S:
+            if not _plausible(lat, lon, speed):
                 self.bad_fixes += 1
                 out.append(None)
                 continue

@@ -264,7 +264,7 @@ class Station:
     # -- inbound ---------------------------------------------------------------------
     def deliver(self, sysid: int, value: Inbound) -> None:
         """One typed message from vehicle ``sysid``."""
-        if type(value) is not Fix and isinstance(value, FrameMarker):
+        if isinstance(value, FrameMarker):
             self._marker(sysid, value.t_ns)
             return
         ls = self.links.get(sysid)

@@ -345,11 +345,7 @@ def merge_slices(paths: list[Path]) -> tuple[dict[str, Any], list[dict[str, Any]
         if merged is None:
             merged = header
         elif header != merged:
-            diff = ", ".join(
-                f"{k} {header.get(k)!r} there, {v!r} in {paths[0]}"
-                for k, v in merged.items()
-                if header.get(k) != v
-            )
+            diff = _header_diff(header, merged, f"in {paths[0]}")
             raise CampaignError(f"{path}: another campaign ({diff})")
         for row in these:
             k = int(row["draw"])
@@ -373,33 +369,26 @@ def draw_ranges(draws: list[int]) -> list[tuple[int, int]]:
     return out
 
 
+def _header_diff(there: dict[str, Any], here: dict[str, Any], here_is: str) -> str:
+    """What differs between two campaign headers, key by key, for an error message."""
+    return ", ".join(
+        f"{k} {there.get(k)!r} there, {v!r} {here_is}" for k, v in here.items() if there.get(k) != v
+    )
+
+
 def _earlier_rows(path: Path, header: dict[str, Any]) -> list[dict[str, Any]]:
     """The rows a resumed campaign keeps (those of the same campaign, flown the same
-    way); a last line cut short by a kill is dropped."""
-    if not path.exists():
+    way); none if there is no file yet, and a last line cut short by a kill is
+    dropped."""
+    if not path.exists() or not path.read_text().strip():
         return []
-    lines = path.read_text().splitlines()
-    if not lines:
-        return []
-    try:
-        first = json.loads(lines[0])
-    except json.JSONDecodeError as exc:
-        raise CampaignError(f"{path}: line 1: not a campaign header ({exc})") from exc
+    first, rows = read_rows(path)
     if first != header:
-        diff = ", ".join(
-            f"{k} {first.get(k)!r} there, {v!r} now" for k, v in header.items() if first.get(k) != v
-        )
         raise CampaignError(
-            f"{path}: another campaign ({diff}): --resume needs the same spec, loop, "
-            f"options and code (code_sha256: the sources of {', '.join(CODE_PACKAGES)}), "
-            f"or use another --out"
+            f"{path}: another campaign ({_header_diff(first, header, 'now')}): --resume "
+            f"needs the same spec, loop, options and code (code_sha256: the sources of "
+            f"{', '.join(CODE_PACKAGES)}), or use another --out"
         )
-    rows = []
-    for line in lines[1:]:
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
     return rows
 
 
