@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from units.compiled import closest_pair
+
 
 @dataclass(frozen=True)
 class MinSeparation:
@@ -45,11 +47,12 @@ def min_separation(
 
 class SeparationMonitor:
     """The running minimum over instants: ``update(t_s, ids, x_m, y_m)`` with every
-    vehicle's position at ``t_s`` (any planar frame)."""
+    vehicle's position at ``t_s`` (any planar frame). Each instant's closest pair is a
+    compiled sorted scan (``units.compiled.closest_pair``), not every pair in numpy:
+    the same minimum and pair, to the bit."""
 
     def __init__(self) -> None:
         self.minimum: MinSeparation | None = None
-        self._pairs: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
 
     def update(
         self,
@@ -58,14 +61,8 @@ class SeparationMonitor:
         x_m: NDArray[np.float64],
         y_m: NDArray[np.float64],
     ) -> None:
-        n = len(ids)
-        if n < 2:
+        if len(ids) < 2:
             return
-        pairs = self._pairs.get(n)
-        if pairs is None:
-            pairs = self._pairs[n] = np.triu_indices(n, k=1)
-        iu, ju = pairs
-        d = np.hypot(x_m[iu] - x_m[ju], y_m[iu] - y_m[ju])
-        k = int(np.argmin(d))
-        if self.minimum is None or d[k] < self.minimum.m:
-            self.minimum = MinSeparation(float(d[k]), t_s, (ids[int(iu[k])], ids[int(ju[k])]))
+        m, i, j = closest_pair(x_m, y_m)
+        if self.minimum is None or m < self.minimum.m:
+            self.minimum = MinSeparation(float(m), t_s, (ids[i], ids[j]))

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from units.compiled import enu_to_geodetic, jit
+from units.compiled import closest_pair, enu_to_geodetic, jit
 
 TWO_PI = 2.0 * math.pi
 
@@ -223,29 +223,6 @@ def fill_global_position_int(
         row["vx"] = np.round(v * math.sin(c) * 100.0)
         row["vy"] = np.round(v * math.cos(c) * 100.0)
         row["hdg"] = np.round(hdg_deg * 100.0) % 36000.0
-
-
-@jit
-def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
-    """The two closest of n vehicles (distance, i, j with i < j; the lowest such pair on
-    a tie); inf if n < 2. Sorted by east, the scan stops for each vehicle at the first
-    one farther east than the best distance so far: about n log n for a spread fleet."""
-    n = east.size
-    best, bi, bj = np.inf, -1, -1
-    order = np.argsort(east)
-    for a in range(n):
-        i = order[a]
-        for b in range(a + 1, n):
-            j = order[b]
-            dx = east[j] - east[i]
-            if dx > best:
-                break
-            dist = math.hypot(east[i] - east[j], north[i] - north[j])
-            lo, hi = (i, j) if i < j else (j, i)
-            # Ties go to the lowest (i, j), as a scan of every pair in order would.
-            if dist < best or (dist == best and (lo < bi or (lo == bi and hi < bj))):
-                best, bi, bj = dist, lo, hi
-    return best, bi, bj
 
 
 def warm_up() -> None:

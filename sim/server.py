@@ -35,11 +35,12 @@ from mavcodec.signing import Signer, SigningKey, Verifier
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
-from sim.kernels import closest_pair, warm_up
+from sim.kernels import warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
 from transport import Address, Poller, coalesce
+from units.compiled import closest_pair
 
 DRAIN_ROUNDS = 4
 """Reads of every port per drain (each read at most the transport's READ_LIMIT)."""

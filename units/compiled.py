@@ -96,3 +96,28 @@ def fixes_to_corridor(
         out[i, 1] = -east * cos_bearing + north * sin_bearing
         out[i, 2] = up
         out[i, 3] = course
+
+
+@jit
+def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
+    """The two closest of n points (distance, i, j with i < j; the lowest such pair on
+    a tie); inf if n < 2. Sorted by east, the scan stops for each point at the first
+    one farther east than the best distance so far: about n log n for a spread fleet.
+    The distance is libm's ``hypot``, as numpy's: the same bits as a scan of every
+    pair with ``np.hypot`` (``math.hypot`` in CPython is another algorithm)."""
+    n = east.size
+    best, bi, bj = np.inf, -1, -1
+    order = np.argsort(east)
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            dx = east[j] - east[i]
+            if dx > best:
+                break
+            dist = math.hypot(east[i] - east[j], north[i] - north[j])
+            lo, hi = (i, j) if i < j else (j, i)
+            # Ties go to the lowest (i, j), as a scan of every pair in order would.
+            if dist < best or (dist == best and (lo < bi or (lo == bi and hi < bj))):
+                best, bi, bj = dist, lo, hi
+    return best, bi, bj

@@ -1,0 +1,57 @@
+"""The closest pair of a fleet: the compiled sorted scan against every pair in numpy, to
+the bit and to the pair on ties; the station's running minimum against the whole
+trajectory's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bridge.separation import SeparationMonitor, min_separation
+from units.compiled import closest_pair
+
+
+def _fleet(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    east = rng.uniform(-3000.0, 3000.0, n) + rng.uniform(0, 1) * 1e5
+    north = rng.normal(0.0, rng.choice([1.0, 50.0, 400.0]), n)
+    if n >= 4:  # ties: repeated points and repeated east values
+        k = rng.integers(0, n, 3)
+        east[k[0]], north[k[0]] = east[k[1]], north[k[1]]
+        east[k[2]] = east[k[1]]
+    return east, north
+
+
+def _every_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
+    iu, ju = np.triu_indices(east.size, k=1)
+    d = np.hypot(east[iu] - east[ju], north[iu] - north[ju])
+    k = int(np.argmin(d))  # the first minimum: the lowest (i, j)
+    return float(d[k]), int(iu[k]), int(ju[k])
+
+
+@pytest.mark.parametrize("seed", range(200))
+def test_the_sorted_scan_is_the_every_pair_minimum_to_the_bit(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 80))
+    east, north = _fleet(rng, n)
+    m, i, j = closest_pair(east, north)
+    assert (m, i, j) == _every_pair(east, north)
+    # A column of a (n, 2) array, as the station passes it: the same answer.
+    pts = np.stack([east, north], axis=1)
+    assert closest_pair(pts[:, 0], pts[:, 1]) == (m, i, j)
+
+
+def test_fewer_than_two_points_have_no_pair() -> None:
+    assert closest_pair(np.zeros(1), np.zeros(1)) == (np.inf, -1, -1)
+    assert closest_pair(np.zeros(0), np.zeros(0)) == (np.inf, -1, -1)
+
+
+def test_the_running_minimum_is_the_trajectorys() -> None:
+    rng = np.random.default_rng(7)
+    ids = [11, 3, 25, 8, 14, 2]
+    t = np.arange(0.0, 30.0, 0.1)
+    east = 25.0 * t[:, None] + rng.uniform(0, 400, len(ids))
+    north = np.sin(t[:, None] * rng.uniform(0.1, 0.5, len(ids))) * 60.0
+    monitor = SeparationMonitor()
+    for k, t_s in enumerate(t.tolist()):
+        monitor.update(t_s, ids, east[k], north[k])
+    assert monitor.minimum == min_separation(t, ids, east, north)
