@@ -121,8 +121,8 @@ class Simulator:
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
-        self._holding = False
-        self._held: dict[int, tuple[Port, list[bytes]]] = {}
+        self._held: dict[int, tuple[Port, list[bytes]]] | None = None
+        """Per port, the packets ``_send_due`` is collecting (None: send at once)."""
         self.datagrams_out = 0
         """Datagrams of telemetry sent (``_send_due``)."""
         self.bad_messages = 0
@@ -186,14 +186,12 @@ class Simulator:
     # -- I/O -------------------------------------------------------------------------
     def _send(self, i: int, packets: list[bytes]) -> None:
         port = self._port_of[i]
-        if self._holding:
-            held = self._held.get(id(port))
-            if held is None:
-                self._held[id(port)] = (port, list(packets))
-            else:
-                held[1].extend(packets)
-        else:
+        if self._held is None:
             port.send(b"".join(packets))
+        elif id(port) in self._held:
+            self._held[id(port)][1].extend(packets)
+        else:
+            self._held[id(port)] = (port, list(packets))
         self.packets_out += len(packets)
         if self.tlog is not None:
             stamp = self.clock.unix_time_us()
@@ -205,12 +203,12 @@ class Simulator:
         serves, in order and in as few datagrams as ``transport.coalesce`` fits them
         in (a fleet on one port: one or a few datagrams a tick, not one per vehicle).
         What else the simulator sends (ACKs, parameters, STATUSTEXT) leaves at once."""
-        self._holding = True
+        held: dict[int, tuple[Port, list[bytes]]] = {}
+        self._held = held
         try:
             self.mav.send_due()
         finally:
-            self._holding = False
-        held, self._held = self._held, {}
+            self._held = None
         for port, packets in held.values():
             for datagram in coalesce(packets):
                 port.send(datagram)

@@ -106,3 +106,16 @@ def test_the_edge_decodes_frames_as_it_decodes_pymavlink_messages() -> None:
     ]:
         (frame,) = reader.frames(_packed(msg))
         assert dec.decode_frame(frame, reader) == dec.decode(reader.decode(frame))
+    # A run of fixes converted at once (the station's poll): each as decode_frame gives
+    # it, a fix off the globe refused in its place.
+    fixes = [
+        reader.frames(_packed(M.MAVLink_global_position_int_message(*f)))[0]
+        for f in [
+            (12_300, 470_001_234, 80_004_321, 412_000, 0, -250, 1310, 0, 0),
+            (12_400, 950_000_000, 80_004_321, 412_000, 0, -250, 1310, 0, 0),
+            (12_500, -469_998_765, -1_799_999_999, -3_000, 0, 2_100, -40, 0, 35_999),
+        ]
+    ]
+    batch = dec.fix_frames([f.payload for f in fixes])
+    assert batch == [dec.decode_frame(f, reader) for f in fixes]
+    assert batch[1] is None and batch[0] is not None and batch[2] is not None

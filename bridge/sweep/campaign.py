@@ -378,9 +378,9 @@ def _header_diff(there: dict[str, Any], here: dict[str, Any], here_is: str) -> s
 
 def _earlier_rows(path: Path, header: dict[str, Any]) -> list[dict[str, Any]]:
     """The rows a resumed campaign keeps (those of the same campaign, flown the same
-    way); none if there is no file yet, and a last line cut short by a kill is
-    dropped."""
-    if not path.exists() or not path.read_text().strip():
+    way); none if there is no file yet (or an empty one), and a last line cut short
+    by a kill is dropped."""
+    if not path.exists() or path.stat().st_size == 0:
         return []
     first, rows = read_rows(path)
     if first != header:
