@@ -216,13 +216,17 @@ class Decoder:
             rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"],
         )  # fmt: skip
 
+    def fix_frame(self, frame: Frame) -> Fix | None:
+        """``fix`` for one GLOBAL_POSITION_INT frame, unpacked with one ``struct`` call."""
+        t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(frame.payload)
+        return self.fix(t_ms, lat, lon, alt, vx, vy)
+
     def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:
         """A checked frame -> a typed value: the messages every frame brings unpacked
         here with one ``struct`` call each, the rest through pymavlink."""
         mid = frame.msg_id
         if mid == FIX_MSG_ID:
-            t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(frame.payload)
-            return self.fix(t_ms, lat, lon, alt, vx, vy)
+            return self.fix_frame(frame)
         if mid == _TIMESYNC_ID:
             tc1, ts1 = _TIMESYNC.unpack_from(frame.payload)
             return FrameMarker(ts1) if tc1 == 0 else None

@@ -71,12 +71,16 @@ CLOCK_CREEP = 2e-3
 """Free-running: how fast (s per s) a vehicle's clock offset estimate may rise without a
 sample that shows it (clock drift); a quicker sample resets it at once."""
 CLOCK_RESET_S = 5.0
+"""A vehicle clock that jumps back by more than this (a reboot) restarts its offset."""
 FIX_AHEAD_S = 1.0
 """Lockstep: a fix stamped more than this past the last frame is refused."""
-"""A vehicle clock that jumps back by more than this (a reboot) restarts its offset."""
 DRAIN_ROUNDS = 8
 """Reads of every link per lockstep frame before the frame is stepped regardless (a
 flood cannot stall the loop; what is left is read in the next frame)."""
+FIX_BATCH_MIN = 4
+"""The shortest run of position fixes converted in one batch (``Decoder.fix_frames``):
+below it the batch's numpy set-up costs more than it saves (one vehicle a port, as in
+the paper's cases, brings its fixes one at a time); the values are the same either way."""
 PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
 
 
@@ -674,14 +678,15 @@ class MavlinkStation:
 
     def poll(self, deadline_s: float) -> None:
         """Read and deliver what arrives until ``deadline_s``. A run of position fixes
-        (a tick's telemetry of many vehicles) is converted in one batch, delivered in
-        the order it came, before whatever follows it."""
+        (a tick's telemetry of many vehicles) is converted in one batch when it is long
+        enough to gain by it (``FIX_BATCH_MIN``), delivered in the order it came,
+        before whatever follows it."""
         st = self.station
         by_vehicle = self.net.by_vehicle
         decode = st.decoder.decode_frame
         deliver = st.deliver
         fix_sids: list[int] = []
-        fix_payloads: list[bytes] = []
+        fix_frames: list[Frame] = []
         for link, frame in self.net.receive(deadline_s, st.say):
             sid = frame.sysid
             if by_vehicle.get(sid) is not link:
@@ -690,11 +695,11 @@ class MavlinkStation:
                 out.send(frame.raw)
             if frame.msg_id == FIX_MSG_ID:
                 fix_sids.append(sid)
-                fix_payloads.append(frame.payload)
+                fix_frames.append(frame)
                 continue
             if fix_sids:
-                self._deliver_fixes(fix_sids, fix_payloads)
-                fix_sids, fix_payloads = [], []
+                self._deliver_fixes(fix_sids, fix_frames)
+                fix_sids, fix_frames = [], []
             value = decode(frame, link.reader)
             if value is None:
                 continue
@@ -702,11 +707,15 @@ class MavlinkStation:
                 self._marker_link = link
             deliver(sid, value)
         if fix_sids:
-            self._deliver_fixes(fix_sids, fix_payloads)
+            self._deliver_fixes(fix_sids, fix_frames)
 
-    def _deliver_fixes(self, sids: list[int], payloads: list[bytes]) -> None:
-        deliver = self.station.deliver
-        for sid, fix in zip(sids, self.station.decoder.fix_frames(payloads), strict=True):
+    def _deliver_fixes(self, sids: list[int], frames: list[Frame]) -> None:
+        deliver, decoder = self.station.deliver, self.station.decoder
+        if len(frames) >= FIX_BATCH_MIN:
+            fixes = decoder.fix_frames([f.payload for f in frames])
+        else:
+            fixes = [decoder.fix_frame(f) for f in frames]
+        for sid, fix in zip(sids, fixes, strict=True):
             if fix is not None:
                 deliver(sid, fix)
 

@@ -118,4 +118,5 @@ def test_the_edge_decodes_frames_as_it_decodes_pymavlink_messages() -> None:
     ]
     batch = dec.fix_frames([f.payload for f in fixes])
     assert batch == [dec.decode_frame(f, reader) for f in fixes]
+    assert batch == [dec.fix_frame(f) for f in fixes]
     assert batch[1] is None and batch[0] is not None and batch[2] is not None
