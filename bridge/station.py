@@ -685,7 +685,6 @@ class MavlinkStation:
         by_vehicle = self.net.by_vehicle
         decode = st.decoder.decode_frame
         deliver = st.deliver
-        fix_sids: list[int] = []
         fix_frames: list[Frame] = []
         for link, frame in self.net.receive(deadline_s, st.say):
             sid = frame.sysid
@@ -694,30 +693,30 @@ class MavlinkStation:
             for out in self.forward:
                 out.send(frame.raw)
             if frame.msg_id == FIX_MSG_ID:
-                fix_sids.append(sid)
                 fix_frames.append(frame)
                 continue
-            if fix_sids:
-                self._deliver_fixes(fix_sids, fix_frames)
-                fix_sids, fix_frames = [], []
+            if fix_frames:
+                self._deliver_fixes(fix_frames)
+                fix_frames = []
             value = decode(frame, link.reader)
             if value is None:
                 continue
             if isinstance(value, FrameMarker):
                 self._marker_link = link
             deliver(sid, value)
-        if fix_sids:
-            self._deliver_fixes(fix_sids, fix_frames)
+        if fix_frames:
+            self._deliver_fixes(fix_frames)
 
-    def _deliver_fixes(self, sids: list[int], frames: list[Frame]) -> None:
+    def _deliver_fixes(self, frames: list[Frame]) -> None:
+        """The fixes of ``frames`` (each from the vehicle its frame names), in order."""
         deliver, decoder = self.station.deliver, self.station.decoder
         if len(frames) >= FIX_BATCH_MIN:
             fixes = decoder.fix_frames([f.payload for f in frames])
         else:
             fixes = [decoder.fix_frame(f) for f in frames]
-        for sid, fix in zip(sids, fixes, strict=True):
+        for frame, fix in zip(frames, fixes, strict=True):
             if fix is not None:
-                deliver(sid, fix)
+                deliver(frame.sysid, fix)
 
     def drain(self) -> None:
         """Read what has arrived, at most ``DRAIN_ROUNDS`` reads of each link."""
