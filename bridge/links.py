@@ -9,7 +9,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge.edge import GCS_COMPID, GCS_SYSID
-from mavcodec import Frame, FrameReader
+from mavcodec import Frame, FrameReader, plain
 from mavcodec.signing import Signer, SigningKey, Verifier
 from transport import Transport, TransportError, WallClock, open_client, parse_connection
 
@@ -39,8 +39,11 @@ class Link:
         return self.transport.name
 
     def send(self, msg: Any) -> bytes:
-        buf: bytes = msg.pack(self.codec)
-        self.codec.seq = (self.codec.seq + 1) % 256
+        codec = self.codec
+        buf = plain.pack(msg, codec.seq, codec.srcSystem, codec.srcComponent)
+        if buf is None:
+            buf = msg.pack(codec)
+        codec.seq = (codec.seq + 1) % 256
         if self.signer is not None:
             buf = self.signer.sign(buf)
         self.transport.send(buf)

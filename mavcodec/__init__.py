@@ -9,6 +9,9 @@
 - ``Framer``: vectorised framing of one fixed-layout message for many systems at once,
   byte for byte what pymavlink's ``pack`` gives; ``payload_dtype`` is its row layout,
   for reading many payloads of one message at once.
+- ``plain``: whole messages without arrays or strings (commands, ACKs, TIMESYNC,
+  heartbeats) packed and decoded with one ``struct`` call, the bytes and message
+  objects pymavlink gives; ``FrameReader.decode`` and both ends' ``pack`` use it.
 """
 
 from mavcodec.framer import Framer, crc_x25, payload_dtype

@@ -31,11 +31,22 @@ _NUMPY_OF = {
     "d": "<f8",
 }
 _HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
 
 
 def crc_x25(data: bytes) -> int:
     """CRC-16/MCRF4XX, MAVLink's X.25 checksum."""
     return int(mcrf4xx(data, 0xFFFF))
+
+
+def frame_v2(
+    msg_id: int, crc_extra: bytes, payload: bytes, seq: int, sysid: int, compid: int
+) -> bytes:
+    """One unsigned MAVLink 2 frame: the payload's trailing zeros cut (one byte kept),
+    the header, and the X.25 CRC with the message's CRC_EXTRA."""
+    body = payload.rstrip(b"\x00") or b"\x00"
+    header = _HEADER.pack(0xFD, len(body), 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
+    return header + body + _CRC.pack(mcrf4xx(header[1:] + body + crc_extra, 0xFFFF))
 
 
 def payload_dtype(msg_cls: Any) -> np.dtype[np.void]:
@@ -69,21 +80,8 @@ class Framer:
         """One MAVLink 2 packet per row."""
         raw = payloads.tobytes()
         size = self.dtype.itemsize
-        out: list[bytes] = []
-        lo, mid, hi = self.msgid & 0xFF, (self.msgid >> 8) & 0xFF, self.msgid >> 16
-        for k in range(payloads.size):
-            body = raw[k * size : (k + 1) * size].rstrip(b"\x00") or b"\x00"
-            header = _HEADER.pack(
-                0xFD,
-                len(body),
-                0,
-                0,
-                int(seqs[k]),
-                int(sysids[k]),
-                self.component,
-                lo | (mid << 8),
-                hi,
-            )
-            crc = crc_x25(header[1:] + body + self.crc_extra)
-            out.append(header + body + struct.pack("<H", crc))
-        return out
+        msgid, crc_extra, compid = self.msgid, self.crc_extra, self.component
+        return [
+            frame_v2(msgid, crc_extra, raw[k * size : (k + 1) * size], seq, sysid, compid)
+            for k, (seq, sysid) in enumerate(zip(seqs.tolist(), sysids.tolist(), strict=True))
+        ]

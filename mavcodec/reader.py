@@ -4,7 +4,8 @@
 length and CRC checked (with the message's CRC_EXTRA, fastcrc) and the payload
 zero-extended to the message's full wire length, so a caller can unpack the few
 messages it reads often with one ``struct`` call. ``FrameReader.decode`` (and
-``datagram``) turn frames into pymavlink message objects for everything else.
+``datagram``) turn frames into pymavlink message objects for everything else (the
+plain ones, every field a scalar, unpacked here: ``mavcodec.plain``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavcodec import plain
 from mavcodec.framer import crc_x25
 
 V1 = 0xFE
@@ -70,7 +72,11 @@ class FrameReader:
         return out
 
     def decode(self, frame: Frame) -> Any | None:
-        """The pymavlink message for a frame (None if pymavlink refuses it)."""
+        """The pymavlink message for a frame (None if pymavlink refuses it); a plain
+        message (``mavcodec.plain``) is unpacked without pymavlink's second parse."""
+        msg = plain.decode(frame)
+        if msg is not None:
+            return msg
         try:
             return self._codec.decode(bytearray(frame.raw))
         except Exception:

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavcodec import Framer
+from mavcodec import Framer, plain
 from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
@@ -95,8 +95,11 @@ class VehicleMav:
     codec: mavlink.MAVLink
 
     def pack(self, msg: Any) -> bytes:
-        buf: bytes = msg.pack(self.codec)
-        self.codec.seq = (self.codec.seq + 1) % 256
+        codec = self.codec
+        buf = plain.pack(msg, codec.seq, codec.srcSystem, codec.srcComponent)
+        if buf is None:
+            buf = msg.pack(codec)
+        codec.seq = (codec.seq + 1) % 256
         return buf
 
     def next_seq(self) -> int:

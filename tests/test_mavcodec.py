@@ -120,3 +120,80 @@ def test_the_edge_decodes_frames_as_it_decodes_pymavlink_messages() -> None:
     assert batch == [dec.decode_frame(f, reader) for f in fixes]
     assert batch == [dec.fix_frame(f) for f in fixes]
     assert batch[1] is None and batch[0] is not None and batch[2] is not None
+
+
+_RANGES = {
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+}
+
+
+def _random_fields(cls: type, rng: np.random.Generator, zeros: float) -> list[float | int]:
+    """Values for ``cls``'s constructor: random over each field's whole range, some
+    zero (trailing zeros are cut on the wire), floats exactly representable in their
+    width (float32 for float, as they come back)."""
+    out: list[float | int] = []
+    for ftype in cls.fieldtypes:  # type: ignore[attr-defined]
+        if rng.random() < zeros:
+            out.append(0)
+        elif ftype == "float":
+            out.append(float(np.float32(rng.normal(0.0, 1e4))))
+        elif ftype == "double":
+            out.append(float(rng.normal(0.0, 1e9)))
+        else:
+            lo, hi = _RANGES[ftype]
+            dtype = np.uint64 if lo == 0 else np.int64
+            out.append(int(rng.integers(lo, hi, endpoint=True, dtype=dtype)))
+    return out
+
+
+def test_every_plain_message_packs_and_decodes_as_pymavlink_does() -> None:
+    """Every message of the dialect that ``mavcodec.plain`` takes: its frame is byte for
+    byte pymavlink's, and the message decoded from it has pymavlink's fields and header;
+    with random values, with trailing zeros, and over a MAVLink 1 frame."""
+    from mavcodec import FrameReader, plain
+
+    rng = np.random.default_rng(8)
+    taken = [cls for mid, cls in M.mavlink_map.items() if plain.is_plain(mid)]
+    assert len(taken) > 150
+    every_frame = (
+        M.MAVLink_command_long_message,
+        M.MAVLink_command_ack_message,
+        M.MAVLink_timesync_message,
+        M.MAVLink_heartbeat_message,
+    )
+    assert all(plain.is_plain(m.id) for m in every_frame)
+    assert not plain.is_plain(M.MAVLINK_MSG_ID_STATUSTEXT)  # a string: pymavlink's
+    assert not plain.is_plain(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)  # arrays: pymavlink's
+    reader = FrameReader()
+    codec = M.MAVLink(None, srcSystem=42, srcComponent=1)
+    for cls in taken:
+        for zeros in (0.0, 0.5, 1.0):
+            msg = cls(*_random_fields(cls, rng, zeros))
+            seq = int(rng.integers(0, 256))
+            codec.seq = seq
+            ours = plain.pack(msg, seq, 42, 1)
+            theirs = msg.pack(codec)
+            assert ours == theirs, cls.msgname
+            for raw in (ours, msg.pack(codec, force_mavlink1=True)) if cls.id < 256 else (ours,):
+                (frame,) = reader.frames(raw)
+                fast = plain.decode(frame)
+                slow = M.MAVLink(None).decode(bytearray(raw))
+                assert fast is not None and type(fast) is type(slow)
+                assert fast.to_dict() == slow.to_dict(), cls.msgname
+                for attr in ("_msgbuf", "_payload", "_crc", "_signed"):
+                    assert getattr(fast, attr) == getattr(slow, attr), (cls.msgname, attr)
+                assert vars(fast._header) == vars(slow._header), cls.msgname
+                assert fast.get_srcSystem() == 42 and fast.get_seq() == slow.get_seq()
+    # What is not plain comes back None: the caller packs and decodes it with pymavlink.
+    text = M.MAVLink_statustext_message(4, b"hello", 0, 0)
+    assert plain.pack(text, 0, 1, 1) is None
+    (frame,) = reader.frames(text.pack(M.MAVLink(None)))
+    assert plain.decode(frame) is None
+    assert reader.decode(frame).text == "hello"
