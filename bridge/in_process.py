@@ -68,33 +68,49 @@ def sim_config(
 
 
 class _ToStation:
-    """The simulator's messages, as the station's edge would decode them."""
+    """The simulator's messages, as the station's edge would decode them. A frame's
+    position fixes come tick by tick; they are kept and converted in one batch when the
+    station next needs them (``flush``: before its step, and before any other message,
+    so everything reaches it in the order it was sent)."""
 
     def __init__(self, station: Station, sysids: list[int]) -> None:
         self.station = station
-        self.sysids = sysids
+        self.sysids = np.array(sysids, dtype=np.int64)
         self.decoder = station.decoder
+        self._fixes: list[tuple[np.ndarray, np.ndarray]] = []
 
     def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None:
-        if msg_id != M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            self._fixes.append((idx, payload))
+
+    def flush(self) -> None:
+        """Deliver the fixes kept since the last flush, in the order they came."""
+        if not self._fixes:
             return
-        deliver = self.station.deliver
-        sysids = self.sysids
+        kept, self._fixes = self._fixes, []
+        if len(kept) == 1:
+            idx, payload = kept[0]
+        else:  # joined as bytes: concatenating structured arrays is 10x slower
+            idx = np.concatenate([k[0] for k in kept])
+            payload = np.frombuffer(b"".join(k[1].tobytes() for k in kept), kept[0][1].dtype)
         values = self.decoder.fixes(
             payload["time_boot_ms"].tolist(),
             payload["lat"], payload["lon"], payload["alt"], payload["vx"], payload["vy"],
         )  # fmt: skip
-        for i, value in zip(idx.tolist(), values, strict=True):
+        deliver = self.station.deliver
+        for sid, value in zip(self.sysids[idx].tolist(), values, strict=True):
             if value is not None:
-                deliver(sysids[i], value)
+                deliver(sid, value)
 
     def message(self, i: int, msg: Any) -> None:
+        self.flush()
         value = self.decoder.decode(msg)
         if value is not None:
-            self.station.deliver(self.sysids[i], value)
+            self.station.deliver(int(self.sysids[i]), value)
 
     def ack(self, i: int, command: int, result: int) -> None:
-        self.station.deliver(self.sysids[i], Ack(command, result))
+        self.flush()
+        self.station.deliver(int(self.sysids[i]), Ack(command, result))
 
 
 class _ToSimulator:
@@ -153,7 +169,8 @@ def fly_in_process(
     )
     cfg = sim_config(sc, frame_s=frame_s, truth=truth, closest=truth is None)
     sysids = [v.sysid for v in cfg.vehicles]
-    sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=_ToStation(station, sysids))
+    to_station = _ToStation(station, sysids)
+    sim = Simulator(cfg, [], log=log, wall=SteppedClock(), direct=to_station)
     served = {sid: [i] for i, sid in enumerate(sysids)}
     interrupted: str | None = None
     stopped: tuple[float, str] | None = None
@@ -165,6 +182,7 @@ def fly_in_process(
             while sim.clock.ticks < end_ticks:
                 t = sim.frame_ns / 1e9  # the frame's time as the TIMESYNC marker carries it
                 if t < sc.duration_s + 1e-9:
+                    to_station.flush()
                     station.step(t)
                     if on_step is not None:
                         on_step(station)
@@ -181,5 +199,6 @@ def fly_in_process(
                 sim.advance_frame()
         except KeyboardInterrupt as exc:
             interrupted = "SIGINT (Ctrl-C)" if type(exc) is KeyboardInterrupt else "SIGTERM"
+        to_station.flush()
         sim.flush()
     return InProcessRun(station, sim, interrupted, stopped)

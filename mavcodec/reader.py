@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavcodec import plain
-from mavcodec.framer import crc_x25
 
 V1 = 0xFE
 V2 = 0xFD
@@ -34,9 +34,13 @@ _LAYOUT: dict[int, tuple[bytes, int]] = {
 """Message id -> (CRC_EXTRA byte, full payload length) for the dialect's messages."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Frame:
-    """One checked frame: its header fields, its payload at full length and its bytes."""
+    """One checked frame: its header fields, its payload at full length and its bytes.
+
+    A value, never changed once made; not a frozen dataclass because one is made for
+    every frame read (hundreds a guidance frame), and a frozen one costs five times as
+    much to build."""
 
     msg_id: int
     sysid: int
@@ -153,7 +157,7 @@ class FrameReader:
             return None
         end = start + length
         crc = buf[end] | (buf[end + 1] << 8)
-        if crc_x25(buf[i + 1 : end] + crc_extra) != crc:
+        if mcrf4xx(buf[i + 1 : end] + crc_extra, 0xFFFF) != crc:
             return None
         payload = buf[start:end]
         if length < full:

@@ -245,7 +245,8 @@ class Event:
 class Estimate:
     """What the guidance knows of a vehicle this step (from its last fix).
 
-    A value, never changed once made; not a frozen dataclass only because it is made
+    A value, never changed once made (but for the cache of its last ``at``); not a
+    frozen dataclass only because it is made
     for every vehicle every frame, and a frozen one costs five times as much to build
     (so too ``Setpoint``, the edge's ``Fix`` and ``Ack``, ``CourseCommand`` and
     ``Projection``)."""
@@ -262,16 +263,25 @@ class Estimate:
     turn_rate_rad_s: float = 0.0
     """Counter-clockwise, from the last fixes: a fix that arrives late is carried along
     the arc the vehicle is turning on, not the tangent."""
+    _at_t_s: float = field(default=math.nan, init=False, repr=False, compare=False)
+    _at_xy: tuple[float, float] = field(default=(0.0, 0.0), init=False, repr=False, compare=False)
+    """The last ``at``, kept: a step asks each vehicle's estimate for the frame's time
+    three times (its command, the spacing guard, the separation estimate)."""
 
     def at(self, t_s: float) -> tuple[float, float]:
+        if t_s == self._at_t_s:
+            return self._at_xy
         dt = t_s - self.t_s
         v, c, w = self.speed_m_s, self.course_rad, self.turn_rate_rad_s
         if abs(w * dt) < 1e-6:
-            return (self.x_m + v * math.cos(c) * dt, self.y_m + v * math.sin(c) * dt)
-        return (
-            self.x_m + v / w * (math.sin(c + w * dt) - math.sin(c)),
-            self.y_m - v / w * (math.cos(c + w * dt) - math.cos(c)),
-        )
+            xy = (self.x_m + v * math.cos(c) * dt, self.y_m + v * math.sin(c) * dt)
+        else:
+            xy = (
+                self.x_m + v / w * (math.sin(c + w * dt) - math.sin(c)),
+                self.y_m - v / w * (math.cos(c + w * dt) - math.cos(c)),
+            )
+        self._at_t_s, self._at_xy = t_s, xy
+        return xy
 
     def advanced(self, t_s: float) -> Estimate:
         """The estimate carried to ``t_s``: position and course."""
