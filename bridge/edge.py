@@ -168,6 +168,21 @@ class Decoder:
         self.bad_fixes = 0
         self.bad_values = 0
 
+    def load_kernels(self) -> None:
+        """Load the compiled conversion of a batch of fixes (numba's first call in a
+        process costs about 0.3 s): before the flight, not in its first frame."""
+        # Fixes come in read-only rows (frames' payloads) and writable ones (in process),
+        # and a one-row column is contiguous to numba: three signatures.
+        size = 2 * _GPI_ROWS.itemsize
+        for rows in (
+            np.frombuffer(bytes(size), _GPI_ROWS),
+            np.zeros(2, _GPI_ROWS),
+            np.zeros(1, _GPI_ROWS),
+        ):
+            self.anchor.fixes_to_corridor(
+                rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"]
+            )
+
     def fix(
         self, time_boot_ms: int, lat_e7: int, lon_e7: int, alt_mm: int, vx_cm_s: int, vy_cm_s: int
     ) -> Fix | None:

@@ -11,7 +11,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from bridge.edge import GCS_COMPID, GCS_SYSID
 from mavcodec import Frame, FrameReader, plain
 from mavcodec.signing import Signer, SigningKey, Verifier
-from transport import Transport, TransportError, WallClock, open_client, parse_connection
+from transport import (
+    DATAGRAM_BYTES,
+    Transport,
+    TransportError,
+    WallClock,
+    open_client,
+    parse_connection,
+)
 
 LinkError = TransportError
 
@@ -33,6 +40,8 @@ class Link:
         clock = unix_s or WallClock().unix_s
         self.signer = Signer(signing, clock) if signing is not None else None
         self.verifier = Verifier(signing, clock) if signing is not None else None
+        self._held: list[bytes] | None = None
+        self._held_bytes = 0
 
     @property
     def connection(self) -> str:
@@ -46,8 +55,33 @@ class Link:
         codec.seq = (codec.seq + 1) % 256
         if self.signer is not None:
             buf = self.signer.sign(buf)
-        self.transport.send(buf)
+        held = self._held
+        if held is None:
+            self.transport.send(buf)
+        else:
+            if held and self._held_bytes + len(buf) > DATAGRAM_BYTES:
+                # A full datagram leaves at once: the vehicles start on their commands
+                # while the station works on (a fleet on one link).
+                self.transport.send(b"".join(held))
+                held.clear()
+                self._held_bytes = 0
+            held.append(buf)
+            self._held_bytes += len(buf)
         return buf
+
+    def hold(self) -> None:
+        """Keep what is sent from now on until ``release``, but for each full datagram
+        (``transport.DATAGRAM_BYTES``), which leaves as it fills."""
+        if self._held is None:
+            self._held, self._held_bytes = [], 0
+
+    def release(self) -> None:
+        """Send what is kept since ``hold``, in order, in one datagram: a guidance
+        step's commands to the vehicles on a link, and the lockstep answer after them,
+        leave together, not one datagram a command."""
+        held, self._held = self._held, None
+        if held:
+            self.transport.send(b"".join(held))
 
     def receive(self) -> list[Any]:
         """Decoded messages that have arrived (``TransportError`` once closed)."""

@@ -54,6 +54,11 @@ class SeparationMonitor:
     def __init__(self) -> None:
         self.minimum: MinSeparation | None = None
 
+    @staticmethod
+    def load_kernels() -> None:
+        """Load the compiled scan before the flight, not in its first frame."""
+        closest_pair(np.zeros(2), np.zeros(2))
+
     def update(
         self,
         t_s: float,

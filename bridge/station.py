@@ -20,7 +20,7 @@ import contextlib
 import dataclasses
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TextIO
 
@@ -172,6 +172,8 @@ class Station:
         self.log = log or sys.stderr
         self.design = scenario.design
         self.decoder = Decoder(scenario.anchor)
+        self.decoder.load_kernels()
+        SeparationMonitor.load_kernels()
         self.report = Report()
         self.keep_history = True
         """Record the external vehicles' estimated tracks (``Report.history``); a service
@@ -576,6 +578,24 @@ class MavlinkUplink:
         for link in self.links:
             link.send(msg)
 
+    @contextlib.contextmanager
+    def held(self, last: Link | None = None) -> Iterator[None]:
+        """What is sent inside leaves at the end, each link's packets in as few
+        datagrams as they fit (``Link.hold``): one or two a link a frame, not one a
+        command (a fleet on one link: about 55 commands a frame at 251 vehicles).
+        ``last`` is released after every other link: the lockstep marker's link, whose
+        answer lets the simulator run the next frame only once every command is out."""
+        for link in self.links:
+            link.hold()
+        try:
+            yield
+        finally:
+            for link in self.links:
+                if link is not last:
+                    link.release()
+            if last is not None:
+                last.release()
+
     def receive(
         self, deadline_s: float, on_error: Callable[[str], None]
     ) -> list[tuple[Link, Frame]]:
@@ -752,7 +772,7 @@ class MavlinkStation:
                 t = st.pacer.scenario_time_s()
                 if t >= next_step:
                     self._flown(self.clock.monotonic_s())
-                    with self.step_lock:
+                    with self.step_lock, self.net.held():
                         st.step(t)
                         if self.on_step is not None:
                             self.on_step()
@@ -766,12 +786,13 @@ class MavlinkStation:
         st = self.station
         self.drain()
         self._flown(self.clock.monotonic_s())
-        with self.step_lock:
-            st.step(marker_ns / 1e9)
-            if self.on_step is not None:
-                self.on_step()
-        if self._marker_link is not None:
-            self._marker_link.send(frame_answer(marker_ns))
+        with self.net.held(last=self._marker_link):
+            with self.step_lock:
+                st.step(marker_ns / 1e9)
+                if self.on_step is not None:
+                    self.on_step()
+            if self._marker_link is not None:
+                self._marker_link.send(frame_answer(marker_ns))
 
     def check_peers(self) -> None:
         """Datagrams from an address other than a link's vehicle are dropped by the

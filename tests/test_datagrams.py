@@ -4,7 +4,10 @@ an ACK at once."""
 
 from __future__ import annotations
 
+import io
 import random
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -92,3 +95,114 @@ def test_a_command_is_answered_at_once_in_a_datagram_of_its_own() -> None:
         (ack,) = station_end.receive()
     (frame,) = reader.frames(ack.data)
     assert frame.msg_id == M.MAVLINK_MSG_ID_COMMAND_ACK and frame.sysid == 7
+
+
+def test_a_held_link_sends_a_steps_commands_in_full_datagrams_then_the_rest() -> None:
+    """``Link.hold``: what is sent is kept, but each full datagram leaves as it fills
+    (the vehicles start on it while the station works on), and ``release`` sends the
+    rest in one; the bytes and their order are those of sending one at a time."""
+    commands = [
+        command_long(k % 250 + 1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 20.0 + k / 100, 0)
+        for k in range(100)
+    ]
+    singles_end, singles_peer = loopback_pair("loopback:singles")
+    singles_link = Link(singles_end)
+    for msg in commands:
+        singles_link.send(msg)
+    singles = [d.data for d in singles_peer.receive()]
+    assert len(singles) == len(commands)
+
+    held_end, held_peer = loopback_pair("loopback:held")
+    link = Link(held_end)
+    link.hold()
+    datagrams: list[bytes] = []
+    early: list[int] = []  # commands sent when each early datagram left
+    for k, msg in enumerate(commands):
+        link.send(msg)
+        got = [d.data for d in held_peer.receive()]
+        datagrams += got
+        early += [k] * len(got)
+    assert len(early) == 3 and early[0] < 40  # 100 commands of 44 bytes: 3 full ones
+    link.release()
+    datagrams += [d.data for d in held_peer.receive()]
+    assert b"".join(datagrams) == b"".join(singles)
+    assert len(datagrams) == -(-sum(map(len, singles)) // DATAGRAM_BYTES)
+    assert all(len(d) <= DATAGRAM_BYTES for d in datagrams)
+    # Released, the link sends each packet at once again.
+    link.send(commands[0])
+    assert len(held_peer.receive()) == 1
+
+
+def test_a_lockstep_frames_commands_are_out_before_its_answer() -> None:
+    """The station holds a step's commands and releases the marker's link last: the
+    simulator, woken by the answer, finds every command of the frame on every port."""
+    from bridge.scenario import load_scenario
+    from bridge.station import MavlinkStation
+
+    sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.yaml")
+    ends = {v.id: loopback_pair(f"loopback:{v.id}") for v in sc.vehicles}
+    gcs = MavlinkStation(
+        sc, {sid: pair[0] for sid, pair in ends.items()}, clock=SteppedClock(), log=io.StringIO()
+    )
+    sent: list[tuple[int, bytes]] = []  # (vehicle, datagram), in the order they left
+    for sid in ends:
+        transport = gcs.net.by_vehicle[sid].transport
+        original = transport.send
+
+        def logged(
+            data: bytes, sid: int = sid, original: Callable[[bytes], None] = original
+        ) -> None:
+            sent.append((sid, data))
+            original(data)
+
+        transport.send = logged  # type: ignore[method-assign]
+    marker = gcs.net.by_vehicle[1]
+    with gcs.net.held(last=marker):
+        gcs.net.send(1, command_long(1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
+        marker.send(M.MAVLink_timesync_message(1, 5))  # the answer, before the others
+        for sid in ends:
+            if sid != 1:
+                gcs.net.send(sid, command_long(sid, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
+        assert not sent  # nothing out yet
+    reader = FrameReader()
+    order = [(sid, f.msg_id) for sid, d in sent for f in reader.frames(d)]
+    assert len(sent) == len(ends)  # one datagram a link
+    assert order[-2:] == [(1, M.MAVLINK_MSG_ID_COMMAND_LONG), (1, M.MAVLINK_MSG_ID_TIMESYNC)]
+    assert sorted(s for s, m in order if m == M.MAVLINK_MSG_ID_COMMAND_LONG) == sorted(ends)
+    gcs.close()
+
+
+def test_the_station_loads_its_per_frame_kernels_before_the_flight() -> None:
+    """A new process: building the station loads the compiled fix conversion and the
+    closest-pair scan for the very argument types the flight calls them with, so its
+    first frame compiles or loads nothing (numba's first call costs about 0.3 s)."""
+    import subprocess
+    import sys
+
+    code = """
+import io
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as M
+from bridge.scenario import load_scenario
+from bridge.station import Station
+from mavcodec import FrameReader
+from transport import SteppedClock
+from units import compiled
+class Sink:
+    def send(self, sysid, msg): pass
+sc = load_scenario("scenarios/paper_case1.yaml")
+st = Station(sc, Sink(), clock=SteppedClock(), log=io.StringIO())
+kernels = (compiled.fixes_to_corridor, compiled.closest_pair)
+loaded = [len(k.signatures) for k in kernels]
+msg = M.MAVLink_global_position_int_message(100, 212500000, 816300000, 100000, 0, 0, 2500, 0, 0)
+frames = FrameReader().frames(msg.pack(M.MAVLink(None, 1, 1)) * 5)
+fixes = st.decoder.fix_frames([f.payload for f in frames])
+assert all(f is not None for f in fixes)
+st.report.separation_estimate.update(0.0, [1, 2, 3], np.zeros(3), np.arange(3.0))
+print(loaded, [len(k.signatures) for k in kernels])
+"""
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+    ).stdout.split("\n")[0]
+    assert out == "[3, 1] [3, 1]", out  # read-only rows, writable ones, and one row
