@@ -22,8 +22,9 @@ has answered at least once) the run stops with ``LockstepTimeout``, logs flushed
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -202,17 +203,28 @@ class Simulator:
         """The telemetry due at this tick: each port's packets, of every vehicle it
         serves, in order and in as few datagrams as ``transport.coalesce`` fits them
         in (a fleet on one port: one or a few datagrams a tick, not one per vehicle).
-        What else the simulator sends (ACKs, parameters, STATUSTEXT) leaves at once."""
+        The answers to what a port reads (ACKs, parameters) leave together once that
+        read is handled (``poll``, ``drain``); anything else (STATUSTEXT) at once."""
+        with self._coalesced():
+            self.mav.send_due()
+
+    @contextlib.contextmanager
+    def _coalesced(self) -> Iterator[None]:
+        """What is sent inside leaves at the end, each port's packets in order and in
+        as few datagrams as fit (``transport.coalesce``)."""
+        if self._held is not None:  # already inside: the outer one sends
+            yield
+            return
         held: dict[int, tuple[Port, list[bytes]]] = {}
         self._held = held
         try:
-            self.mav.send_due()
+            yield
         finally:
             self._held = None
-        for port, packets in held.values():
-            for datagram in coalesce(packets):
-                port.send(datagram)
-                self.datagrams_out += 1
+            for port, packets in held.values():
+                for datagram in coalesce(packets):
+                    port.send(datagram)
+                    self.datagrams_out += 1
 
     def _on_event(self, i: int, text: str) -> None:
         sid = self.fleet.sysids[i]
@@ -259,8 +271,9 @@ class Simulator:
         clock; a past deadline: what is there now)."""
         for transport in self._poller.wait(deadline_s):
             port = self._port_by_transport[id(transport)]
-            for rx in port.receive():
-                self._handle(port, rx)
+            with self._coalesced():  # the answers to a read (ACKs) leave together
+                for rx in port.receive():
+                    self._handle(port, rx)
 
     def drain(self) -> None:
         """Handle what has arrived: at most ``DRAIN_ROUNDS`` reads of each port, so a
@@ -274,9 +287,10 @@ class Simulator:
             got = False
             for transport in ready:
                 port = self._port_by_transport[id(transport)]
-                for rx in port.receive():
-                    got = True
-                    self._handle(port, rx)
+                with self._coalesced():  # the answers to a read (ACKs) leave together
+                    for rx in port.receive():
+                        got = True
+                        self._handle(port, rx)
             if not got:
                 return
 

@@ -83,7 +83,8 @@ def test_a_fleets_tick_of_telemetry_leaves_as_few_datagrams_as_fit_the_marker_af
 
 
 def test_a_command_is_answered_at_once_in_a_datagram_of_its_own() -> None:
-    """Only telemetry is coalesced: an ACK leaves when the command is handled."""
+    """An ACK leaves when the read that brought its command is handled, not with the
+    next tick's telemetry."""
     sim, station_end = _sim(30)
     link = Link(station_end)
     reader = FrameReader()
@@ -95,6 +96,27 @@ def test_a_command_is_answered_at_once_in_a_datagram_of_its_own() -> None:
         (ack,) = station_end.receive()
     (frame,) = reader.frames(ack.data)
     assert frame.msg_id == M.MAVLINK_MSG_ID_COMMAND_ACK and frame.sysid == 7
+
+
+def test_a_datagram_of_commands_is_answered_in_as_few_datagrams_in_order() -> None:
+    """A fleet on one port: the ACKs to a datagram of 30 commands leave together when it
+    is handled, coalesced, in the commands' order (not 30 datagrams)."""
+    sim, station_end = _sim(30)
+    link = Link(station_end)
+    reader = FrameReader()
+    with sim:
+        sim.begin()
+        station_end.receive()
+        link.hold()
+        for sid in range(30, 0, -1):
+            link.send(command_long(sid, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
+        link.release()
+        sim.drain()
+        got = station_end.receive()
+    acks = [f for d in got for f in reader.frames(d.data)]
+    assert [f.msg_id for f in acks] == [M.MAVLINK_MSG_ID_COMMAND_ACK] * 30
+    assert [f.sysid for f in acks] == list(range(30, 0, -1))
+    assert len(got) == 1  # 30 ACKs of 13-20 bytes: one datagram
 
 
 def test_a_held_link_sends_a_steps_commands_in_full_datagrams_then_the_rest() -> None:
