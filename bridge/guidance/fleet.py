@@ -11,7 +11,6 @@ No sockets, no pymavlink, no clock: the station loop calls ``step`` once a frame
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
@@ -42,6 +41,7 @@ from bridge.guidance.path_following import (
 )
 from bridge.guidance.planner import Decision, PlannerConfig, plan_in_fleet
 from bridge.guidance.prediction import RouteVehicle, with_merge_transition
+from bridge.guidance.spacing import guard_pass
 from units import wrap_pi
 
 JOIN_ALONG_TOL_M = 10.0
@@ -1487,9 +1487,6 @@ class FleetGuidance:
         getting back to V_m, the guard holds the follower back for the leader, and the
         two slow each other down, off every plan, into the traffic behind (traffic
         draw 1502). The guarded vehicles' commands are capped in ``out``."""
-        floor = self.design.params.safety_distance_m + GUARD_FLOOR_M
-        v_m = self.design.params.main_lane_speed_m_s
-        a_max = self.planner.accel_m_s2
         ests = {sid: fleet[sid] for sid in main}
         cmds = dict(out)
         for sid, (est, aim) in (merging or {}).items():
@@ -1497,55 +1494,48 @@ class FleetGuidance:
         x = {sid: est.at(t_s)[0] for sid, est in ests.items()}
         ahead = sorted(ests, key=lambda sid: -x[sid])
         guarded: set[int] = set()
-        held_to: dict[int, float] = {}
-        for leader, sid in itertools.pairwise(ahead):
-            if sid not in out:
-                continue  # a leaver on its link keeps to its plan
-            lead, me = ests[leader], ests[sid]
-            # The leader now: slowed since its fix toward what it was told, at most a_max.
-            told = self._last_setpoint.get(leader)
-            aim = min(cmds[leader], told.speed_m_s if told is not None else cmds[leader])
-            age_l = max(t_s - lead.t_s, 0.0)
-            v_l, lost_m = _slowed(lead.speed_m_s, aim, a_max, age_l)
-            # Until a cap takes hold the leader slows on, and the follower keeps to what
-            # it was last told: it holds its speed or, told faster (an ahead UAV of a
-            # room on its way to V_max), goes on speeding up at up to a_max.
-            tau = GUARD_LATENCY_S + self.frame_s + max(t_s - me.t_s, 0.0)
-            v_l_tau, lost_tau_m = _slowed(v_l, aim, a_max, tau)
-            told_me = self._last_setpoint.get(sid)
-            v_me_tau, gained_tau_m = _sped_up(
-                me.speed_m_s, told_me.speed_m_s if told_me is not None else 0.0, a_max, tau
+        if len(ahead) >= 2:
+            # The pass itself is compiled (``bridge.guidance.spacing``): the same caps.
+            lane = [ests[sid] for sid in ahead]
+            told = [self._last_setpoint.get(sid) for sid in ahead]
+            accel = self._accel
+            out_m_s = np.array([out.get(sid, math.nan) for sid in ahead])
+            rows = len(ahead)
+            is_guarded = np.zeros(rows, dtype=np.bool_)
+            gap_m = np.zeros(rows)
+            guard_pass(
+                np.array([x[sid] for sid in ahead]),
+                np.array([est.t_s for est in lane]),
+                np.array([est.speed_m_s for est in lane]),
+                np.array([est.lost for est in lane], dtype=np.bool_),
+                np.array([cmds[sid] for sid in ahead]),
+                out_m_s,
+                np.array([sid in out for sid in ahead], dtype=np.bool_),
+                np.array([math.nan if sp is None else sp.speed_m_s for sp in told]),
+                np.array([accel.get(sid, 1e9) for sid in ahead]),
+                np.array([sid in room_led for sid in ahead], dtype=np.bool_),
+                t_s,
+                self.design.params.safety_distance_m + GUARD_FLOOR_M,
+                self.design.params.main_lane_speed_m_s,
+                self.planner.accel_m_s2,
+                GUARD_LATENCY_S + self.frame_s,
+                GUARD_DECEL_SHARE,
+                GUARD_GAIN_1_S,
+                GUARD_SLACK_M_S,
+                self.v_lo,
+                2.0,
+                is_guarded,
+                gap_m,
             )
-            gap = x[leader] - lost_m - x[sid] + (v_l - me.speed_m_s) * tau - lost_tau_m
-            gap -= gained_tau_m
-            # The leader's speed to come, and the ground it covers settling to it: every
-            # main-lane UAV faster than V_m comes back to V_m, perhaps at once.
-            v_end = min(v_l_tau, cmds[leader])
-            if v_end > v_m:
-                v_end = v_m
-            # A leader under the guard is brought down to its own leader's end speed:
-            # its cap of this frame is not where it stops slowing.
-            v_end = min(v_end, held_to.get(leader, v_end))
-            gap += (v_l_tau - v_end) ** 2 / (2.0 * a_max)
-            decel = GUARD_DECEL_SHARE * min(a_max, self._accel.get(sid, 1e9))
-            if (
-                leader in room_led
-                and leader not in guarded
-                and not lead.lost
-                and out[sid] <= v_m
-                and gap >= floor
-            ):
-                continue  # the room's law holds this gap (above)
-            if gap >= floor:
-                allowed = v_end + math.sqrt(2.0 * decel * (gap - floor))
-            else:
-                allowed = v_end - GUARD_GAIN_1_S * (floor - gap)
-            if out[sid] > allowed and v_me_tau > allowed - GUARD_SLACK_M_S:
-                out[sid] = cmds[sid] = max(allowed, self.v_lo)
-                held_to[sid] = min(v_end, out[sid])
+            for k in np.flatnonzero(is_guarded).tolist():
+                sid = ahead[k]
+                out[sid] = float(out_m_s[k])
                 guarded.add(sid)
                 if sid not in self._guarded:
-                    self._event(t_s, sid, "spacing_guard", ahead=leader, gap_m=round(gap, 2))
+                    leader = ahead[k - 1]
+                    self._event(
+                        t_s, sid, "spacing_guard", ahead=leader, gap_m=round(float(gap_m[k]), 2)
+                    )
         self._guarded = guarded
         return guarded
 
