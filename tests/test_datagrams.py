@@ -195,9 +195,10 @@ def test_a_lockstep_frames_commands_are_out_before_its_answer() -> None:
 
 
 def test_the_station_loads_its_per_frame_kernels_before_the_flight() -> None:
-    """A new process: building the station loads the compiled fix conversion and the
-    closest-pair scan for the very argument types the flight calls them with, so its
-    first frame compiles or loads nothing (numba's first call costs about 0.3 s)."""
+    """A new process: building the station loads the compiled fix conversion, the
+    closest-pair scan and the spacing guard's pass for the very argument types the
+    flight calls them with, so no frame compiles or loads anything (numba's first call
+    costs about 0.3 s, a compile seconds)."""
     import subprocess
     import sys
 
@@ -214,17 +215,21 @@ class Sink:
     def send(self, sysid, msg): pass
 sc = load_scenario("scenarios/paper_case1.yaml")
 st = Station(sc, Sink(), clock=SteppedClock(), log=io.StringIO())
-kernels = (compiled.fixes_to_corridor, compiled.closest_pair)
+from bridge.guidance import spacing
+kernels = (compiled.fixes_to_corridor, compiled.closest_pair, spacing.guard_pass)
 loaded = [len(k.signatures) for k in kernels]
 msg = M.MAVLink_global_position_int_message(100, 212500000, 816300000, 100000, 0, 0, 2500, 0, 0)
 frames = FrameReader().frames(msg.pack(M.MAVLink(None, 1, 1)) * 5)
 fixes = st.decoder.fix_frames([f.payload for f in frames])
 assert all(f is not None for f in fixes)
 st.report.separation_estimate.update(0.0, [1, 2, 3], np.zeros(3), np.arange(3.0))
+from bridge.guidance.fleet import GUARD_COMPILED_MIN, Estimate
+lane = {k: Estimate(0.0, -60.0 * k, 0.0, 25.0, 0.0) for k in range(1, GUARD_COMPILED_MIN + 2)}
+st.guidance._spacing_guard(0.0, lane, list(lane), {k: 25.0 for k in lane})
 print(loaded, [len(k.signatures) for k in kernels])
 """
     root = Path(__file__).resolve().parent.parent
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
     ).stdout.split("\n")[0]
-    assert out == "[3, 1] [3, 1]", out  # read-only rows, writable ones, and one row
+    assert out == "[3, 1, 1] [3, 1, 1]", out  # fixes: read-only rows, writable, one row

@@ -1,5 +1,6 @@
-"""The compiled spacing-guard pass (``bridge.guidance.spacing``) against the loop in
-Python it replaced, to the bit, on seeded random lanes."""
+"""The spacing guard's pass (``bridge.guidance.spacing``), in Python on lists and
+compiled on arrays, against the guard's loop as it was before (on dicts, its helpers
+called), to the bit, on seeded random lanes."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from bridge.guidance.spacing import guard_pass
+from bridge.guidance.spacing import guard_pass, guard_pass_py
 
 LATENCY_S, DECEL_SHARE, GAIN_1_S, SLACK_M_S = 0.2, 0.7, 0.5, 0.5
 
@@ -108,29 +109,34 @@ def test_the_compiled_pass_gives_the_python_loops_caps_to_the_bit(seed: int) -> 
         t_s, floor, v_m, a_max, v_lo = 10.0, d_s + 0.25, 25.0, float(rng.uniform(1.0, 4.0)), 15.0
         want_out, want_guarded, want_gaps = _reference(lane, t_s, floor, v_m, a_max, v_lo)
         ahead = lane["ahead"]
-        out = np.array([lane["out"].get(s, math.nan) for s in ahead])
-        guarded = np.zeros(n, dtype=np.bool_)
-        gaps = np.zeros(n)
-        guard_pass(
-            np.array([lane["x"][s] for s in ahead]),
-            np.array([lane["fix_t"][s] for s in ahead]),
-            np.array([lane["v"][s] for s in ahead]),
-            np.array([lane["lost"][s] for s in ahead], dtype=np.bool_),
-            np.array([lane["cmds"][s] for s in ahead]),
-            out,
-            np.array([s in lane["out"] for s in ahead], dtype=np.bool_),
-            np.array([lane["told"].get(s, math.nan) for s in ahead]),
-            np.array([lane["accel"].get(s, 1e9) for s in ahead]),
-            np.array([s in lane["room_led"] for s in ahead], dtype=np.bool_),
-            t_s, floor, v_m, a_max, LATENCY_S, DECEL_SHARE, GAIN_1_S, SLACK_M_S, v_lo, 2.0,
-            guarded, gaps,
-        )  # fmt: skip
-        got_guarded = {s for s, g in zip(ahead, guarded.tolist(), strict=True) if g}
-        assert got_guarded == want_guarded
-        for k, s in enumerate(ahead):
-            if s in lane["out"]:
-                assert out[k].tobytes() == np.float64(want_out[s]).tobytes(), (seed, s)
-            if s in want_guarded:
-                assert gaps[k].tobytes() == np.float64(want_gaps[s]).tobytes()
+        columns = (
+            [lane["x"][s] for s in ahead],
+            [lane["fix_t"][s] for s in ahead],
+            [lane["v"][s] for s in ahead],
+            [lane["lost"][s] for s in ahead],
+            [lane["cmds"][s] for s in ahead],
+            [lane["out"].get(s, math.nan) for s in ahead],
+            [s in lane["out"] for s in ahead],
+            [lane["told"].get(s, math.nan) for s in ahead],
+            [lane["accel"].get(s, 1e9) for s in ahead],
+            [s in lane["room_led"] for s in ahead],
+        )
+        scalars = (t_s, floor, v_m, a_max, LATENCY_S, DECEL_SHARE, GAIN_1_S, SLACK_M_S, v_lo, 2.0)
+        # In Python, on lists:
+        py_cols = [list(c) for c in columns]
+        py_guarded, py_gaps = [False] * n, [0.0] * n
+        guard_pass_py(*py_cols, *scalars, [math.nan] * n, py_guarded, py_gaps)
+        # Compiled, on arrays:
+        arrays = [np.array(c) for c in columns]
+        guarded, gaps = np.zeros(n, dtype=np.bool_), np.zeros(n)
+        guard_pass(*arrays, *scalars, np.full(n, math.nan), guarded, gaps)
+        for out, flags, gap in ((py_cols[5], py_guarded, py_gaps), (arrays[5], guarded, gaps)):
+            got_guarded = {s for s, g in zip(ahead, list(flags), strict=True) if g}
+            assert got_guarded == want_guarded
+            for k, s in enumerate(ahead):
+                if s in lane["out"]:
+                    assert np.float64(out[k]).tobytes() == np.float64(want_out[s]).tobytes()
+                if s in want_guarded:
+                    assert np.float64(gap[k]).tobytes() == np.float64(want_gaps[s]).tobytes()
         hits += len(want_guarded)
     assert hits > 100  # the draws do cap vehicles, on both sides of the floor

@@ -41,7 +41,7 @@ from bridge.guidance.path_following import (
 )
 from bridge.guidance.planner import Decision, PlannerConfig, plan_in_fleet
 from bridge.guidance.prediction import RouteVehicle, with_merge_transition
-from bridge.guidance.spacing import guard_pass
+from bridge.guidance.spacing import guard_pass, guard_pass_py
 from units import wrap_pi
 
 JOIN_ALONG_TOL_M = 10.0
@@ -141,6 +141,9 @@ GUARD_SLACK_M_S = 0.5
 """A follower this much under its cap is capped too: it may be speeding up to it."""
 GUARD_LATE_M = 1.0
 """A leaver on its link this far behind its plan is followed by the guard."""
+GUARD_COMPILED_MIN = 12
+"""Main lanes of this many vehicles and more take the compiled pass of the guard;
+shorter ones the same pass in Python (making its arrays would cost more)."""
 TRIM_GAIN_1_S = 0.1
 TRIM_STEADY_S = 3.0
 TRIM_MAX_M_S = 2.0
@@ -1494,26 +1497,24 @@ class FleetGuidance:
         x = {sid: est.at(t_s)[0] for sid, est in ests.items()}
         ahead = sorted(ests, key=lambda sid: -x[sid])
         guarded: set[int] = set()
-        if len(ahead) >= 2:
-            # The pass itself is compiled (``bridge.guidance.spacing``): the same caps.
+        rows = len(ahead)
+        if rows >= 2:
             lane = [ests[sid] for sid in ahead]
             told = [self._last_setpoint.get(sid) for sid in ahead]
             accel = self._accel
-            out_m_s = np.array([out.get(sid, math.nan) for sid in ahead])
-            rows = len(ahead)
-            is_guarded = np.zeros(rows, dtype=np.bool_)
-            gap_m = np.zeros(rows)
-            guard_pass(
-                np.array([x[sid] for sid in ahead]),
-                np.array([est.t_s for est in lane]),
-                np.array([est.speed_m_s for est in lane]),
-                np.array([est.lost for est in lane], dtype=np.bool_),
-                np.array([cmds[sid] for sid in ahead]),
-                out_m_s,
-                np.array([sid in out for sid in ahead], dtype=np.bool_),
-                np.array([math.nan if sp is None else sp.speed_m_s for sp in told]),
-                np.array([accel.get(sid, 1e9) for sid in ahead]),
-                np.array([sid in room_led for sid in ahead], dtype=np.bool_),
+            columns = (
+                [x[sid] for sid in ahead],
+                [est.t_s for est in lane],
+                [est.speed_m_s for est in lane],
+                [est.lost for est in lane],
+                [cmds[sid] for sid in ahead],
+                [out.get(sid, math.nan) for sid in ahead],
+                [sid in out for sid in ahead],
+                [math.nan if sp is None else sp.speed_m_s for sp in told],
+                [accel.get(sid, 1e9) for sid in ahead],
+                [sid in room_led for sid in ahead],
+            )
+            scalars = (
                 t_s,
                 self.design.params.safety_distance_m + GUARD_FLOOR_M,
                 self.design.params.main_lane_speed_m_s,
@@ -1524,10 +1525,19 @@ class FleetGuidance:
                 GUARD_SLACK_M_S,
                 self.v_lo,
                 2.0,
-                is_guarded,
-                gap_m,
             )
-            for k in np.flatnonzero(is_guarded).tolist():
+            out_m_s: Any = columns[5]
+            is_guarded: Any = [False] * rows
+            gap_m: Any = [0.0] * rows
+            if rows < GUARD_COMPILED_MIN:
+                guard_pass_py(*columns, *scalars, [math.nan] * rows, is_guarded, gap_m)
+            else:  # the same pass compiled, on arrays (``bridge.guidance.spacing``)
+                arrays = [np.array(c) for c in columns]
+                out_m_s = arrays[5]
+                is_guarded = np.zeros(rows, dtype=np.bool_)
+                gap_m = np.zeros(rows)
+                guard_pass(*arrays, *scalars, np.full(rows, math.nan), is_guarded, gap_m)
+            for k in [k for k in range(rows) if is_guarded[k]]:
                 sid = ahead[k]
                 out[sid] = float(out_m_s[k])
                 guarded.add(sid)
