@@ -47,17 +47,23 @@ def main() -> None:
     ap.add_argument("--sizes", default="26,101,251")
     ap.add_argument("--repeat", type=int, default=1)
     ns = ap.parse_args()
-    print(f"{'N':>5} {'udp (one port)':>15} {'in process':>11} {'baseline udp':>13}")
+    print(
+        f"{'N':>5} {'udp (one port)':>15} {'best':>7} {'in process':>11} {'best':>7}"
+        f" {'baseline udp':>13}   (medians and best of {ns.repeat} run(s))"
+    )
     for n in (int(x) for x in ns.sizes.split(",")):
         sc = scenario(n)
-        out = []
+        out: list[float] = []
         for loop, extra in ((Loop.UDP, {"single_port": True}), (Loop.IN_PROCESS, {})):
             runs = []
             for _ in range(ns.repeat):
                 res = run_scenario(sc, RunOptions(loop=loop, quiet=True, **extra))
                 runs.append(res.flight_wall_s)
-            out.append(sc.duration_s / statistics.median(runs))
-        print(f"{n:>5} {out[0]:>14.1f}x {out[1]:>10.1f}x {BASELINE.get(n, '-'):>13}")
+            out += [sc.duration_s / statistics.median(runs), sc.duration_s / min(runs)]
+        print(
+            f"{n:>5} {out[0]:>14.1f}x {out[1]:>6.1f}x {out[2]:>10.1f}x {out[3]:>6.1f}x"
+            f" {BASELINE.get(n, '-'):>13}"
+        )
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {rss_mb:.0f} MB")
 

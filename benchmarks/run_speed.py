@@ -9,7 +9,9 @@ over UDP 20-29x whole command; the in-process loop did not exist.
 
     python benchmarks/run_speed.py [--repeat 5] [--scenario scenarios/paper_case1.yaml]
 
-Prints medians; no assertion (shared, noisy machines).
+Prints the median flight and the best (shortest) of the runs: on a shared machine the
+best is the steadier estimate of what the loop itself costs (other load only ever adds
+time); no assertion (shared, noisy machines).
 """
 
 from __future__ import annotations
@@ -32,11 +34,11 @@ def main() -> None:
     sc = load_scenario(ns.scenario)
     print(
         f"scenario {sc.name}: {sc.duration_s:g} s of flight, {len(sc.vehicles)} vehicles, "
-        f"lockstep, {ns.repeat} runs each (medians)"
+        f"lockstep, {ns.repeat} runs each (medians; best of the runs)"
     )
     print(
         f"  {'loop':<12} {'flight (s)':>10} {'factor':>8} {'vs udp':>7}"
-        f" {'command (s)':>12} {'factor':>8}"
+        f" {'best (s)':>9} {'factor':>8} {'command (s)':>12} {'factor':>8}"
     )
     udp_flight = None
     for loop in Loop:
@@ -50,10 +52,12 @@ def main() -> None:
             gcss.append(res.gcs_cpu_s)
         wall = statistics.median(walls)
         flight = statistics.median(flights)
+        best = min(flights)
         udp_flight = udp_flight or flight
         print(
             f"  {loop.value:<12} {flight:10.3f} {sc.duration_s / flight:7.0f}x"
-            f" {udp_flight / flight:6.1f}x {wall:12.3f} {sc.duration_s / wall:7.0f}x"
+            f" {udp_flight / flight:6.1f}x {best:9.3f} {sc.duration_s / best:7.0f}x"
+            f" {wall:12.3f} {sc.duration_s / wall:7.0f}x"
         )
         if loop is Loop.UDP:
             print(

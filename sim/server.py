@@ -205,6 +205,9 @@ class Simulator:
         in (a fleet on one port: one or a few datagrams a tick, not one per vehicle).
         The answers to what a port reads (ACKs, parameters) leave together once that
         read is handled (``poll``, ``drain``); anything else (STATUSTEXT) at once."""
+        if not self.ports:  # in process: the messages go to the station unpacked
+            self.mav.send_due()
+            return
         with self._coalesced():
             self.mav.send_due()
 
