@@ -97,10 +97,7 @@ class _ToStation:
             payload["time_boot_ms"].tolist(),
             payload["lat"], payload["lon"], payload["alt"], payload["vx"], payload["vy"],
         )  # fmt: skip
-        deliver = self.station.deliver
-        for sid, value in zip(self.sysids[idx].tolist(), values, strict=True):
-            if value is not None:
-                deliver(sid, value)
+        self.station.deliver_fixes(self.sysids[idx].tolist(), values)
 
     def message(self, i: int, msg: Any) -> None:
         self.flush()

@@ -270,6 +270,36 @@ class Station:
         }
 
     # -- inbound ---------------------------------------------------------------------
+    def deliver_fixes(self, sysids: list[int], fixes: list[Fix | None]) -> None:
+        """A run of position fixes (``deliver`` of each, in order; None: a fix the edge
+        refused)."""
+        links = self.links
+        take = self._take_fix
+        for sid, fix in zip(sysids, fixes, strict=True):
+            ls = links.get(sid)
+            if fix is not None and ls is not None:
+                take(ls, fix)
+
+    def _take_fix(self, ls: LinkState, value: Fix) -> None:
+        fix = value if self.lockstep else self._restamp(ls, value)
+        if fix is None or (self.lockstep and fix.t_s > self.t + FIX_AHEAD_S):
+            # From the future (a corrupt or forged stamp): taking it would make every
+            # true fix after it look stale.
+            ls.future_fixes += 1
+            return
+        prev = ls.fix
+        if prev is not None and fix.t_s <= prev.t_s:
+            ls.stale_fixes += 1
+            return
+        dt = fix.t_s - prev.t_s if prev is not None else 0.0
+        ls.turn_rate_rad_s = (
+            wrap_pi(fix.course_rad - prev.course_rad) / dt
+            if prev is not None and 0.0 < dt <= 1.0
+            else 0.0
+        )
+        ls.fix = fix
+        ls.last_heard_t_s = fix.t_s
+
     def deliver(self, sysid: int, value: Inbound) -> None:
         """One typed message from vehicle ``sysid``."""
         if isinstance(value, FrameMarker):
@@ -279,24 +309,7 @@ class Station:
         if ls is None:
             return
         if isinstance(value, Fix):
-            fix = value if self.lockstep else self._restamp(ls, value)
-            if fix is None or (self.lockstep and fix.t_s > self.t + FIX_AHEAD_S):
-                # From the future (a corrupt or forged stamp): taking it would make every
-                # true fix after it look stale.
-                ls.future_fixes += 1
-                return
-            prev = ls.fix
-            if prev is not None and fix.t_s <= prev.t_s:
-                ls.stale_fixes += 1
-                return
-            dt = fix.t_s - prev.t_s if prev is not None else 0.0
-            ls.turn_rate_rad_s = (
-                wrap_pi(fix.course_rad - prev.course_rad) / dt
-                if prev is not None and 0.0 < dt <= 1.0
-                else 0.0
-            )
-            ls.fix = fix
-            ls.last_heard_t_s = fix.t_s
+            self._take_fix(ls, value)
         elif isinstance(value, Heartbeat):
             if value.is_gcs:
                 return
@@ -731,14 +744,12 @@ class MavlinkStation:
 
     def _deliver_fixes(self, frames: list[Frame]) -> None:
         """The fixes of ``frames`` (each from the vehicle its frame names), in order."""
-        deliver, decoder = self.station.deliver, self.station.decoder
+        decoder = self.station.decoder
         if len(frames) >= FIX_BATCH_MIN:
             fixes = decoder.fix_frames([f.payload for f in frames])
         else:
             fixes = [decoder.fix_frame(f) for f in frames]
-        for frame, fix in zip(frames, fixes, strict=True):
-            if fix is not None:
-                deliver(frame.sysid, fix)
+        self.station.deliver_fixes([f.sysid for f in frames], fixes)
 
     def drain(self) -> None:
         """Read what has arrived, at most ``DRAIN_ROUNDS`` reads of each link."""

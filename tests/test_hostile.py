@@ -145,9 +145,12 @@ def test_a_simulator_killed_mid_run_is_never_reported_ok() -> None:
     me = psutil.Process()
 
     def kill_the_simulator() -> None:
-        for _ in range(200):
+        # Mid-run: once the simulator has its UDP ports (it has started, and the station
+        # is about to fly with it), and a second later; not while it is still starting
+        # (a loaded machine can take over a second to import and load its kernels).
+        for _ in range(400):
             kids = [p for p in me.children() if "sim" in " ".join(p.cmdline())]
-            if kids:
+            if kids and kids[0].net_connections(kind="udp"):
                 threading.Event().wait(1.0)
                 kids[0].kill()
                 return
