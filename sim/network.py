@@ -21,6 +21,8 @@ class Received:
     msg: Any
     raw: bytes
     peer: Address | None
+    datagram: int = 0
+    """Which datagram of the read it came in (its answers leave together)."""
 
 
 @dataclass
@@ -55,13 +57,13 @@ class Port:
     def receive(self) -> list[Received]:
         out: list[Received] = []
         reader, verifier = self.reader, self.verifier
-        for dg in self.transport.receive():
+        for k, dg in enumerate(self.transport.receive()):
             for frame in reader.frames(dg.data, dg.stream):
                 if verifier is not None and not verifier.check(frame):
                     continue
                 m = reader.decode(frame)
                 if m is not None:
-                    out.append(Received(m, frame.raw, dg.source))
+                    out.append(Received(m, frame.raw, dg.source, k))
         return out
 
     def send(self, packet: bytes) -> None:

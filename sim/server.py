@@ -22,9 +22,8 @@ has answered at least once) the run stops with ``LockstepTimeout``, logs flushed
 
 from __future__ import annotations
 
-import contextlib
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -208,26 +207,47 @@ class Simulator:
         if not self.ports:  # in process: the messages go to the station unpacked
             self.mav.send_due()
             return
-        with self._coalesced():
-            self.mav.send_due()
-
-    @contextlib.contextmanager
-    def _coalesced(self) -> Iterator[None]:
-        """What is sent inside leaves at the end, each port's packets in order and in
-        as few datagrams as fit (``transport.coalesce``)."""
-        if self._held is not None:  # already inside: the outer one sends
-            yield
-            return
-        held: dict[int, tuple[Port, list[bytes]]] = {}
-        self._held = held
+        self._hold()
         try:
-            yield
+            self.mav.send_due()
         finally:
-            self._held = None
-            for port, packets in held.values():
-                for datagram in coalesce(packets):
-                    port.send(datagram)
-                    self.datagrams_out += 1
+            self._release()
+
+    def _handle_read(self, port: Port) -> bool:
+        """Handle what a port has; the answers to each datagram (its COMMAND_ACKs) leave
+        together once it is handled, coalesced (a datagram of 30 commands: one of 30
+        ACKs). Answers to different datagrams never share one: a copy of a command
+        sent apart on a lossy link has its ACK sent apart too. Whether anything came."""
+        got = False
+        datagram = -1
+        held = False
+        try:
+            for rx in port.receive():
+                got = True
+                if rx.datagram != datagram:
+                    if held:
+                        self._release()
+                    self._hold()
+                    held, datagram = True, rx.datagram
+                self._handle(port, rx)
+        finally:
+            if held:
+                self._release()
+        return got
+
+    def _hold(self) -> None:
+        """Keep what is sent (``_send``) until ``_release``, by port."""
+        assert self._held is None, "already holding"
+        self._held = {}
+
+    def _release(self) -> None:
+        """Send what was kept: each port's packets in order, in as few datagrams as
+        fit (``transport.coalesce``)."""
+        held, self._held = self._held or {}, None
+        for port, packets in held.values():
+            for datagram in coalesce(packets):
+                port.send(datagram)
+                self.datagrams_out += 1
 
     def _on_event(self, i: int, text: str) -> None:
         sid = self.fleet.sysids[i]
@@ -273,10 +293,7 @@ class Simulator:
         """Handle everything that arrives until wall time ``deadline_s`` (on the injected
         clock; a past deadline: what is there now)."""
         for transport in self._poller.wait(deadline_s):
-            port = self._port_by_transport[id(transport)]
-            with self._coalesced():  # the answers to a read (ACKs) leave together
-                for rx in port.receive():
-                    self._handle(port, rx)
+            self._handle_read(self._port_by_transport[id(transport)])
 
     def drain(self) -> None:
         """Handle what has arrived: at most ``DRAIN_ROUNDS`` reads of each port, so a
@@ -289,11 +306,7 @@ class Simulator:
                 return
             got = False
             for transport in ready:
-                port = self._port_by_transport[id(transport)]
-                with self._coalesced():  # the answers to a read (ACKs) leave together
-                    for rx in port.receive():
-                        got = True
-                        self._handle(port, rx)
+                got = self._handle_read(self._port_by_transport[id(transport)]) or got
             if not got:
                 return
 

@@ -100,7 +100,8 @@ def test_a_command_is_answered_at_once_in_a_datagram_of_its_own() -> None:
 
 def test_a_datagram_of_commands_is_answered_in_as_few_datagrams_in_order() -> None:
     """A fleet on one port: the ACKs to a datagram of 30 commands leave together when it
-    is handled, coalesced, in the commands' order (not 30 datagrams)."""
+    is handled, coalesced, in the commands' order (not 30 datagrams); the ACKs to two
+    datagrams read at once leave apart (a copy's ACK never rides with its twin's)."""
     sim, station_end = _sim(30)
     link = Link(station_end)
     reader = FrameReader()
@@ -113,10 +114,15 @@ def test_a_datagram_of_commands_is_answered_in_as_few_datagrams_in_order() -> No
         link.release()
         sim.drain()
         got = station_end.receive()
+        for sid in (4, 5):
+            link.send(command_long(sid, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 23.0, 0))
+        sim.drain()
+        apart = station_end.receive()
     acks = [f for d in got for f in reader.frames(d.data)]
     assert [f.msg_id for f in acks] == [M.MAVLINK_MSG_ID_COMMAND_ACK] * 30
     assert [f.sysid for f in acks] == list(range(30, 0, -1))
     assert len(got) == 1  # 30 ACKs of 13-20 bytes: one datagram
+    assert [[f.sysid for f in reader.frames(d.data)] for d in apart] == [[4], [5]]
 
 
 def test_a_held_link_sends_a_steps_commands_in_full_datagrams_then_the_rest() -> None:
@@ -153,6 +159,26 @@ def test_a_held_link_sends_a_steps_commands_in_full_datagrams_then_the_rest() ->
     # Released, the link sends each packet at once again.
     link.send(commands[0])
     assert len(held_peer.receive()) == 1
+
+
+def test_copies_of_a_command_never_share_a_datagram() -> None:
+    """On a lossy link the Commander sends each command two or three times (the same
+    message again): held, every copy goes in another datagram than its twin, or one
+    lost datagram would take all copies; different commands still share one."""
+    end, peer = loopback_pair("loopback:copies")
+    link = Link(end)
+    reader = FrameReader()
+    link.hold()
+    for sid in (1, 2, 3):
+        msg = command_long(sid, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0)
+        for _ in range(3):
+            link.send(msg)
+    link.release()
+    datagrams = [
+        [reader.decode(f).target_system for f in reader.frames(d.data)] for d in peer.receive()
+    ]
+    # Each copy in the next datagram; a vehicle's first copy rides with the last's last.
+    assert datagrams == [[1], [1], [1, 2], [2], [2, 3], [3], [3]]
 
 
 def test_a_lockstep_frames_commands_are_out_before_its_answer() -> None:
