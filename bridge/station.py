@@ -799,11 +799,12 @@ class MavlinkStation:
         st = self.station
         self.drain()
         self._flown(self.clock.monotonic_s())
-        with self.net.held(last=self._marker_link):
-            with self.step_lock:
-                st.step(marker_ns / 1e9)
-                if self.on_step is not None:
-                    self.on_step()
+        # Under the step lock, held: nothing else sends on the links meanwhile (an
+        # operator's command waits for the lock).
+        with self.step_lock, self.net.held(last=self._marker_link):
+            st.step(marker_ns / 1e9)
+            if self.on_step is not None:
+                self.on_step()
             if self._marker_link is not None:
                 self._marker_link.send(frame_answer(marker_ns))
 
