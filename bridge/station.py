@@ -188,8 +188,9 @@ class Station:
         self.release_pending: set[int] | None = None
         """External vehicles sent the heading-hold release and not yet acknowledging it
         (None before the end)."""
-        self.marker_repeat = False
-        """The simulator sent the last frame's marker again (our answer was lost)."""
+        self.marker_repeat: int | None = None
+        """The marker the simulator sent again (our answer lost, or late): answered
+        again with its own value, once that frame has been stepped."""
         self.last_marker_ns: int | None = None
         self.marker_vehicle = scenario.simulated[0].id if scenario.simulated else None
         self._marker_refusals: set[str] = set()
@@ -361,7 +362,7 @@ class Station:
         if sysid != self.marker_vehicle:
             why = f"from vehicle {sysid}, not the simulator's first vehicle"
         elif last is not None and t_ns == last:
-            self.marker_repeat = True  # the simulator asks again: answer, do not re-step
+            self.marker_repeat = t_ns  # the simulator asks again: answer, do not re-step
             return
         elif last is None and not 0 <= t_ns <= frame_ns:
             why = "the first marker is not at the start"
@@ -772,10 +773,14 @@ class MavlinkStation:
             now = self.clock.monotonic_s()
             if st.lockstep:
                 self.poll(now + 0.05)
-                if st.marker_repeat:
-                    st.marker_repeat = False
-                    if self._marker_link is not None and st.last_marker_ns is not None:
-                        self._marker_link.send(frame_answer(st.last_marker_ns))
+                repeat, st.marker_repeat = st.marker_repeat, None
+                # Answer a repeated marker with its own value, and only for a frame
+                # already stepped: the same read may have brought the next frame's
+                # marker, and answering that before its step would let the simulator
+                # run on without the frame's commands (a station stalled for 3 s at
+                # Case 1's first decision flew other bits than one that was not).
+                if repeat is not None and repeat != st.marker and self._marker_link is not None:
+                    self._marker_link.send(frame_answer(repeat))
                 if st.marker is None:
                     continue
                 ts, st.marker = st.marker, None

@@ -165,7 +165,7 @@ def test_frame_markers_only_from_the_simulator_in_order_and_at_most_a_frame_ahea
     assert st.marker == 0
     st.marker = None
     st.deliver(first, FrameMarker(0))  # asked again: answer, do not step again
-    assert st.marker is None and st.marker_repeat
+    assert st.marker is None and st.marker_repeat == 0
     st.deliver(other, FrameMarker(100_000_000))  # another vehicle's
     st.deliver(first, FrameMarker(45_000_000_000))  # 45 s ahead
     st.deliver(first, FrameMarker(1000_000_000_000))  # 1000 s ahead

@@ -26,3 +26,36 @@ def test_identical_results_over_every_loop(path: Path) -> None:
         assert res.results["min_separation"]["m"] >= d_s - 0.5, (loop, res.results["problems"])
     assert results[Loop.LOOPBACK] == results[Loop.UDP]
     assert results[Loop.IN_PROCESS] == results[Loop.UDP]
+
+
+@pytest.mark.slow
+def test_a_station_stalled_for_seconds_flies_the_same_lockstep_run(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Lockstep results do not depend on wall time: a station that stalls 3 s in its
+    step at Case 1's first decision (what a cold numba compile does in a fresh clone)
+    gives the results of one that does not. The simulator asks for the frame's answer
+    again every 0.5 s meanwhile; those repeats, read with the next frame's marker, were
+    once answered with that next frame's value, before its step, and the simulator ran
+    on without the frame's commands (merged at 37.449 s, not 37.448 s)."""
+    import time
+
+    from bridge.guidance.fleet import FleetGuidance
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    steady = run_scenario(sc, RunOptions(loop=Loop.UDP, quiet=True)).results
+    step = FleetGuidance.step
+    stalled: list[float] = []
+
+    def stalling(self: FleetGuidance, t_s: float, fleet: dict) -> object:
+        if not stalled and t_s >= 12.3 - 1e-9:
+            stalled.append(t_s)
+            time.sleep(3.0)
+        return step(self, t_s, fleet)
+
+    monkeypatch.setattr(FleetGuidance, "step", stalling)
+    late = run_scenario(sc, RunOptions(loop=Loop.UDP, quiet=True)).results
+    assert stalled
+    assert {k: v for k, v in late.items() if k != "run"} == {
+        k: v for k, v in steady.items() if k != "run"
+    }
