@@ -42,10 +42,9 @@ class Link:
         self.verifier = Verifier(signing, clock) if signing is not None else None
         self._held: list[bytes] | None = None
         self._held_bytes = 0
-        self._held_ids: set[int] = set()
-        """The message objects in the held run (a copy of one starts the next run)."""
-        self._held_msgs: list[Any] = []
-        """... kept alive while held, so that no new message can take a freed one's id."""
+        self._held_msgs: dict[int, Any] = {}
+        """The message objects in the held run by id (a copy of one starts the next
+        run), kept alive while held so that no new message can take a freed one's id."""
 
     @property
     def connection(self) -> str:
@@ -63,7 +62,7 @@ class Link:
         if held is None:
             self.transport.send(buf)
         else:
-            copy = id(msg) in self._held_ids
+            copy = id(msg) in self._held_msgs
             if held and (copy or self._held_bytes + len(buf) > DATAGRAM_BYTES):
                 # A full datagram leaves at once: the vehicles start on their commands
                 # while the station works on (a fleet on one link). So does one that
@@ -71,12 +70,10 @@ class Link:
                 # lossy link): a copy is only worth sending in another datagram.
                 self.transport.send(b"".join(held))
                 held.clear()
-                self._held_ids.clear()
                 self._held_msgs.clear()
                 self._held_bytes = 0
             held.append(buf)
-            self._held_ids.add(id(msg))
-            self._held_msgs.append(msg)
+            self._held_msgs[id(msg)] = msg
             self._held_bytes += len(buf)
         return buf
 
@@ -85,7 +82,6 @@ class Link:
         (``transport.DATAGRAM_BYTES``), which leaves as it fills."""
         if self._held is None:
             self._held, self._held_bytes = [], 0
-            self._held_ids.clear()
             self._held_msgs.clear()
 
     def release(self) -> None:
@@ -93,7 +89,6 @@ class Link:
         step's commands to the vehicles on a link, and the lockstep answer after them,
         leave together, not one datagram a command."""
         held, self._held = self._held, None
-        self._held_ids.clear()
         self._held_msgs.clear()
         if held:
             self.transport.send(b"".join(held))

@@ -302,26 +302,6 @@ def _off_tangent_rad(course_rad: float, x_m: float, y_m: float) -> float:
     return abs(wrap_pi(course_rad - math.atan2(y_m, x_m) - 0.5 * math.pi))
 
 
-def _slowed(v_m_s: float, aim_m_s: float, decel_m_s2: float, dt_s: float) -> tuple[float, float]:
-    """A speed slowing toward ``aim_m_s`` at ``decel_m_s2`` for ``dt_s``: the speed then,
-    and the ground lost against holding ``v_m_s`` (0 when the aim is not slower)."""
-    if aim_m_s >= v_m_s or dt_s <= 0.0:
-        return v_m_s, 0.0
-    t = min(dt_s, (v_m_s - aim_m_s) / decel_m_s2)
-    v = v_m_s - decel_m_s2 * t
-    return v, 0.5 * decel_m_s2 * t * t + (v_m_s - v) * (dt_s - t)
-
-
-def _sped_up(v_m_s: float, aim_m_s: float, accel_m_s2: float, dt_s: float) -> tuple[float, float]:
-    """A speed rising toward ``aim_m_s`` at ``accel_m_s2`` for ``dt_s``: the speed then,
-    and the ground gained against holding ``v_m_s`` (0 when the aim is not faster)."""
-    if aim_m_s <= v_m_s or dt_s <= 0.0:
-        return v_m_s, 0.0
-    t = min(dt_s, (aim_m_s - v_m_s) / accel_m_s2)
-    v = v_m_s + accel_m_s2 * t
-    return v, 0.5 * accel_m_s2 * t * t + (v - v_m_s) * (dt_s - t)
-
-
 @dataclass(slots=True)
 class Setpoint:
     course_rad: float

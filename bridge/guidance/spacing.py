@@ -57,15 +57,17 @@ def guard_pass_py(
     command, or a leaver's aim); ``told_m_s`` its last setpoint's speed (NaN: none);
     ``accel_m_s2`` its identified acceleration (1e9: none); ``latency_s`` the guard's
     latency plus the frame. Scratch: ``held_to``, all NaN. Out: ``guarded`` and, for
-    guarded rows, ``gap_m``. The leader's slowing since its fix and the follower's
-    speeding up are the guard's ``_slowed`` and ``_sped_up``, written out."""
+    guarded rows, ``gap_m``. The leader slows toward its aim at ``a_max`` (since its fix,
+    then for the latency) and the follower speeds up toward what it was told, each
+    worked out in place (``tests/test_spacing.py`` keeps the helpers the loop called
+    before)."""
     for f in range(1, len(x_m)):
         if not capped[f]:
             continue
         ld = f - 1
         told = told_m_s[ld]
         aim = cmd_m_s[ld] if math.isnan(told) else min(cmd_m_s[ld], told)
-        # The leader since its fix: slowed toward ``aim`` at a_max (_slowed).
+        # The leader since its fix: slowed toward ``aim`` at a_max.
         age_l = max(t_s - fix_t_s[ld], 0.0)
         v_l, lost_m = speed_m_s[ld], 0.0
         if aim < v_l and age_l > 0.0:
@@ -73,13 +75,13 @@ def guard_pass_py(
             v0, v_l = v_l, v_l - a_max * dt
             lost_m = 0.5 * a_max * dt * dt + (v0 - v_l) * (age_l - dt)
         tau = latency_s + max(t_s - fix_t_s[f], 0.0)
-        # ... and on for tau (_slowed) ...
+        # ... and on for tau ...
         v_l_tau, lost_tau_m = v_l, 0.0
         if aim < v_l and tau > 0.0:
             dt = min(tau, (v_l - aim) / a_max)
             v_l_tau = v_l - a_max * dt
             lost_tau_m = 0.5 * a_max * dt * dt + (v_l - v_l_tau) * (tau - dt)
-        # The follower for tau: speeding up to what it was told (_sped_up).
+        # The follower for tau: speeding up to what it was told.
         told_me = told_m_s[f]
         aim_me = 0.0 if math.isnan(told_me) else told_me
         v_me = speed_m_s[f]
