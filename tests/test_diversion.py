@@ -182,6 +182,7 @@ CAMPAIGN = 100
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # minutes of draws, beside the other tests in CI
 def test_random_operator_sequences_keep_separation(tmp_path: Path) -> None:
     lost: list[str] = []
     accepted = {"reinsert": 0, "divert": 0}

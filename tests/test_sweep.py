@@ -61,6 +61,7 @@ def _rows(path: Path) -> list[dict[str, object]]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # minutes of draws, beside the other tests in CI
 def test_the_ci_campaign_keeps_separation_in_every_draw(tmp_path: Path) -> None:
     """At least 200 in-process draws: no separation loss, no refusal, no crash."""
     out = tmp_path / "ci"
