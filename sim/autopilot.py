@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 import numpy as np
 
@@ -475,8 +476,14 @@ class Fleet:
             self.check_failsafe(t_s)
         if self._taking_off:
             self._takeoff(dt_s)
+        args = (*self.tick_arrays(), dt_s)
+        fleet_tick(*args)
+
+    def tick_arrays(self) -> tuple[Any, ...]:
+        """``sim.kernels.fleet_tick``'s arguments but the tick: the state it advances in
+        place and what the setpoint law reads."""
         st, lim = self.state, self.limits
-        fleet_tick(
+        return (
             st.east_m, st.north_m, st.speed_m_s, st.course_rad, st.lat_accel_m_s2,
             MODE_KIND[self.mode], self.landed,
             self.hold_active, self.hold_course, self.hold_lat_accel,
@@ -484,5 +491,11 @@ class Fleet:
             self.target_speed, self.min_groundspeed, self.speed_accel,
             lim.speed_min_m_s, lim.speed_max_m_s, lim.accel_max_m_s2, lim.lat_accel_max_m_s2,
             self.param_array("WP_LOITER_RAD"), self.param_array("SIM_HDG_TAU"),
-            lim.lat_ratio, lim.roll_tau_s, lim.throttle_speed_max_m_s, dt_s,
+            lim.lat_ratio, lim.roll_tau_s, lim.throttle_speed_max_m_s,
         )  # fmt: skip
+
+    def plain_tick(self, t_s: float) -> bool:
+        """Whether ``step(t_s, ...)`` would do nothing but the setpoint law and the
+        dynamics (no failsafe to check, no takeoff), so that several such ticks can run
+        in one compiled call (``sim.kernels.frame_ticks``)."""
+        return t_s < self._failsafe_next_s and not self._taking_off

@@ -70,8 +70,8 @@ class SimClock:
         """A period as a whole number of ticks (at least one)."""
         return max(1, round(period_s / self.tick_s))
 
-    def advance(self) -> None:
-        self.ticks += 1
+    def advance(self, ticks: int = 1) -> None:
+        self.ticks += ticks
 
     def wall_deadline_s(self, ticks: int) -> float | None:
         """Wall time at which tick ``ticks`` is due; None in lockstep."""

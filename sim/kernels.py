@@ -225,6 +225,69 @@ def fill_global_position_int(
         row["hdg"] = np.round(hdg_deg * 100.0) % 36000.0
 
 
+@jit
+def frame_ticks(
+    east: np.ndarray,
+    north: np.ndarray,
+    speed: np.ndarray,
+    course: np.ndarray,
+    lat_accel: np.ndarray,
+    kind: np.ndarray,
+    landed: np.ndarray,
+    hold_active: np.ndarray,
+    hold_course: np.ndarray,
+    hold_lat_accel: np.ndarray,
+    nav_east: np.ndarray,
+    nav_north: np.ndarray,
+    target_speed: np.ndarray,
+    min_groundspeed: np.ndarray,
+    speed_accel: np.ndarray,
+    speed_min: np.ndarray,
+    speed_max: np.ndarray,
+    accel_max: np.ndarray,
+    lat_accel_max: np.ndarray,
+    loiter_radius: np.ndarray,
+    tau: np.ndarray,
+    lat_ratio: np.ndarray,
+    roll_tau: np.ndarray,
+    thr_vmax: np.ndarray,
+    dt: float,
+    up: np.ndarray,
+    home_alt_m: np.ndarray,
+    rot: np.ndarray,
+    base: np.ndarray,
+    p: np.ndarray,
+    idx: np.ndarray,
+    starts: np.ndarray,
+    boot_ms: np.ndarray,
+    closest: bool,
+    closest_m: np.ndarray,
+    closest_i: np.ndarray,
+    closest_j: np.ndarray,
+) -> None:
+    """``boot_ms.size`` ticks in one call, each what a tick does with nothing else due
+    (``Simulator._ticks_batched``): ``fleet_tick``; then, if ``closest``, the closest
+    pair into ``closest_*[s]``; then the GLOBAL_POSITION_INT rows of the vehicles due,
+    ``idx[starts[s]:starts[s + 1]]`` into the same rows of ``p``, stamped ``boot_ms[s]``.
+    The same kernels as tick by tick, so the same bits."""
+    for s in range(boot_ms.size):
+        fleet_tick(
+            east, north, speed, course, lat_accel, kind, landed,
+            hold_active, hold_course, hold_lat_accel, nav_east, nav_north,
+            target_speed, min_groundspeed, speed_accel,
+            speed_min, speed_max, accel_max, lat_accel_max,
+            loiter_radius, tau, lat_ratio, roll_tau, thr_vmax, dt,
+        )  # fmt: skip
+        if closest:
+            closest_m[s], closest_i[s], closest_j[s] = closest_pair(east, north)
+        a, b = starts[s], starts[s + 1]
+        if b > a:
+            fill_global_position_int(
+                p[a:b], idx[a:b], east, north, up, speed, course, home_alt_m, rot, base,
+                boot_ms[s],
+            )  # fmt: skip
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels a tick and its telemetry use,
     before the simulator's clock starts (a cold compile takes seconds)."""
@@ -244,4 +307,12 @@ def warm_up() -> None:
     closest_pair(np.zeros(2), np.ones(2))
     from sim.autopilot import Fleet, VehicleInit
 
-    Fleet([VehicleInit(1, 0.0, 0.0, 0.0, 20.0, 90.0)]).step(0.0, 0.02)
+    fleet = Fleet([VehicleInit(1, 0.0, 0.0, 0.0, 20.0, 90.0)])
+    fleet.step(0.0, 0.02)
+    starts = np.array([0, 1], dtype=np.int64)
+    near = np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    args = (
+        *fleet.tick_arrays(), 0.02, one, one, frame.ecef_rotation, frame.ecef_origin,
+        p, idx, starts, idx, True, *near,
+    )  # fmt: skip
+    frame_ticks(*args)

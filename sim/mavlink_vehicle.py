@@ -110,6 +110,9 @@ class VehicleMav:
 
 STREAMS: tuple[int, ...] = tuple(DEFAULT_RATES_HZ)
 STREAM_COLUMN = {msg_id: k for k, msg_id in enumerate(STREAMS)}
+POSITION = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+POSITION_COLUMN = STREAM_COLUMN[POSITION]
+_NO_VEHICLES = np.zeros(0, dtype=np.int64)
 FAST = (
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -126,7 +129,8 @@ Send = Callable[[int, list[bytes]], None]
 class DirectSink(Protocol):
     """Takes the fleet's messages unpacked, for a ground station in the same process:
     ``fast`` gets a fast stream's payload rows (MAVLink units, the fields ``Framer``
-    would pack), ``message`` any other message object."""
+    would pack; the rows of several ticks in one call, in tick order, when ticks are
+    run together), ``message`` any other message object."""
 
     def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None: ...
 
@@ -232,6 +236,36 @@ class FleetMavlink:
         for i, packets in outbox.items():
             self.send(i, packets)
         return sent
+
+    def positions_only(self, tick: int) -> np.ndarray | None:
+        """In process (``direct``): the vehicles whose GLOBAL_POSITION_INT is due at
+        ``tick`` (maybe none) when nothing else is due then; else None."""
+        if self.direct is None:
+            return None
+        groups = self._due(tick)
+        if not groups:
+            return _NO_VEHICLES
+        if len(groups) == 1 and groups[0][0] == POSITION_COLUMN:
+            return groups[0][1]
+        return None
+
+    def position_rows(self, n: int) -> np.ndarray:
+        return self.framers[POSITION].empty(n)
+
+    def position_frame(self) -> tuple[Any, ...]:
+        """``sim.kernels.fill_global_position_int``'s fleet arguments: altitude, home
+        altitude, the origin's ECEF rotation and offset."""
+        return (
+            self.fleet.state.up_m,
+            self.home_geo.alt_m,
+            self.origin.ecef_rotation,
+            self.origin.ecef_origin,
+        )
+
+    def deliver_positions(self, idx: np.ndarray, rows: np.ndarray) -> None:
+        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``positions_only``)."""
+        assert self.direct is not None
+        self.direct.fast(POSITION, idx, rows)
 
     def _direct(self, msg_id: int, idx: np.ndarray) -> int:
         assert self.direct is not None

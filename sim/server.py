@@ -25,6 +25,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import accumulate
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -35,7 +36,7 @@ from mavcodec.signing import Signer, SigningKey, Verifier
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
-from sim.kernels import warm_up
+from sim.kernels import frame_ticks, warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
@@ -118,6 +119,8 @@ class Simulator:
         self.truth: TruthLog | None = None
         self.closest: tuple[float, float, int, int] | None = None
         """(metres, t_s, sysid, sysid) of the closest approach so far (``closest_until_s``)."""
+        self._plain_rows: list[np.ndarray] = []
+        """The vehicles due a fix at each of the ticks ``_plain_ticks`` found plain."""
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
@@ -378,12 +381,76 @@ class Simulator:
         self._send_due()
 
     def advance_frame(self) -> None:
-        """Handle what has arrived, then run the ticks of one frame (lockstep)."""
+        """Handle what has arrived, then run the ticks of one frame (lockstep). In
+        process, the runs of ticks with nothing due but the dynamics and the position
+        fixes go through one compiled call each (``_ticks_batched``)."""
         self.drain()
-        for _ in range(self.clock.ticks_for(self.cfg.frame_s)):
-            self._tick()
-            if self.clock.ticks % self.clock.ticks_for(self.cfg.frame_s):
+        n = self.clock.ticks_for(self.cfg.frame_s)
+        done = 0
+        while done < n:
+            k = self._plain_ticks(n - done)
+            if k >= 2:
+                self._ticks_batched(k)
+            else:
+                k = 1
+                self._tick()
+            done += k
+            if self.clock.ticks % n:
                 self.drain()
+
+    def _plain_ticks(self, most: int) -> int:
+        """How many of the next ``most`` ticks are plain: in process (no port to
+        drain between them), no truth log, the fleet with nothing to do but its
+        dynamics (``Fleet.plain_tick``) and nothing due but position fixes
+        (``FleetMavlink.positions_only``). Their vehicles are kept for the batch."""
+        self._plain_rows = []
+        if self.ports or self.truth is not None:
+            return 0
+        ticks, tick_s = self.clock.ticks, self.clock.tick_s
+        k = 0
+        while k < most and self.fleet.plain_tick((ticks + k) * tick_s):
+            idx = self.mav.positions_only(ticks + k + 1)
+            if idx is None:
+                break
+            self._plain_rows.append(idx)
+            k += 1
+        return k
+
+    def _ticks_batched(self, k: int) -> None:
+        """The next ``k`` plain ticks (``_plain_ticks``) in one compiled call
+        (``sim.kernels.frame_ticks``): the same kernels as ``_tick``, in the same order,
+        so the same bits; the fixes go to the sink together, in tick order."""
+        rows = self._plain_rows[:k]
+        clock = self.clock
+        ticks, tick_s = clock.ticks, clock.tick_s
+        idx = np.concatenate(rows)
+        starts = np.array([0, *accumulate(r.size for r in rows)], dtype=np.int64)
+        # SimClock.boot_ms at each tick, once it has advanced to it.
+        boot = np.array(
+            [round((ticks + s + 1) * tick_s * 1000.0) & 0xFFFFFFFF for s in range(k)],
+            dtype=np.int64,
+        )
+        payload = self.mav.position_rows(idx.size)
+        until = self.cfg.closest_until_s
+        near_m = np.empty(k)
+        near_i = np.empty(k, dtype=np.int64)
+        near_j = np.empty(k, dtype=np.int64)
+        args = (
+            *self.fleet.tick_arrays(), self.cfg.tick_s, *self.mav.position_frame(),
+            payload, idx, starts, boot, until is not None, near_m, near_i, near_j,
+        )  # fmt: skip
+        frame_ticks(*args)
+        self.fleet.t_s = (ticks + k - 1) * tick_s
+        clock.advance(k)
+        if until is not None:
+            ids = self.fleet.sysids
+            for s in range(k):
+                t = (ticks + s + 1) * tick_s
+                m, j = float(near_m[s]), int(near_j[s])
+                if t <= until + 1e-9 and j >= 0 and (self.closest is None or m < self.closest[0]):
+                    self.closest = (m, t, ids[int(near_i[s])], ids[j])
+        if idx.size:
+            self.mav.deliver_positions(idx, payload)
 
     def _wait_for_peer(self) -> None:
         wall = self.clock.wall

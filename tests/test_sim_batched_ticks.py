@@ -1,0 +1,134 @@
+"""In process the simulator runs each run of plain ticks (nothing due but the dynamics
+and position fixes) in one compiled call (``Simulator._ticks_batched``). It must give
+what ticking one by one gives, to the bit: the fixes and their stamps, the other
+messages in their order, the closest approach and the final state, through setpoints,
+the setpoint failsafe's hold and circling, and mode changes."""
+
+from __future__ import annotations
+
+import math
+import random
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from sim.autopilot import VehicleInit
+from sim.clock import ClockMode
+from sim.geo import Origin
+from sim.server import SimConfig, Simulator
+from transport import SteppedClock
+
+SLOW_STREAMS = (
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_ATTITUDE,
+    M.MAVLINK_MSG_ID_VFR_HUD,
+    M.MAVLINK_MSG_ID_SYS_STATUS,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME,
+)
+"""The streams a station that reads only positions and heartbeats turns off."""
+
+
+class Recorder:
+    """A ``DirectSink`` that keeps everything, one entry per fix row."""
+
+    def __init__(self) -> None:
+        self.log: list[tuple[Any, ...]] = []
+        self.fast_calls = 0
+
+    def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None:
+        self.fast_calls += 1
+        for i, row in zip(idx.tolist(), payload, strict=True):
+            self.log.append(("fast", msg_id, i, row.tobytes()))
+
+    def message(self, i: int, msg: Any) -> None:
+        self.log.append(("message", i, msg.get_type(), repr(sorted(msg.to_dict().items()))))
+
+    def ack(self, i: int, command: int, result: int) -> None:
+        self.log.append(("ack", i, command, result))
+
+
+def _fly(seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    rng = random.Random(seed)
+    n = rng.randint(2, 9)
+    vehicles = [
+        VehicleInit(
+            i + 1,
+            rng.uniform(-800.0, 800.0),
+            rng.uniform(-800.0, 800.0),
+            0.0,
+            rng.uniform(16.0, 30.0),
+            rng.uniform(0.0, 360.0),
+        )
+        for i in range(n)
+    ]
+    cfg = SimConfig(
+        vehicles=vehicles,
+        origin=Origin(rng.uniform(-60, 60), rng.uniform(-170, 170), 100.0),
+        mode=ClockMode.LOCKSTEP,
+        frame_s=0.1,
+        closest_until_s=rng.uniform(5.0, 40.0),
+        params={"SIM_SP_TIMEOUT": 2.0, "SIM_SP_HOLD": 3.0},
+    )
+    with monkeypatch.context() as m:
+        if not batched:
+            m.setattr(Simulator, "_plain_ticks", lambda self, most: 0)
+        sink = Recorder()
+        sim = Simulator(cfg, [], wall=SteppedClock(), direct=sink)
+        commanded = set(rng.sample(range(n), rng.randint(1, n)))
+        quiet_from = rng.uniform(5.0, 20.0)  # then no setpoints: hold, then circling
+        with sim:
+            sim.begin()
+            for frame in range(400):
+                t = frame * 0.1
+                if frame in (0, 150):  # as a station does: the streams it does not read off
+                    for i in range(n):  # (some slow ones left on, some back on later)
+                        for msg_id in SLOW_STREAMS:
+                            if frame == 0 or rng.random() < 0.1:
+                                off = -1.0 if frame == 0 and rng.random() < 0.95 else 0.0
+                                msg = M.MAVLink_command_long_message(
+                                    i + 1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                    msg_id, off, 0, 0, 0, 0, 0,
+                                )  # fmt: skip
+                                sim.mav.handle(msg, {i + 1: [i]})
+                for i in sorted(commanded):
+                    if t > quiet_from and i % 2 == 0:
+                        continue
+                    sid = i + 1
+                    heading = (rng.uniform(0.0, 360.0) if frame % 37 == 0 else 90.0 + i) % 360
+                    for cmd, p2, p3 in (
+                        (M.MAV_CMD_GUIDED_CHANGE_HEADING, heading, rng.uniform(0.0, 6.0)),
+                        (M.MAV_CMD_GUIDED_CHANGE_SPEED, rng.uniform(16.0, 30.0), 0.0),
+                    ):
+                        msg = M.MAVLink_command_long_message(sid, 1, cmd, 0, 0, p2, p3, 0, 0, 0, 0)
+                        sim.mav.handle(msg, {sid: [i]})
+                sim.advance_frame()
+        st = sim.fleet.state
+        return {
+            "log": sink.log,
+            "fast_calls": sink.fast_calls,
+            "closest": sim.closest,
+            "state": [a.tobytes() for a in (st.east_m, st.north_m, st.speed_m_s, st.course_rad)],
+            "lat_accel": st.lat_accel_m_s2.tobytes(),
+            "mode": sim.fleet.mode.tolist(),
+            "failsafe": sim.fleet.failsafe.tolist(),
+            "events": list(sim.events),
+            "ticks": sim.clock.ticks,
+        }
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_batched_ticks_give_the_tick_by_tick_bits(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    one_by_one = _fly(seed, batched=False, monkeypatch=monkeypatch)
+    batched = _fly(seed, batched=True, monkeypatch=monkeypatch)
+    assert batched["fast_calls"] < one_by_one["fast_calls"]  # the batch path was taken
+    assert any(f != 0 for f in one_by_one["failsafe"])  # the failsafe path was too
+    assert one_by_one["closest"] is not None and math.isfinite(one_by_one["closest"][0])
+    for key in one_by_one:
+        if key != "fast_calls":
+            assert batched[key] == one_by_one[key], key
