@@ -12,6 +12,7 @@ the setpoint law (course hold, clockwise loiter vector field) in ``sim.autopilot
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -227,30 +228,7 @@ def fill_global_position_int(
 
 @jit
 def frame_ticks(
-    east: np.ndarray,
-    north: np.ndarray,
-    speed: np.ndarray,
-    course: np.ndarray,
-    lat_accel: np.ndarray,
-    kind: np.ndarray,
-    landed: np.ndarray,
-    hold_active: np.ndarray,
-    hold_course: np.ndarray,
-    hold_lat_accel: np.ndarray,
-    nav_east: np.ndarray,
-    nav_north: np.ndarray,
-    target_speed: np.ndarray,
-    min_groundspeed: np.ndarray,
-    speed_accel: np.ndarray,
-    speed_min: np.ndarray,
-    speed_max: np.ndarray,
-    accel_max: np.ndarray,
-    lat_accel_max: np.ndarray,
-    loiter_radius: np.ndarray,
-    tau: np.ndarray,
-    lat_ratio: np.ndarray,
-    roll_tau: np.ndarray,
-    thr_vmax: np.ndarray,
+    tick: tuple[Any, ...],
     dt: float,
     up: np.ndarray,
     home_alt_m: np.ndarray,
@@ -266,18 +244,15 @@ def frame_ticks(
     closest_j: np.ndarray,
 ) -> None:
     """``boot_ms.size`` ticks in one call, each what a tick does with nothing else due
-    (``Simulator._ticks_batched``): ``fleet_tick``; then, if ``closest``, the closest
+    (``Simulator._ticks_batched``): ``fleet_tick`` on ``tick`` (its arguments but the
+    tick, ``Fleet.tick_arrays``); then, if ``closest``, the closest
     pair into ``closest_*[s]``; then the GLOBAL_POSITION_INT rows of the vehicles due,
     ``idx[starts[s]:starts[s + 1]]`` into the same rows of ``p``, stamped ``boot_ms[s]``.
     The same kernels as tick by tick, so the same bits."""
+    east, north, speed, course = tick[0], tick[1], tick[2], tick[3]
+    args = (*tick, dt)
     for s in range(boot_ms.size):
-        fleet_tick(
-            east, north, speed, course, lat_accel, kind, landed,
-            hold_active, hold_course, hold_lat_accel, nav_east, nav_north,
-            target_speed, min_groundspeed, speed_accel,
-            speed_min, speed_max, accel_max, lat_accel_max,
-            loiter_radius, tau, lat_ratio, roll_tau, thr_vmax, dt,
-        )  # fmt: skip
+        fleet_tick(*args)
         if closest:
             closest_m[s], closest_i[s], closest_j[s] = closest_pair(east, north)
         a, b = starts[s], starts[s + 1]
@@ -311,8 +286,7 @@ def warm_up() -> None:
     fleet.step(0.0, 0.02)
     starts = np.array([0, 1], dtype=np.int64)
     near = np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
-    args = (
-        *fleet.tick_arrays(), 0.02, one, one, frame.ecef_rotation, frame.ecef_origin,
+    frame_ticks(
+        fleet.tick_arrays(), 0.02, one, one, frame.ecef_rotation, frame.ecef_origin,
         p, idx, starts, idx, True, *near,
     )  # fmt: skip
-    frame_ticks(*args)

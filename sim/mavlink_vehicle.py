@@ -252,7 +252,7 @@ class FleetMavlink:
     def position_rows(self, n: int) -> np.ndarray:
         return self.framers[POSITION].empty(n)
 
-    def position_frame(self) -> tuple[Any, ...]:
+    def position_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``sim.kernels.fill_global_position_int``'s fleet arguments: altitude, home
         altitude, the origin's ECEF rotation and offset."""
         return (

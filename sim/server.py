@@ -435,11 +435,11 @@ class Simulator:
         near_m = np.empty(k)
         near_i = np.empty(k, dtype=np.int64)
         near_j = np.empty(k, dtype=np.int64)
-        args = (
-            *self.fleet.tick_arrays(), self.cfg.tick_s, *self.mav.position_frame(),
+        up, home_alt, rot, base = self.mav.position_frame()
+        frame_ticks(
+            self.fleet.tick_arrays(), self.cfg.tick_s, up, home_alt, rot, base,
             payload, idx, starts, boot, until is not None, near_m, near_i, near_j,
         )  # fmt: skip
-        frame_ticks(*args)
         self.fleet.t_s = (ticks + k - 1) * tick_s
         clock.advance(k)
         if until is not None:

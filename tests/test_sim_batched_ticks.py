@@ -14,22 +14,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from bridge.edge import UNREAD_STREAMS
 from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.server import SimConfig, Simulator
 from transport import SteppedClock
-
-SLOW_STREAMS = (
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    M.MAVLINK_MSG_ID_ATTITUDE,
-    M.MAVLINK_MSG_ID_VFR_HUD,
-    M.MAVLINK_MSG_ID_SYS_STATUS,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME,
-)
-"""The streams a station that reads only positions and heartbeats turns off."""
 
 
 class Recorder:
@@ -84,9 +74,9 @@ def _fly(seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str,
             sim.begin()
             for frame in range(400):
                 t = frame * 0.1
-                if frame in (0, 150):  # as a station does: the streams it does not read off
+                if frame in (0, 150):  # as the station does: the streams it does not read off
                     for i in range(n):  # (some slow ones left on, some back on later)
-                        for msg_id in SLOW_STREAMS:
+                        for msg_id in UNREAD_STREAMS:
                             if frame == 0 or rng.random() < 0.1:
                                 off = -1.0 if frame == 0 and rng.random() < 0.95 else 0.0
                                 msg = M.MAVLink_command_long_message(
