@@ -17,12 +17,14 @@ import threading
 from pathlib import Path
 
 from bridge.clock import WallClock
-from bridge.scenario import Scenario
+from bridge.scenario import AIRFRAMES, Scenario
 
 
 def sim_params(sc: Scenario) -> dict[str, float]:
     """The simulated vehicles' parameters for a scenario: the corridor's speed limits,
-    its cruise speed, the planner's acceleration and the bank the transit links need."""
+    its cruise speed, the planner's acceleration and the bank the transit links need,
+    then its airframe's (``AIRFRAMES``: the calibrated ArduPlane's own speed-change
+    rate, top speed and turn response)."""
     p = sc.design.params
     return {
         "AIRSPEED_MIN": p.speed_min_m_s,
@@ -30,6 +32,7 @@ def sim_params(sc: Scenario) -> dict[str, float]:
         "AIRSPEED_CRUISE": p.main_lane_speed_m_s,
         "SIM_ACCEL_MAX": sc.planner.accel_m_s2,
         "ROLL_LIMIT_DEG": sc.bank_limit_deg,
+        **AIRFRAMES[sc.airframe],
     }
 
 

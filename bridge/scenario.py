@@ -20,6 +20,7 @@ from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.planner import PlannerConfig
 from inputs import InputFileError, compose, construct_scalar, read_text
 from mavcodec.signing import SigningError, SigningKey
+from sim.profiles import ARDUPLANE_PROFILE
 from transport.connection import parse_connection
 from units import G_M_S2
 
@@ -86,6 +87,9 @@ class Scenario:
     planner: PlannerConfig
     path: Path | None = None
     diversions: tuple[Diversion, ...] = ()
+    airframe: str = "sim"
+    """How the simulated vehicles respond (``AIRFRAMES``): the simulator's own airframe,
+    or a calibrated real one."""
     corridor: Corridor = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -270,6 +274,13 @@ MAX_BANK_NEEDED_DEG = 75.0
 
 PLANNER_KEYS = {"buffer_m", "accel_m_s2", "approach_accel_m_s2", "margin_s"}
 
+AIRFRAMES: dict[str, dict[str, float]] = {"sim": {}, "arduplane": ARDUPLANE_PROFILE}
+"""A scenario's ``airframe``: the parameters it sets on the simulated vehicles over the
+corridor's (``bridge.launch.sim_params``). ``sim``: the simulator's own airframe, which
+changes speed at the planner's ``accel_m_s2`` and turns as commanded; ``arduplane``:
+the calibrated default ArduPlane SITL airframe (``sim.profiles.ARDUPLANE_PROFILE``),
+which changes speed at about 0.55 m/s2, tops out at 32.7 m/s and sideslips in turns."""
+
 
 def load_scenario(path: str | Path, *, service: bool = False) -> Scenario:
     p = Path(path)
@@ -295,14 +306,16 @@ def parse_scenario(
                     f"a service configuration has no {key}: the service runs until stopped "
                     f"and reinsertions are requested by the operator",
                 )
-        top = _mapping(doc, doc.value, "", {"name", "corridor", "vehicles"}, {"guidance"})
+        top = _mapping(
+            doc, doc.value, "", {"name", "corridor", "vehicles"}, {"guidance", "airframe"}
+        )
     else:
         top = _mapping(
             doc,
             doc.value,
             "",
             {"name", "duration_s", "corridor", "vehicles"},
-            {"requests", "guidance"},
+            {"requests", "guidance", "airframe"},
         )
     name = top["name"]
     if not isinstance(name, str) or not name:
@@ -348,6 +361,7 @@ def parse_scenario(
     vehicles = _vehicles(doc, top["vehicles"], design, path.parent if path else None)
     requests, diversions = _requests(doc, top.get("requests", []), vehicles)
     planner = _planner(doc, top.get("guidance", {}))
+    airframe = _airframe(doc, top.get("airframe", "sim"), design, planner)
     scenario = Scenario(
         name=name,
         duration_s=duration,
@@ -359,6 +373,7 @@ def parse_scenario(
         planner=planner,
         path=path,
         diversions=diversions,
+        airframe=airframe,
     )
     if scenario.bank_needed_deg > MAX_BANK_NEEDED_DEG:
         p = design.params
@@ -539,6 +554,36 @@ def _planner(doc: _Doc, value: Any) -> PlannerConfig:
         return PlannerConfig(**kwargs)
     except ValueError as exc:
         raise doc.error("guidance", str(exc)) from exc
+
+
+def _airframe(doc: _Doc, value: Any, design: CorridorDesign, planner: PlannerConfig) -> str:
+    """The simulated vehicles' airframe; the plans must be ones it can fly: a corridor
+    no faster than its top speed, and speed changes planned no faster than it makes
+    them (an ArduPlane asked by plans made for 3 m/s2 falls behind every one of them,
+    and the main lane's room-making with it)."""
+    if not isinstance(value, str) or value not in AIRFRAMES:
+        raise doc.error("airframe", f"expected one of {', '.join(AIRFRAMES)}, got {value!r}")
+    params = AIRFRAMES[value]
+    top = params.get("SIM_THR_VMAX")
+    v_max = design.params.speed_max_m_s
+    if top is not None and v_max > top:
+        raise doc.error(
+            "corridor.speed_max_m_s",
+            f"{v_max:g} m/s is over the {value} airframe's top speed, {top:g} m/s: plans up "
+            f"to V_max would be flown slower than planned; at most {top:g}",
+        )
+    rate = params.get("SIM_ACCEL_MAX")
+    if rate is not None:
+        for key in ("accel_m_s2", "approach_accel_m_s2"):
+            planned = getattr(planner, key)
+            if planned > rate:
+                raise doc.error(
+                    f"guidance.{key}",
+                    f"{planned:g} m/s2 is faster than the {value} airframe changes speed "
+                    f"({rate:g} m/s2): its plans would fall behind; set guidance.{key} to "
+                    f"at most {rate:g}",
+                )
+    return value
 
 
 def _check_separation(doc: _Doc, s: Scenario) -> None:

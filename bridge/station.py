@@ -223,6 +223,7 @@ class Station:
                     phase=Phase.JOIN if spec.external else lane_phase,
                     lane=spec.lane,
                     external=spec.external,
+                    autopilot=spec.external or scenario.airframe != "sim",
                     slot=spec.slot,
                     slot_auto=spec.slot_auto,
                     x0_m=spec.x_m,

@@ -18,10 +18,11 @@ from typing import Any
 
 from inputs import InputFileError, finite, load, port, positive, read_text, sysid, whole
 from mavcodec.signing import SigningError, SigningKey
-from sim.autopilot import ARDUPLANE_PROFILE, PARAMS, VehicleInit
+from sim.autopilot import PARAMS, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import open_ports, parse_address
+from sim.profiles import ARDUPLANE_PROFILE
 from sim.server import LockstepTimeout, SimConfig, Simulator
 
 

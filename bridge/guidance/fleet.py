@@ -321,6 +321,11 @@ class VehiclePlan:
     lane: str
     """The lane it belongs to: 'main' or 'loiter'."""
     external: bool = False
+    autopilot: bool = False
+    """It flies a real autopilot's airframe (external, or simulated on a calibrated one:
+    ``Scenario.airframe``): planned with its identified capabilities and margins
+    (``_planner_for``), its slot held with the gentler gains and damping, its decision
+    once it has held its slot, its main-lane commands trimmed for an airspeed bias."""
     slot: int | None = None
     slot_auto: bool = False
     """Joining into the free slot it reaches soonest (chosen by the guidance)."""
@@ -907,7 +912,7 @@ class FleetGuidance:
     ) -> tuple[CourseCommand, float]:
         p = self.design.params
         # Joined (not while joining: the approach stays as quick as it was).
-        held = plan.external and plan.phase is LOITER
+        held = plan.autopilot and plan.phase is LOITER
         gains = self._external_loiter_gains if held else self.gains
         cmd = self._follow(plan.sysid, Lane.LOITER, x, y, est, gains)
         assert plan.slot is not None
@@ -949,10 +954,10 @@ class FleetGuidance:
             p.slot_speed_m_s + plan.slot_int_m_s,
             self.v_lo,
             top,
-            gain_1_s=SLOT_GAIN_EXTERNAL_1_S if plan.external else SLOT_GAIN_1_S,
+            gain_1_s=SLOT_GAIN_EXTERNAL_1_S if plan.autopilot else SLOT_GAIN_1_S,
             brake_m_s2=brake,
         )
-        if plan.external:
+        if plan.autopilot:
             share = min(max(2.0 * (1.0 - abs(err) / SLOT_DAMPING_BAND_M), 0.0), 1.0)
             smooth = plan.speed_smooth_m_s
             smooth = est.speed_m_s if smooth is None else smooth
@@ -985,7 +990,7 @@ class FleetGuidance:
                 plan.in_slot_near_t_s = t_s
             if t_s - plan.in_slot_near_t_s >= IN_SLOT_HOLD_S - 1e-9:
                 plan.loiter_since_t_s = t_s
-                if plan.external:
+                if plan.autopilot:
                     self._event(
                         t_s,
                         plan.sysid,
@@ -999,7 +1004,9 @@ class FleetGuidance:
             plan.tracking.add(t_s, cross_m, err_m)
 
     def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
-        """An external vehicle is planned with its own capabilities, identified from
+        """A vehicle on a real autopilot's airframe (``VehiclePlan.autopilot``: an external
+        one, or one simulated on a calibrated airframe) is planned with its own
+        capabilities, identified from
         its telemetry, and with margins for what identification misses: its
         speed-change rate when below the planner's, times ``EXTERNAL_ACCEL_SHARE``
         (ArduPlane's airspeed loop is first order and slow to start, not a ramp), and
@@ -1010,7 +1017,7 @@ class FleetGuidance:
         main-lane travel further from the main-lane vehicles. A rate not identified yet
         is taken as ``EXTERNAL_UNKNOWN_ACCEL_M_S2``. A profile it cannot fly is not
         chosen."""
-        if not plan.external:
+        if not plan.autopilot:
             return self.planner
         cfg = self.planner
         accel = self._accel.get(plan.sysid, EXTERNAL_UNKNOWN_ACCEL_M_S2)
@@ -1083,7 +1090,7 @@ class FleetGuidance:
             )
             return
         since = plan.loiter_since_t_s
-        if plan.external and (since is None or t_pass - since < EXTERNAL_DECIDE_SETTLE_S):
+        if plan.autopilot and (since is None or t_pass - since < EXTERNAL_DECIDE_SETTLE_S):
             where = (
                 "not yet in its slot"
                 if since is None
@@ -1092,9 +1099,9 @@ class FleetGuidance:
             self._defer(
                 plan,
                 t_pass,
-                f"{where}: an external vehicle is planned once it has held its slot "
-                f"(within {IN_SLOT_ALONG_M:g} m along, {IN_SLOT_CROSS_M:g} m across and "
-                f"{IN_SLOT_SPEED_M_S:g} m/s of the slot speed) for "
+                f"{where}: a vehicle on a real autopilot's airframe is planned once it has "
+                f"held its slot (within {IN_SLOT_ALONG_M:g} m along, {IN_SLOT_CROSS_M:g} m "
+                f"across and {IN_SLOT_SPEED_M_S:g} m/s of the slot speed) for "
                 f"{EXTERNAL_DECIDE_SETTLE_S:g} s, so that its plan starts true",
             )
             return
@@ -1609,7 +1616,7 @@ class FleetGuidance:
         # under the guard's floor, 1.1 m under d_s in a two-plane ArduPlane SITL run).
         for sid in main:
             plan = self.plans[sid]
-            if plan.external and sid not in kept:
+            if plan.autopilot and sid not in kept:
                 out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
         for sid, v in out.items():
             if sid in kept or sid in guarded:

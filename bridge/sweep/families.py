@@ -22,6 +22,7 @@ A sweep spec (YAML) names families of random scenarios and how many draws to mak
         off_speed_share: 0.2       # main-lane UAVs starting off V_m ...
         off_speed_m_s: 1.5         # ... by up to this much
         reaction_s: 0              # the station's first command may take this long
+        airframe: sim              # or arduplane: the calibrated ArduPlane airframe
 
 Every number is drawn off any grid (three decimals or more); origins and main-lane
 bearings are drawn anywhere. Draw ``k`` of a spec uses the generator seeded with
@@ -32,9 +33,11 @@ is drawn again from the next sub-seed.
 A main-lane UAV that starts faster than the one ahead is never put where no station
 could save the pair: closing at c with a gap g, it needs g - d_s + 0.25 m >= c tau +
 c^2 / (2 a) (tau the family's ``reaction_s``, a = 3 m/s2, the simulator's speed-change
-rate), and is slowed to the fastest start that meets it. A link that loses frames
-(the faults families) earns its reaction time: the station may hear of a vehicle, or
-reach it, only after a few lost frames.
+rate, or what a calibrated airframe's draws plan), and is slowed to the fastest start
+that meets it. A family on a calibrated airframe (``airframe: arduplane``) keeps V_max
+under the airframe's top speed and plans its speed-change rate (``AIRFRAME_PLANS``).
+A link that loses frames (the faults families) earns its reaction time: the station may
+hear of a vehicle, or reach it, only after a few lost frames.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ import yaml
 
 from bridge.corridor import CorridorParams, design_corridor
 from bridge.corridor.design import DesignError
-from bridge.scenario import ScenarioError, parse_scenario
+from bridge.scenario import AIRFRAMES, ScenarioError, parse_scenario
 from inputs import InputFileError, load, read_text
 from transport.faults import FaultSpec, FaultSpecError, parse_faults
 
@@ -108,6 +111,17 @@ class Family:
     """The time a first command may take to reach a vehicle (see the module's note)."""
     faults: FaultSpec | None = None
     """A fault layer every draw of the family flies through (its seed: the draw's)."""
+    airframe: str = "sim"
+    """The simulated vehicles' airframe (``bridge.scenario.AIRFRAMES``). A calibrated
+    one's draws keep V_max under its top speed and plan its speed-change rate
+    (``AIRFRAME_PLANS``)."""
+
+
+AIRFRAME_PLANS: dict[str, tuple[float, float, float]] = {"arduplane": (0.6, 0.48, 32.0)}
+"""For a family's calibrated airframe: the planner's ``accel_m_s2`` and
+``approach_accel_m_s2`` its draws say (the airframe's 0.6 m/s2, and 0.8 of it, as the
+simulator's airframe is planned: 3 and 2.4) and the highest V_max they draw (under its
+32.7 m/s top speed)."""
 
 
 @dataclass(frozen=True)
@@ -159,7 +173,7 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
         where = f"families[{k}]"
         if not isinstance(f, dict) or not isinstance(f.get("name"), str):
             raise SweepSpecError(f"{file}: {where}: expected a mapping with a name")
-        bad = set(f) - set(DEFAULTS) - {"name", "faults"}
+        bad = set(f) - set(DEFAULTS) - {"name", "faults", "airframe"}
         if bad:
             raise SweepSpecError(f"{file}: {where}: unknown key(s) {sorted(bad)}")
         merged = {**DEFAULTS, **f}
@@ -203,6 +217,7 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
                 nums["behind_m"],
                 nums["reaction_s"],
                 _faults(file, f"{where}.faults", f.get("faults")),
+                _airframe(file, f"{where}.airframe", f.get("airframe", "sim")),
             )
         )
     if sum(f.weight for f in out) <= 0:
@@ -214,15 +229,23 @@ RECOVERY_ACCEL_M_S2 = 3.0
 RECOVERY_MARGIN_M = 0.25
 
 
-def _recoverable_closing(excess_m: float, reaction_s: float) -> float:
+def _recoverable_closing(
+    excess_m: float, reaction_s: float, a: float = RECOVERY_ACCEL_M_S2
+) -> float:
     """The fastest closing speed at which a pair ``excess_m`` over d_s can still be
     stopped closing within ``RECOVERY_MARGIN_M`` under d_s, the follower acting
-    ``reaction_s`` late and then braking at ``RECOVERY_ACCEL_M_S2``."""
+    ``reaction_s`` late and then braking at ``a`` (the simulator's airframe:
+    ``RECOVERY_ACCEL_M_S2``; a calibrated one: what its draws plan)."""
     budget = excess_m + RECOVERY_MARGIN_M
     if budget <= 0.0:
         return 0.0
-    a = RECOVERY_ACCEL_M_S2
     return a * (-reaction_s + math.sqrt(reaction_s * reaction_s + 2.0 * budget / a))
+
+
+def _airframe(file: str, where: str, value: Any) -> str:
+    if not isinstance(value, str) or value not in AIRFRAMES:
+        raise SweepSpecError(f"{file}: {where}: expected one of {', '.join(AIRFRAMES)}")
+    return value
 
 
 def _faults(file: str, where: str, value: Any) -> FaultSpec | None:
@@ -293,6 +316,9 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
     d_s = _u(rng, r["safety_distance_m"])
     v_min = _u(rng, r["speed_min_m_s"], 2)
     v_max = round(v_min + _u(rng, r["speed_span_m_s"], 2), 2)
+    plan = AIRFRAME_PLANS.get(fam.airframe)
+    if plan is not None:
+        v_max = min(v_max, plan[2])
     v_m = round(v_min + _u(rng, r["main_speed_at"]) * (v_max - v_min), 2)
     slot_v = round(min(max(v_m + float(rng.uniform(-1.0, 1.0)), v_min + 1.0), v_max - 1.0), 2)
     r_t = _u(rng, r["transit_link_radius_m"])
@@ -355,7 +381,9 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             off = float(rng.uniform(-fam.off_speed_m_s, fam.off_speed_m_s))
             speed = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
         if ahead_v is not None and ahead_x is not None:
-            fastest = ahead_v + _recoverable_closing(ahead_x - x - d_s, fam.reaction_s)
+            fastest = ahead_v + _recoverable_closing(
+                ahead_x - x - d_s, fam.reaction_s, RECOVERY_ACCEL_M_S2 if plan is None else plan[1]
+            )
             if speed > fastest:
                 speed = math.floor(fastest * 1000.0) / 1000.0
         if speed != v_m:
@@ -413,6 +441,9 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         "vehicles": vehicles,
         "requests": requests,
     }
+    if plan is not None:
+        doc["airframe"] = fam.airframe
+        doc["guidance"] = {"accel_m_s2": plan[0], "approach_accel_m_s2": plan[1]}
     faults = None if fam.faults is None else replace(fam.faults, seed=spec.seed * 1_000_003 + index)
     header = (
         f"# sweep {spec.name}, draw {index}: family {fam.name}, {mode} traffic, "
