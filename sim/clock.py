@@ -64,7 +64,11 @@ class SimClock:
 
     @property
     def t_s(self) -> float:
-        return self.ticks * self.tick_s
+        return self.t_at(self.ticks)
+
+    def t_at(self, ticks: int) -> float:
+        """Simulated time at tick ``ticks``."""
+        return ticks * self.tick_s
 
     def ticks_for(self, period_s: float) -> int:
         """A period as a whole number of ticks (at least one)."""
@@ -83,7 +87,11 @@ class SimClock:
         return round((self.epoch_unix_s + self.t_s) * 1e6)
 
     def boot_ms(self) -> int:
-        return round(self.t_s * 1000.0)
+        return self.boot_ms_at(self.ticks)
+
+    def boot_ms_at(self, ticks: int) -> int:
+        """Milliseconds since boot at tick ``ticks``."""
+        return round(self.t_at(ticks) * 1000.0)
 
     def realtime_factor(self) -> float:
         wall = self.wall.monotonic_s() - self._wall_start_s

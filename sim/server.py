@@ -334,11 +334,15 @@ class Simulator:
         until = self.cfg.closest_until_s
         if until is not None and self.clock.t_s <= until + 1e-9:
             st = self.fleet.state
-            m, i, j = closest_pair(st.east_m, st.north_m)
-            if j >= 0 and (self.closest is None or m < self.closest[0]):
-                ids = self.fleet.sysids
-                self.closest = (m, self.clock.t_s, ids[i], ids[j])
+            self._keep_closest(self.clock.t_s, *closest_pair(st.east_m, st.north_m))
         self._send_due()
+
+    def _keep_closest(self, t_s: float, m: float, i: int, j: int) -> None:
+        """The closest pair at ``t_s`` (``closest_pair``: j < 0 for none), kept if it is
+        closer than any before."""
+        if j >= 0 and (self.closest is None or m < self.closest[0]):
+            ids = self.fleet.sysids
+            self.closest = (m, t_s, ids[i], ids[j])
 
     # -- lockstep, step by step (a driver in the same process uses these) --------
     @property
@@ -406,10 +410,10 @@ class Simulator:
         self._plain_rows = []
         if self.ports or self.truth is not None:
             return 0
-        ticks, tick_s = self.clock.ticks, self.clock.tick_s
+        clock = self.clock
         k = 0
-        while k < most and self.fleet.plain_tick((ticks + k) * tick_s):
-            idx = self.mav.positions_only(ticks + k + 1)
+        while k < most and self.fleet.plain_tick(clock.t_at(clock.ticks + k)):
+            idx = self.mav.positions_only(clock.ticks + k + 1)
             if idx is None:
                 break
             self._plain_rows.append(idx)
@@ -422,13 +426,12 @@ class Simulator:
         so the same bits; the fixes go to the sink together, in tick order."""
         rows = self._plain_rows[:k]
         clock = self.clock
-        ticks, tick_s = clock.ticks, clock.tick_s
+        ticks = clock.ticks
         idx = np.concatenate(rows)
         starts = np.array([0, *accumulate(r.size for r in rows)], dtype=np.int64)
-        # SimClock.boot_ms at each tick, once it has advanced to it.
+        # The stamps of each tick's fixes, once the clock has advanced to it.
         boot = np.array(
-            [round((ticks + s + 1) * tick_s * 1000.0) & 0xFFFFFFFF for s in range(k)],
-            dtype=np.int64,
+            [clock.boot_ms_at(ticks + s + 1) & 0xFFFFFFFF for s in range(k)], dtype=np.int64
         )
         payload = self.mav.position_rows(idx.size)
         until = self.cfg.closest_until_s
@@ -440,15 +443,13 @@ class Simulator:
             self.fleet.tick_arrays(), self.cfg.tick_s, up, home_alt, rot, base,
             payload, idx, starts, boot, until is not None, near_m, near_i, near_j,
         )  # fmt: skip
-        self.fleet.t_s = (ticks + k - 1) * tick_s
+        self.fleet.t_s = clock.t_at(ticks + k - 1)
         clock.advance(k)
         if until is not None:
-            ids = self.fleet.sysids
             for s in range(k):
-                t = (ticks + s + 1) * tick_s
-                m, j = float(near_m[s]), int(near_j[s])
-                if t <= until + 1e-9 and j >= 0 and (self.closest is None or m < self.closest[0]):
-                    self.closest = (m, t, ids[int(near_i[s])], ids[j])
+                t = clock.t_at(ticks + s + 1)
+                if t <= until + 1e-9:
+                    self._keep_closest(t, float(near_m[s]), int(near_i[s]), int(near_j[s]))
         if idx.size:
             self.mav.deliver_positions(idx, payload)
 

@@ -1006,8 +1006,8 @@ class FleetGuidance:
     def _planner_for(self, plan: VehiclePlan) -> PlannerConfig:
         """A vehicle on a real autopilot's airframe (``VehiclePlan.autopilot``: an external
         one, or one simulated on a calibrated airframe) is planned with its own
-        capabilities, identified from
-        its telemetry, and with margins for what identification misses: its
+        capabilities, identified from its telemetry, and with margins for what
+        identification misses: its
         speed-change rate when below the planner's, times ``EXTERNAL_ACCEL_SHARE``
         (ArduPlane's airspeed loop is first order and slow to start, not a ramp), and
         ``EXTERNAL_HEADROOM_M_S`` under its top speed (identified, else V_max), so that
