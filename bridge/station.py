@@ -806,11 +806,15 @@ class MavlinkStation:
         self.drain()
         self._flown(self.clock.monotonic_s())
         # Under the step lock, held: nothing else sends on the links meanwhile (an
-        # operator's command waits for the lock).
-        with self.step_lock, self.net.held(last=self._marker_link):
-            st.step(marker_ns / 1e9)
-            if self.on_step is not None:
-                self.on_step()
+        # operator's command waits for the lock). The answer goes after every command,
+        # in a datagram of its own: the lockstep clock, which a fault layer passes
+        # untouched, never rides with commands it delays (a delay on a clock that
+        # waits for the answer would stall the run).
+        with self.step_lock:
+            with self.net.held(last=self._marker_link):
+                st.step(marker_ns / 1e9)
+                if self.on_step is not None:
+                    self.on_step()
             if self._marker_link is not None:
                 self._marker_link.send(frame_answer(marker_ns))
 

@@ -84,6 +84,28 @@ def test_loss_duplication_and_delay_are_seeded_and_near_their_rates() -> None:
     assert link.pending and len(link.receive()) == 1
 
 
+def test_what_the_station_sends_before_it_hears_anything_is_not_delayed() -> None:
+    """A lockstep simulator starts its clock once it has heard from the station; a delay
+    on that clock before it starts would hold the station's first datagrams for ever
+    (a UDP lockstep run with any uplink delay never started). Until something comes
+    in, what goes out is lost at its rate but not late; then it is delayed."""
+    station, vehicle = loopback_pair("h")
+    now = Now()
+    link = FaultyTransport(station, parse_faults("up.delay_ms=250,up.loss=0.5,seed=2"), now)
+    for k in range(400):
+        link.send(_gpi(255, k))
+    early = len(vehicle.receive())
+    assert 150 < early < 250 and early + link.dropped["up"] == 400  # lost maybe, never late
+    vehicle.send(_gpi(1, 0))
+    assert len(link.receive()) == 1  # heard from the vehicle: delays from now on
+    for k in range(400):
+        link.send(_gpi(255, k))
+    assert vehicle.receive() == []
+    now.t = 0.25
+    link.receive()
+    assert 150 < len(vehicle.receive()) < 250
+
+
 def test_jitter_reorders_and_the_lockstep_clock_crosses_untouched() -> None:
     station, vehicle = loopback_pair("j")
     now = Now()
@@ -123,22 +145,28 @@ def test_a_blackout_cuts_one_vehicle_both_ways_for_its_window() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("scenario", "faults"),
+    ("scenario", "faults", "loop"),
     [
-        ("paper_case1.yaml", "loss=0.3,jitter_ms=200,seed=1"),
-        ("two_leaving.yaml", "loss=0.3,jitter_ms=200,seed=2"),
-        ("outside_neighbour.yaml", "loss=0.3,jitter_ms=200,duplicate=0.05,seed=3"),
-        ("paper_case1.yaml", "blackout=3:10-15,seed=4"),
-        ("two_leaving.yaml", "blackout=2:20-25,loss=0.1,seed=5"),
+        ("paper_case1.yaml", "loss=0.3,jitter_ms=200,seed=1", Loop.LOOPBACK),
+        ("two_leaving.yaml", "loss=0.3,jitter_ms=200,seed=2", Loop.LOOPBACK),
+        ("outside_neighbour.yaml", "loss=0.3,jitter_ms=200,duplicate=0.05,seed=3", Loop.LOOPBACK),
+        ("paper_case1.yaml", "blackout=3:10-15,seed=4", Loop.LOOPBACK),
+        ("two_leaving.yaml", "blackout=2:20-25,loss=0.1,seed=5", Loop.LOOPBACK),
+        ("paper_case1.yaml", "loss=0.3,jitter_ms=200,seed=1", Loop.UDP),
+        ("two_leaving.yaml", "up.delay_ms=50,down.jitter_ms=100,seed=6", Loop.UDP),
     ],
 )
-def test_scenarios_keep_separation_through_faults_in_lockstep(scenario: str, faults: str) -> None:
+def test_scenarios_keep_separation_through_faults_in_lockstep(
+    scenario: str, faults: str, loop: Loop
+) -> None:
     """30 % loss and 0-200 ms jitter each way, or a 5 s blackout of a main-lane UAV:
     no separation lost (a deferral is allowed), a blackout detected within 3 s and
-    recovered."""
+    recovered. Over UDP too, where the simulator's clock waits for the station: an
+    uplink delay once kept that run from starting, then held each frame's answer
+    (sent with the delayed commands) until the simulator asked again."""
     sc = load_scenario(SCENARIOS / scenario)
     spec = parse_faults(faults)
-    res = run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, quiet=True, faults=spec))
+    res = run_scenario(sc, RunOptions(loop=loop, quiet=True, faults=spec))
     r = res.results
     d_s = sc.design.params.safety_distance_m
     assert r["min_separation"]["m"] >= d_s - 0.5, r["min_separation"]

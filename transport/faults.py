@@ -191,12 +191,20 @@ def _frame_fields(data: bytes) -> tuple[int, int, int | None]:
 
 
 class FaultyTransport:
-    """``inner`` with the faults of ``spec``; the same interface."""
+    """``inner`` with the faults of ``spec``; the same interface.
+
+    Until something has come in on it, what goes out is lost (or held back to reorder)
+    at the spec's rates but not delayed: the station's first datagrams must find the
+    simulator before its clock starts (a lockstep simulator starts once every port has
+    heard from a station), and a delay on the clock of a run that has not started would
+    keep them from it for ever."""
 
     def __init__(self, inner: Transport, spec: FaultSpec, now_s: Callable[[], float]) -> None:
         self.inner = inner
         self.spec = spec
         self.now_s = now_s
+        self._heard = False
+        """Whether anything has come in (``receive``)."""
         self._rng = random.Random(f"{spec.seed}:{inner.name}")
         self._queues: dict[str, list[tuple[float, int, Datagram]]] = {"up": [], "down": []}
         self._held: dict[str, Datagram | None] = {"up": None, "down": None}
@@ -251,7 +259,8 @@ class FaultyTransport:
             self.blacked_out["up"] += 1
             return
         self._admit("up", Datagram(data), now)
-        for dg in self._due("up", now):
+        # Before anything has come in: finding the simulator, lost maybe, never late.
+        for dg in self._due("up", now if self._heard else math.inf):
             self.inner.send(dg.data)
 
     def receive(self) -> list[Datagram]:
@@ -260,6 +269,7 @@ class FaultyTransport:
             self.inner.send(dg.data)
         clock: list[Datagram] = []
         for dg in self.inner.receive():
+            self._heard = True
             msg_id, sender, _target = _frame_fields(dg.data)
             if msg_id == TIMESYNC_ID or dg.stream:
                 clock.append(dg)  # the lockstep clock, or a TCP stream (whole or nothing)
