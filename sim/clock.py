@@ -84,7 +84,11 @@ class SimClock:
         return self._wall_start_s + ticks * self.tick_s / self.speedup
 
     def unix_time_us(self) -> int:
-        return round((self.epoch_unix_s + self.t_s) * 1e6)
+        return self.unix_time_us_at(self.ticks)
+
+    def unix_time_us_at(self, ticks: int) -> int:
+        """Microseconds since the Unix epoch at tick ``ticks`` (simulated)."""
+        return round((self.epoch_unix_s + self.t_at(ticks)) * 1e6)
 
     def boot_ms(self) -> int:
         return self.boot_ms_at(self.ticks)

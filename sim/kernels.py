@@ -242,17 +242,27 @@ def frame_ticks(
     closest_m: np.ndarray,
     closest_i: np.ndarray,
     closest_j: np.ndarray,
+    states: np.ndarray,
 ) -> None:
     """``boot_ms.size`` ticks in one call, each what a tick does with nothing else due
     (``Simulator._ticks_batched``): ``fleet_tick`` on ``tick`` (its arguments but the
-    tick, ``Fleet.tick_arrays``); then, if ``closest``, the closest
-    pair into ``closest_*[s]``; then the GLOBAL_POSITION_INT rows of the vehicles due,
+    tick, ``Fleet.tick_arrays``); then, if ``states`` has rows, the state after tick
+    ``s`` into ``states[s]`` (east, north, speed, course, lateral acceleration: the
+    truth log's rows); then, if ``closest``, the closest pair into ``closest_*[s]``;
+    then the GLOBAL_POSITION_INT rows of the vehicles due,
     ``idx[starts[s]:starts[s + 1]]`` into the same rows of ``p``, stamped ``boot_ms[s]``.
     The same kernels as tick by tick, so the same bits."""
-    east, north, speed, course = tick[0], tick[1], tick[2], tick[3]
+    east, north, speed, course, lat = tick[0], tick[1], tick[2], tick[3], tick[4]
     args = (*tick, dt)
+    keep = states.shape[0] > 0
     for s in range(boot_ms.size):
         fleet_tick(*args)
+        if keep:
+            states[s, 0] = east
+            states[s, 1] = north
+            states[s, 2] = speed
+            states[s, 3] = course
+            states[s, 4] = lat
         if closest:
             closest_m[s], closest_i[s], closest_j[s] = closest_pair(east, north)
         a, b = starts[s], starts[s + 1]
@@ -288,5 +298,5 @@ def warm_up() -> None:
     near = np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
     frame_ticks(
         fleet.tick_arrays(), 0.02, one, one, frame.ecef_rotation, frame.ecef_origin,
-        p, idx, starts, idx, True, *near,
+        p, idx, starts, idx, True, *near, np.zeros((1, 5, 1)),
     )  # fmt: skip

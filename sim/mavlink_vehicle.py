@@ -238,10 +238,8 @@ class FleetMavlink:
         return sent
 
     def positions_only(self, tick: int) -> np.ndarray | None:
-        """In process (``direct``): the vehicles whose GLOBAL_POSITION_INT is due at
-        ``tick`` (maybe none) when nothing else is due then; else None."""
-        if self.direct is None:
-            return None
+        """The vehicles whose GLOBAL_POSITION_INT is due at ``tick`` (maybe none) when
+        nothing else is due then; else None."""
         groups = self._due(tick)
         if not groups:
             return _NO_VEHICLES
@@ -263,9 +261,21 @@ class FleetMavlink:
         )
 
     def deliver_positions(self, idx: np.ndarray, rows: np.ndarray) -> None:
-        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``positions_only``)."""
+        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``positions_only``),
+        in process."""
         assert self.direct is not None
         self.direct.fast(POSITION, idx, rows)
+
+    def position_packets(self, idx: np.ndarray, rows: np.ndarray) -> list[bytes]:
+        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``positions_only``),
+        packed: each vehicle's packets take its next sequence numbers in row order."""
+        return self._framed(POSITION, idx, rows)
+
+    def _framed(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> list[bytes]:
+        """A fast stream's payloads for vehicles ``idx`` framed, with each vehicle's next
+        sequence numbers in row order."""
+        seqs = np.array([self.vehicles[i].next_seq() for i in idx.tolist()], dtype=np.int64)
+        return self.framers[msg_id].frame(payload, self.sysids[idx], seqs)
 
     def _direct(self, msg_id: int, idx: np.ndarray) -> int:
         assert self.direct is not None
@@ -282,10 +292,8 @@ class FleetMavlink:
     def packets(self, msg_id: int, idx: np.ndarray) -> list[bytes]:
         """Packed ``msg_id`` for the vehicles ``idx`` (empty if not a known message)."""
         if msg_id in self.framers:
-            framer = self.framers[msg_id]
-            payload = self._fast_payload(msg_id, framer.empty(idx.size), idx)
-            seqs = np.array([self.vehicles[i].next_seq() for i in idx.tolist()])
-            return framer.frame(payload, self.sysids[idx], seqs)
+            payload = self._fast_payload(msg_id, self.framers[msg_id].empty(idx.size), idx)
+            return self._framed(msg_id, idx, payload)
         out = []
         for i in idx.tolist():
             msg = self.build(i, msg_id)

@@ -23,7 +23,6 @@ has answered at least once) the run stops with ``LockstepTimeout``, logs flushed
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import accumulate
 from pathlib import Path
@@ -187,7 +186,9 @@ class Simulator:
         return [(sid, self._port_of[i].transport.name) for i, sid in enumerate(self.fleet.sysids)]
 
     # -- I/O -------------------------------------------------------------------------
-    def _send(self, i: int, packets: list[bytes]) -> None:
+    def _send(self, i: int, packets: list[bytes], stamp_us: int | None = None) -> None:
+        """Send (or hold, ``_hold``) vehicle ``i``'s packets on its port; the telemetry
+        log stamps them ``stamp_us`` (default: now, simulated)."""
         port = self._port_of[i]
         if self._held is None:
             port.send(b"".join(packets))
@@ -197,7 +198,7 @@ class Simulator:
             self._held[id(port)] = (port, list(packets))
         self.packets_out += len(packets)
         if self.tlog is not None:
-            stamp = self.clock.unix_time_us()
+            stamp = self.clock.unix_time_us() if stamp_us is None else stamp_us
             for packet in packets:
                 self.tlog.write(stamp, packet)
 
@@ -384,15 +385,20 @@ class Simulator:
         self.clock.start()
         self._send_due()
 
-    def advance_frame(self) -> None:
-        """Handle what has arrived, then run the ticks of one frame (lockstep). In
-        process, the runs of ticks with nothing due but the dynamics and the position
-        fixes go through one compiled call each (``_ticks_batched``)."""
-        self.drain()
+    def advance_frame(self, most: int | None = None, drained: bool = False) -> None:
+        """Handle what has arrived (unless just ``drained``), then run the ticks of one
+        frame (lockstep; at most ``most`` of them), the ports drained between them.
+        The runs of ticks with nothing due but the dynamics and the position fixes go
+        through one compiled call each (``_ticks_batched``), their ports drained after
+        the run: in lockstep nothing comes in mid-frame but what a peer outside the
+        handshake sends (a MAVProxy, say), whose timing is the wall's anyway."""
+        if not drained:
+            self.drain()
         n = self.clock.ticks_for(self.cfg.frame_s)
+        todo = n if most is None else min(n, most)
         done = 0
-        while done < n:
-            k = self._plain_ticks(n - done)
+        while done < todo:
+            k = self._plain_ticks(todo - done)
             if k >= 2:
                 self._ticks_batched(k)
             else:
@@ -403,13 +409,10 @@ class Simulator:
                 self.drain()
 
     def _plain_ticks(self, most: int) -> int:
-        """How many of the next ``most`` ticks are plain: in process (no port to
-        drain between them), no truth log, the fleet with nothing to do but its
-        dynamics (``Fleet.plain_tick``) and nothing due but position fixes
+        """How many of the next ``most`` ticks are plain: the fleet with nothing to do
+        but its dynamics (``Fleet.plain_tick``) and nothing due but position fixes
         (``FleetMavlink.positions_only``). Their vehicles are kept for the batch."""
         self._plain_rows = []
-        if self.ports or self.truth is not None:
-            return 0
         clock = self.clock
         k = 0
         while k < most and self.fleet.plain_tick(clock.t_at(clock.ticks + k)):
@@ -423,7 +426,9 @@ class Simulator:
     def _ticks_batched(self, k: int) -> None:
         """The next ``k`` plain ticks (``_plain_ticks``) in one compiled call
         (``sim.kernels.frame_ticks``): the same kernels as ``_tick``, in the same order,
-        so the same bits; the fixes go to the sink together, in tick order."""
+        so the same bits. Then, in tick order, the truth log's rows and the fixes: to
+        the sink together in process, else each tick's in its own datagrams, as
+        ``_tick`` sends them (so a lossy link drops the same ones)."""
         rows = self._plain_rows[:k]
         clock = self.clock
         ticks = clock.ticks
@@ -439,19 +444,51 @@ class Simulator:
         near_i = np.empty(k, dtype=np.int64)
         near_j = np.empty(k, dtype=np.int64)
         up, home_alt, rot, base = self.mav.position_frame()
+        states = np.empty((k if self.truth is not None else 0, 5, self.fleet.count))
         frame_ticks(
             self.fleet.tick_arrays(), self.cfg.tick_s, up, home_alt, rot, base,
-            payload, idx, starts, boot, until is not None, near_m, near_i, near_j,
+            payload, idx, starts, boot, until is not None, near_m, near_i, near_j, states,
         )  # fmt: skip
         self.fleet.t_s = clock.t_at(ticks + k - 1)
         clock.advance(k)
+        if self.truth is not None:
+            self._write_truth(ticks, states)
         if until is not None:
             for s in range(k):
                 t = clock.t_at(ticks + s + 1)
                 if t <= until + 1e-9:
                     self._keep_closest(t, float(near_m[s]), int(near_i[s]), int(near_j[s]))
-        if idx.size:
+        if not idx.size:
+            return
+        if not self.ports:
             self.mav.deliver_positions(idx, payload)
+            return
+        packets = self.mav.position_packets(idx, payload)
+        vehicles = idx.tolist()
+        for s in range(k):
+            a, b = int(starts[s]), int(starts[s + 1])
+            if b > a:
+                stamp = clock.unix_time_us_at(ticks + s + 1)
+                self._hold()
+                for i, packet in zip(vehicles[a:b], packets[a:b], strict=True):
+                    self._send(i, [packet], stamp)
+                self._release()
+
+    def _write_truth(self, ticks: int, states: np.ndarray) -> None:
+        """The truth log's rows of the batched ticks after tick ``ticks``: ``states``
+        (``frame_ticks``), with what a plain tick leaves as it was."""
+        k, n = states.shape[0], self.fleet.count
+        rows = np.empty((k, n), dtype=TRUTH_DTYPE)
+        rows["t_s"] = np.array([self.clock.t_at(ticks + s + 1) for s in range(k)])[:, None]
+        rows["sysid"] = self._truth_rows["sysid"]
+        for c, name in enumerate(("east_m", "north_m", "speed_m_s", "course_rad")):
+            rows[name] = states[:, c]
+        rows["lat_accel_m_s2"] = states[:, 4]
+        rows["up_m"] = self.fleet.state.up_m
+        rows["mode"] = self.fleet.mode
+        rows["failsafe"] = self.fleet.failsafe
+        assert self.truth is not None
+        self.truth.write(rows)
 
     def _wait_for_peer(self) -> None:
         wall = self.clock.wall
@@ -487,10 +524,10 @@ class Simulator:
         self._ever_answered = True
         self.drain()
 
-    def run(
-        self, duration_s: float | None = None, on_tick: Callable[[], None] | None = None
-    ) -> None:
-        """Run until ``duration_s`` of simulated time (None: until interrupted)."""
+    def run(self, duration_s: float | None = None) -> None:
+        """Run until ``duration_s`` of simulated time (None: until interrupted): in
+        lockstep a frame at a time (``advance_frame``) once the peer has answered, else
+        a tick at a time, paced by the wall clock."""
         cpu0 = cpu_process_s()
         lockstep = self.cfg.mode is ClockMode.LOCKSTEP
         if lockstep:
@@ -502,11 +539,11 @@ class Simulator:
             while end_ticks is None or self.clock.ticks < end_ticks:
                 if lockstep and self.clock.ticks % frame == 0:
                     self._wait_for_peer()
-                else:
-                    self.drain()
+                    left = None if end_ticks is None else end_ticks - self.clock.ticks
+                    self.advance_frame(most=left, drained=True)
+                    continue
+                self.drain()
                 self._tick()
-                if on_tick is not None:
-                    on_tick()
                 deadline = self.clock.wall_deadline_s(self.clock.ticks)
                 if deadline is not None:
                     while self.clock.wall.monotonic_s() < deadline:

@@ -1,13 +1,16 @@
-"""In process the simulator runs each run of plain ticks (nothing due but the dynamics
-and position fixes) in one compiled call (``Simulator._ticks_batched``). It must give
-what ticking one by one gives, to the bit: the fixes and their stamps, the other
-messages in their order, the closest approach and the final state, through setpoints,
-the setpoint failsafe's hold and circling, and mode changes."""
+"""The simulator runs each run of plain ticks (nothing due but the dynamics and position
+fixes) in one compiled call (``Simulator._ticks_batched``). It must give what ticking
+one by one gives, to the bit: the fixes and their stamps, the other messages in their
+order, the closest approach and the final state, through setpoints, the setpoint
+failsafe's hold and circling, and mode changes; in process (the messages handed over
+unpacked) and behind ports (every datagram, its bytes and its order, signed or not, the
+truth log and the telemetry log)."""
 
 from __future__ import annotations
 
 import math
 import random
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,11 +18,14 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import UNREAD_STREAMS
+from mavcodec.signing import SigningKey
 from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
+from sim.network import Port
 from sim.server import SimConfig, Simulator
 from transport import SteppedClock
+from transport.loopback import LoopbackEnd, loopback_pair
 
 
 class Recorder:
@@ -41,9 +47,15 @@ class Recorder:
         self.log.append(("ack", i, command, result))
 
 
-def _fly(seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+def _fly(
+    seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch, ports_dir: Path | None = None
+) -> dict[str, Any]:
+    """One seeded fleet's flight, in process or (``ports_dir``: its logs' folder)
+    behind loopback ports: one for the fleet or one a vehicle, signed or not, by seed."""
     rng = random.Random(seed)
     n = rng.randint(2, 9)
+    if ports_dir is not None and seed % 2:
+        n += 10  # a fleet on one port: several fixes a tick share its datagrams
     vehicles = [
         VehicleInit(
             i + 1,
@@ -63,11 +75,24 @@ def _fly(seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str,
         closest_until_s=rng.uniform(5.0, 40.0),
         params={"SIM_SP_TIMEOUT": 2.0, "SIM_SP_HOLD": 3.0},
     )
+    ends: list[LoopbackEnd] = []
+    ports: list[Port] = []
+    if ports_dir is not None:
+        name = "batched" if batched else "one_by_one"
+        cfg.truth_path, cfg.tlog_path = ports_dir / f"{name}.truth", ports_dir / f"{name}.tlog"
+        if seed % 3 == 0:
+            cfg.signing_key = SigningKey.from_passphrase(f"seed {seed}")
+        groups = [list(range(n))] if seed % 2 else [[i] for i in range(n)]
+        for k, group in enumerate(groups):
+            station_end, sim_end = loopback_pair(f"loopback:{k}")
+            ends.append(station_end)
+            ports.append(Port(sim_end, group))
+    datagrams: list[tuple[int, bytes]] = []
     with monkeypatch.context() as m:
         if not batched:
             m.setattr(Simulator, "_plain_ticks", lambda self, most: 0)
         sink = Recorder()
-        sim = Simulator(cfg, [], wall=SteppedClock(), direct=sink)
+        sim = Simulator(cfg, ports, wall=SteppedClock(), direct=None if ports else sink)
         commanded = set(rng.sample(range(n), rng.randint(1, n)))
         quiet_from = rng.uniform(5.0, 20.0)  # then no setpoints: hold, then circling
         with sim:
@@ -96,8 +121,17 @@ def _fly(seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch) -> dict[str,
                         msg = M.MAVLink_command_long_message(sid, 1, cmd, 0, 0, p2, p3, 0, 0, 0, 0)
                         sim.mav.handle(msg, {sid: [i]})
                 sim.advance_frame()
+                for k, end in enumerate(ends):
+                    datagrams.extend((k, dg.data) for dg in end.receive())
         st = sim.fleet.state
+        logs = {}
+        if ports_dir is not None:
+            assert cfg.truth_path is not None and cfg.tlog_path is not None
+            logs = {"truth": cfg.truth_path.read_bytes(), "tlog": cfg.tlog_path.read_bytes()}
         return {
+            **logs,
+            "datagrams": datagrams,
+            "packets_out": sim.packets_out,
             "log": sink.log,
             "fast_calls": sink.fast_calls,
             "closest": sim.closest,
@@ -122,3 +156,24 @@ def test_batched_ticks_give_the_tick_by_tick_bits(
     for key in one_by_one:
         if key != "fast_calls":
             assert batched[key] == one_by_one[key], key
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_batched_ticks_behind_ports_send_the_same_datagrams(
+    seed: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    one_by_one = _fly(seed, batched=False, monkeypatch=monkeypatch, ports_dir=tmp_path)
+    calls: list[int] = []
+    batch = Simulator._ticks_batched
+
+    def counted(self: Simulator, k: int) -> None:
+        calls.append(k)
+        batch(self, k)
+
+    monkeypatch.setattr(Simulator, "_ticks_batched", counted)
+    batched = _fly(seed, batched=True, monkeypatch=monkeypatch, ports_dir=tmp_path)
+    assert sum(calls) > one_by_one["ticks"] // 10  # the batch path was taken
+    assert any(f != 0 for f in one_by_one["failsafe"])
+    assert len(one_by_one["datagrams"]) > 1000 and one_by_one["truth"] and one_by_one["tlog"]
+    for key in one_by_one:
+        assert batched[key] == one_by_one[key], key
