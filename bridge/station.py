@@ -83,6 +83,10 @@ FIX_BATCH_MIN = 4
 below it the batch's numpy set-up costs more than it saves (one vehicle a port, as in
 the paper's cases, brings its fixes one at a time); the values are the same either way."""
 PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
+STALL_WARN_S = 5.0
+"""Lockstep: wall seconds without a frame marker before the station says what it is
+waiting for (then every ``STALL_WARN_S`` more); a simulator waiting for its ground
+station says so on its side too."""
 
 
 class ServiceAbort(RuntimeError):
@@ -690,6 +694,10 @@ class MavlinkStation:
         self.on_step: Callable[[], None] | None = None
         """Called after each step, under ``step_lock``."""
         self._marker_link: Link | None = None
+        self._stall_since_s: float | None = None
+        """Lockstep: wall time since which ``run`` has had no frame marker."""
+        self._stall_warn_at_s = 0.0
+        """When it next says so."""
         self._foreign_seen: set[int] = set()
 
     def _scenario_now_s(self) -> float:
@@ -783,9 +791,11 @@ class MavlinkStation:
                 if repeat is not None and repeat != st.marker and self._marker_link is not None:
                     self._marker_link.send(frame_answer(repeat))
                 if st.marker is None:
+                    self._stalled(now)
                     continue
                 ts, st.marker = st.marker, None
                 self.step_frame(ts)
+                self._stall_since_s = None
             else:
                 self.poll(min(now + 0.05, st.pacer.deadline_for(next_step)))
                 t = st.pacer.scenario_time_s()
@@ -798,6 +808,31 @@ class MavlinkStation:
                     next_step += st.frame_s
                     if next_step < t:  # fell behind: do not try to catch up
                         next_step = t + st.frame_s
+
+    def _stalled(self, now_s: float) -> None:
+        """Lockstep, no frame marker yet: after ``STALL_WARN_S`` of wall time without
+        one (and every ``STALL_WARN_S`` after), say so, and what the station has heard."""
+        if self._stall_since_s is None:
+            self._stall_since_s, self._stall_warn_at_s = now_s, now_s + STALL_WARN_S
+            return
+        if now_s < self._stall_warn_at_s:
+            return
+        waited = now_s - self._stall_since_s
+        self._stall_warn_at_s += STALL_WARN_S
+        st = self.station
+        unheard = sorted(sid for sid, ls in st.links.items() if not ls.discovered)
+        if unheard:
+            shown = ", ".join(str(sid) for sid in unheard[:8]) + (
+                " ..." if len(unheard) > 8 else ""
+            )
+            heard = f"no heartbeat yet from vehicle(s) {shown}"
+        else:
+            heard = "every vehicle heard"
+        when = f"after frame t = {st.t:.2f} s" if st.steps else "before the first frame"
+        st.say(
+            f"lockstep: no frame marker from the simulator for {waited:.1f} s {when} "
+            f"({heard}); waiting"
+        )
 
     def step_frame(self, marker_ns: int) -> None:
         """Lockstep: the frame whose marker ``marker_ns`` arrived. Read what is left of
