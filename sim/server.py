@@ -321,17 +321,10 @@ class Simulator:
         self.clock.advance()
         if self.truth is not None:
             st = self.fleet.state
-            rows = self._truth_rows
-            rows["t_s"] = self.clock.t_s
-            rows["east_m"] = st.east_m
-            rows["north_m"] = st.north_m
-            rows["up_m"] = st.up_m
-            rows["speed_m_s"] = st.speed_m_s
-            rows["course_rad"] = st.course_rad
-            rows["lat_accel_m_s2"] = st.lat_accel_m_s2
-            rows["mode"] = self.fleet.mode
-            rows["failsafe"] = self.fleet.failsafe
-            self.truth.write(rows)
+            self._write_truth(
+                self._truth_rows, self.clock.t_s,
+                st.east_m, st.north_m, st.speed_m_s, st.course_rad, st.lat_accel_m_s2,
+            )  # fmt: skip
         until = self.cfg.closest_until_s
         if until is not None and self.clock.t_s <= until + 1e-9:
             st = self.fleet.state
@@ -452,7 +445,10 @@ class Simulator:
         self.fleet.t_s = clock.t_at(ticks + k - 1)
         clock.advance(k)
         if self.truth is not None:
-            self._write_truth(ticks, states)
+            truth = np.empty((k, self.fleet.count), dtype=TRUTH_DTYPE)
+            truth["sysid"] = self._truth_rows["sysid"]
+            times = np.array([clock.t_at(ticks + s + 1) for s in range(k)])[:, None]
+            self._write_truth(truth, times, *states.swapaxes(0, 1))
         if until is not None:
             for s in range(k):
                 t = clock.t_at(ticks + s + 1)
@@ -474,20 +470,30 @@ class Simulator:
                     self._send(i, [packet], stamp)
                 self._release()
 
-    def _write_truth(self, ticks: int, states: np.ndarray) -> None:
-        """The truth log's rows of the batched ticks after tick ``ticks``: ``states``
-        (``frame_ticks``), with what a plain tick leaves as it was."""
-        k, n = states.shape[0], self.fleet.count
-        rows = np.empty((k, n), dtype=TRUTH_DTYPE)
-        rows["t_s"] = np.array([self.clock.t_at(ticks + s + 1) for s in range(k)])[:, None]
-        rows["sysid"] = self._truth_rows["sysid"]
-        for c, name in enumerate(("east_m", "north_m", "speed_m_s", "course_rad")):
-            rows[name] = states[:, c]
-        rows["lat_accel_m_s2"] = states[:, 4]
+    def _write_truth(
+        self,
+        rows: np.ndarray,
+        t_s: float | np.ndarray,
+        east_m: np.ndarray,
+        north_m: np.ndarray,
+        speed_m_s: np.ndarray,
+        course_rad: np.ndarray,
+        lat_accel_m_s2: np.ndarray,
+    ) -> None:
+        """Fill the truth log's ``rows`` (their system ids set) and write them: one
+        tick's (a row a vehicle), or a batch's (``(ticks, vehicles)``, ``t_s`` a
+        column); altitude, mode and failsafe as they are now (a batch's plain ticks
+        leave them as they were)."""
+        assert self.truth is not None
+        rows["t_s"] = t_s
+        rows["east_m"] = east_m
+        rows["north_m"] = north_m
         rows["up_m"] = self.fleet.state.up_m
+        rows["speed_m_s"] = speed_m_s
+        rows["course_rad"] = course_rad
+        rows["lat_accel_m_s2"] = lat_accel_m_s2
         rows["mode"] = self.fleet.mode
         rows["failsafe"] = self.fleet.failsafe
-        assert self.truth is not None
         self.truth.write(rows)
 
     def _wait_for_peer(self) -> None:
