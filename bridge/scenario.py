@@ -17,6 +17,7 @@ from bridge.corridor.design import CorridorDesign, CorridorParams, DesignError, 
 from bridge.corridor.frames import GeoAnchor
 from bridge.corridor.lanes import Corridor
 from bridge.corridor.slots import LoiterSlots
+from bridge.guidance.path_following import MAX_ARC_LEAD_RAD
 from bridge.guidance.planner import PlannerConfig
 from inputs import InputFileError, compose, construct_scalar, read_text
 from mavcodec.signing import SigningError, SigningKey
@@ -114,13 +115,21 @@ class Scenario:
         return tuple(v for v in self.vehicles if v.external)
 
     @property
+    def lat_ratio(self) -> float:
+        """The simulated airframe's achieved over commanded lateral acceleration
+        (``SIM_LAT_RATIO``: 1 on the simulator's airframe, 0.73 on the calibrated
+        ArduPlane, which sideslips)."""
+        return AIRFRAMES[self.airframe].get("SIM_LAT_RATIO", 1.0)
+
+    @property
     def bank_needed_deg(self) -> float:
         """Bank the lanes need: the transit links flown at V_max, and the loiter circle at
-        the slot speed plus the slot keeping's ``SLOT_HEADROOM_M_S``."""
+        the slot speed plus the slot keeping's ``SLOT_HEADROOM_M_S``, on an airframe that
+        turns with ``lat_ratio`` of the lateral acceleration its bank gives."""
         p = self.design.params
         link = p.speed_max_m_s**2 / p.transit_link_radius_m
         loiter = (p.slot_speed_m_s + SLOT_HEADROOM_M_S) ** 2 / self.design.loiter_radius_m
-        return math.degrees(math.atan(max(link, loiter) / G_M_S2))
+        return math.degrees(math.atan(max(link, loiter) / self.lat_ratio / G_M_S2))
 
     @property
     def bank_limit_deg(self) -> float:
@@ -572,6 +581,7 @@ def _airframe(doc: _Doc, value: Any, design: CorridorDesign, planner: PlannerCon
             f"{v_max:g} m/s is over the {value} airframe's top speed, {top:g} m/s: plans up "
             f"to V_max would be flown slower than planned; at most {top:g}",
         )
+    _check_turn_rate(doc, value, design)
     rate = params.get("SIM_ACCEL_MAX")
     if rate is not None:
         for key in ("accel_m_s2", "approach_accel_m_s2"):
@@ -584,6 +594,60 @@ def _airframe(doc: _Doc, value: Any, design: CorridorDesign, planner: PlannerCon
                     f"at most {rate:g}",
                 )
     return value
+
+
+TURN_RATE_SHARE = 0.8
+"""The share of an airframe's fastest turn (``airframe_turn_rate_rad_s``) its lanes may
+need; the rest corrects the radial error. Measured on the ArduPlane airframe's campaign
+(``scenarios/sweeps/arduplane.yaml``, 2026-12-19): every draw whose loiter circle
+needed up to 0.83 of it (at V_s + 2) reinserted all its leavers; every draw needing
+0.834 or more left a UAV unable to hold its slot, outside the circle and behind."""
+
+
+def airframe_turn_rate_rad_s(airframe: str) -> float | None:
+    """The fastest an airframe holds a turn through its course loop (None: no limit
+    that binds): its turn rate is its course error over ``SIM_HDG_TAU``, the arc law's
+    lead is at most ``MAX_ARC_LEAD_RAD``, and it flies ``SIM_LAT_RATIO`` of that turn
+    (it sideslips). The calibrated ArduPlane: 0.73 x 90 deg / 2 s = 0.57 rad/s."""
+    params = AIRFRAMES[airframe]
+    tau = params.get("SIM_HDG_TAU")
+    if tau is None:
+        return None
+    return params.get("SIM_LAT_RATIO", 1.0) * MAX_ARC_LEAD_RAD / tau
+
+
+def _check_turn_rate(doc: _Doc, airframe: str, design: CorridorDesign) -> None:
+    """A calibrated airframe's course loop must turn as fast as the lanes do: the
+    transit links at V_max and the loiter circle at V_s + ``SLOT_HEADROOM_M_S``. On a
+    tighter circle it flies a wider one, behind its slot at its top speed (faster only
+    widens it), and a UAV diverted into the next slot on plan closes on it (sweep
+    arduplane draw 159: 17 m at d_s 50)."""
+    fastest = airframe_turn_rate_rad_s(airframe)
+    if fastest is None:
+        return
+    w_max = TURN_RATE_SHARE * fastest
+    p = design.params
+    lanes = (
+        ("transit links need", p.speed_max_m_s, p.transit_link_radius_m, "V_max"),
+        (
+            "loiter circle needs",
+            p.slot_speed_m_s + SLOT_HEADROOM_M_S,
+            design.loiter_radius_m,
+            "V_s + 2",
+        ),
+    )
+    for name, speed, radius, at in lanes:
+        if speed / radius > w_max + 1e-9:
+            raise doc.error(
+                "corridor",
+                f"the {airframe} airframe turns at most {fastest:.3f} rad/s (its course loop), "
+                f"of which its lanes may need {TURN_RATE_SHARE:g} ({w_max:.3f} rad/s), and "
+                f"its {name} {speed / radius:.3f} rad/s (R = {radius:.1f} m at "
+                f"{at} = {speed:g} m/s): it would fly them wide and fall behind; at least "
+                f"R = {speed / w_max:.1f} m at that speed (a larger transit_link_radius_m, "
+                f"or fewer slots or a larger safety_distance_m for the loiter circle), or "
+                f"slower lanes",
+            )
 
 
 def _check_separation(doc: _Doc, s: Scenario) -> None:

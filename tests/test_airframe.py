@@ -1,10 +1,13 @@
 """Simulated fleets on the calibrated ArduPlane airframe (``airframe: arduplane``): the
 scenario must plan what the airframe can fly, the simulator flies its parameters, the
-campaign's draws say so. (Its shipped scenario flies in ``tests/test_loops.py``. The
+campaign's draws say so, and its lanes are ones its course loop can turn (the loiter
+circle held in its slot). (Its shipped scenario flies in ``tests/test_loops.py``. The
 campaign on it is not yet safe in every draw: README, "airframe".)"""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import pytest
@@ -12,9 +15,18 @@ import yaml
 
 from bridge.in_process import fly_in_process
 from bridge.launch import sim_params
-from bridge.scenario import ScenarioError, load_scenario, parse_scenario
+from bridge.scenario import (
+    SLOT_HEADROOM_M_S,
+    TURN_RATE_SHARE,
+    ScenarioError,
+    airframe_turn_rate_rad_s,
+    load_scenario,
+    parse_scenario,
+)
+from bridge.station import Station
 from bridge.sweep.families import SweepSpecError, draw, load_sweep, parse_sweep
 from sim.profiles import ARDUPLANE_PROFILE
+from units import G_M_S2
 
 ROOT = Path(__file__).resolve().parent.parent
 FLEET = ROOT / "scenarios" / "arduplane_fleet.yaml"
@@ -87,3 +99,96 @@ def test_the_campaigns_draws_plan_the_airframe() -> None:
         assert sc.airframe == "arduplane"
         assert sc.design.params.speed_max_m_s <= 32.0
         assert (sc.planner.accel_m_s2, sc.planner.approach_accel_m_s2) == (0.6, 0.48)
+        p = sc.design.params
+        w_max = TURN_RATE_SHARE * (airframe_turn_rate_rad_s("arduplane") or 0.0)
+        assert (p.slot_speed_m_s + SLOT_HEADROOM_M_S) / sc.design.loiter_radius_m <= w_max
+        assert p.speed_max_m_s / p.transit_link_radius_m <= w_max
+
+
+@pytest.mark.parametrize(
+    ("corridor", "words"),
+    [
+        ({"slots": 4}, "its loiter circle needs 0.540 rad/s (R = 50.0 m at V_s + 2 = 27 m/s)"),
+        ({"transit_link_radius_m": 60}, "its transit links need 0.533 rad/s (R = 60.0 m at V_max"),
+    ],
+)
+def test_lanes_the_airframe_cannot_turn_are_refused(corridor: dict[str, float], words: str) -> None:
+    doc = yaml.safe_load(FLEET.read_text())
+    doc["corridor"].update(corridor)
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(yaml.safe_dump(doc, sort_keys=False), "fleet.yaml")
+    assert err.value.path == "corridor"
+    message = str(err.value)
+    assert "fleet.yaml" in message and words in message, message
+    assert "turns at most 0.573 rad/s" in message and "may need 0.8 (0.459 rad/s)" in message
+    # The simulator's own airframe turns as fast as it is asked: the same lanes fly.
+    doc["airframe"] = "sim"
+    parse_scenario(yaml.safe_dump(doc, sort_keys=False), "fleet.yaml")
+
+
+def test_the_bank_limit_allows_for_the_sideslip() -> None:
+    """The bank the vehicles are given covers the lanes' lateral acceleration as the
+    airframe flies it (0.73 of what its bank gives), not as a coordinated turn would."""
+    sc = load_scenario(FLEET)
+    p = sc.design.params
+    need = max(
+        p.speed_max_m_s**2 / p.transit_link_radius_m,
+        (p.slot_speed_m_s + SLOT_HEADROOM_M_S) ** 2 / sc.design.loiter_radius_m,
+    )
+    flown = ARDUPLANE_PROFILE["SIM_LAT_RATIO"] * G_M_S2 * math.tan(math.radians(sc.bank_limit_deg))
+    assert flown >= need
+    assert sim_params(sc)["ROLL_LIMIT_DEG"] == sc.bank_limit_deg
+    # Without the sideslip the same lanes would be given less bank than they need.
+    coordinated = math.degrees(math.atan(need / G_M_S2))
+    assert (
+        ARDUPLANE_PROFILE["SIM_LAT_RATIO"]
+        * G_M_S2
+        * math.tan(math.radians(math.ceil(coordinated + 5.0)))
+        < need
+    )
+    # The simulator's airframe is given what it was before (Case 1: 63 degrees).
+    assert load_scenario(ROOT / "scenarios" / "paper_case1.yaml").bank_limit_deg == 63
+
+
+def _loiter_pair(slot_speed_m_s: float, *, past_the_check: bool) -> tuple[float, float]:
+    """Two UAVs in slots 0 and 2 of a 4-slot circle on the airframe, 60 s: the worst
+    slot error and distance off the circle from 30 s on."""
+    doc = yaml.safe_load(FLEET.read_text())
+    doc["corridor"].update(slots=4, slot_speed_m_s=slot_speed_m_s)
+    doc["vehicles"] = [
+        {"id": 1, "lane": "main", "x_m": -458},
+        {"id": 2, "lane": "loiter", "slot": 0},
+        {"id": 3, "lane": "loiter", "slot": 2},
+    ]
+    doc.pop("requests", None)
+    doc["duration_s"] = 60
+    if past_the_check:  # a corridor the check refuses, flown anyway
+        doc["airframe"] = "sim"
+    sc = parse_scenario(yaml.safe_dump(doc, sort_keys=False), "pair.yaml")
+    sc = dataclasses.replace(sc, airframe="arduplane")
+    worst = [0.0, 0.0]
+
+    def look(station: Station) -> None:
+        t = station.t
+        if t < 30.0:
+            return
+        for sid in (2, 3):
+            est = station.fleet[sid]
+            slot = station.guidance.plans[sid].slot
+            assert slot is not None
+            along = abs(sc.slots.along_track_error_m(slot, t, est.x_m, est.y_m))
+            off = abs(math.hypot(est.x_m, est.y_m) - sc.design.loiter_radius_m)
+            worst[0], worst[1] = max(worst[0], along), max(worst[1], off)
+
+    fly_in_process(sc, on_step=look)
+    return worst[0], worst[1]
+
+
+def test_the_airframe_holds_its_slot_on_a_circle_it_can_turn() -> None:
+    """At 0.77 of its fastest turn (V_s 20 m/s on R_L 50 m) the airframe holds its slot;
+    at 0.94 (V_s 25 m/s, refused) it flies wide and behind its slot, at its top speed,
+    which is the failure the check keeps out (campaign draw 159: 17 m at d_s 50)."""
+    along, off = _loiter_pair(20.0, past_the_check=False)
+    assert along < 3.0 and off < 2.0, (along, off)
+    along, off = _loiter_pair(25.0, past_the_check=True)
+    assert along > 10.0 and off > 4.0, (along, off)

@@ -76,6 +76,11 @@ class CourseCommand:
 
 _LEAD_SPAN = math.radians(30.0)
 
+MAX_ARC_LEAD_RAD = FollowerGains().arc_lead_rad + _LEAD_SPAN
+"""The largest course lead the arc law asks for (outside the circle): an autopilot whose
+turn rate is its course error over a time constant turns no faster than this over it,
+which bounds the arcs it can hold (``bridge.scenario``'s airframe check)."""
+
 
 def follow(
     seg: Segment,
