@@ -461,7 +461,7 @@ class Fleet:
             self.check_failsafe(t_s)
         if self._taking_off:
             self._takeoff(dt_s)
-        args = (*self.tick_arrays(), dt_s)
+        args: tuple[Any, ...] = (*self.tick_arrays(), dt_s)
         fleet_tick(*args)
 
     def tick_arrays(self) -> tuple[Any, ...]:

@@ -253,7 +253,7 @@ def frame_ticks(
     ``idx[starts[s]:starts[s + 1]]`` into the same rows of ``p``, stamped ``boot_ms[s]``.
     The same kernels as tick by tick, so the same bits."""
     east, north, speed, course, lat = tick[0], tick[1], tick[2], tick[3], tick[4]
-    args = (*tick, dt)
+    args: tuple[Any, ...] = (*tick, dt)
     keep = states.shape[0] > 0
     for s in range(boot_ms.size):
         fleet_tick(*args)
