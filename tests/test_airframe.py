@@ -24,6 +24,7 @@ from bridge.scenario import (
     parse_scenario,
 )
 from bridge.station import Station
+from bridge.sweep.campaign import run_draw
 from bridge.sweep.families import SweepSpecError, draw, load_sweep, parse_sweep
 from sim.profiles import ARDUPLANE_PROFILE
 from units import G_M_S2
@@ -192,3 +193,22 @@ def test_the_airframe_holds_its_slot_on_a_circle_it_can_turn() -> None:
     assert along < 3.0 and off < 2.0, (along, off)
     along, off = _loiter_pair(25.0, past_the_check=True)
     assert along > 10.0 and off > 4.0, (along, off)
+
+
+@pytest.mark.parametrize(
+    "index",
+    [
+        pytest.param(169, id="169-leaver-caught-up-on-its-link-merged-too-fast"),
+        pytest.param(10, id="10-follower-of-a-room-led-leader-capped-at-the-floor"),
+        pytest.param(115, id="115-follower-of-a-room-led-leader"),
+        pytest.param(139, id="139-follower-of-a-room-led-leader"),
+    ],
+)
+def test_campaign_draws_that_lost_separation_on_the_airframe_keep_it(index: int) -> None:
+    """Draws of the airframe's campaign that lost separation (2026-12-19, before the
+    plan keeping's correction was scaled to the airframe's rate and the room-led
+    exemption was kept to the simulator's airframe): 7.6, 1.0, 1.1 and 1.0 m under d_s.
+    Flown as the campaign flies them; every leaver is reinserted too."""
+    row = run_draw(load_sweep(SWEEP), index, paper=False)
+    assert row["error"] == "" and not row["lost"], (row["margin_m"], row["pair"])
+    assert row["never_merged"] == 0 and row["merged"] >= 1

@@ -121,6 +121,12 @@ SITL, 3x, two planes: a plan 4 s after a join was flown 5 m behind, then caught 
 0.4 s early, 47.5 m from a main-lane UAV)."""
 PLAN_GAIN_1_S = 0.5
 PLAN_CORRECTION_M_S = 2.0
+PLAN_CORRECTION_ACCEL_M_S2 = 3.0
+"""Plans made for a slower speed change than this (``guidance.accel_m_s2``) correct by
+that much less: a leaver that speeds up to catch its plan must shed the extra after its
+merge at the same slow rate, and closes on the UAV ahead by far more than the lateness
+it made up (ArduPlane airframe, campaign draw 169: 2.9 m caught up on the transit link
+at 1.4 m/s over the plan, 38 m from the UAV ahead at d_s 45.5)."""
 JOIN_GUARD_HORIZON_S = 12.0
 JOIN_GUARD_STEP_S = 0.5
 JOIN_GUARD_BUFFER_M = 10.0
@@ -466,6 +472,10 @@ class FleetGuidance:
         self.frame_s = frame_s
         self.plans: dict[int, VehiclePlan] = {p.sysid: p for p in plans}
         self.v_lo, self.v_hi = command_limits(self.design.params)
+        self._plan_correction_m_s = PLAN_CORRECTION_M_S * min(
+            planner.accel_m_s2 / PLAN_CORRECTION_ACCEL_M_S2, 1.0
+        )
+        """The most plan keeping adds to or takes off a plan's speed (``_keep_to_plan``)."""
         self.rooms: list[tuple[RoomPlan, float]] = []
         self.last_main_cmd: dict[int, float] = {}
         self._events: list[Event] = []
@@ -1271,7 +1281,8 @@ class FleetGuidance:
         elif plan.off_plan and abs(error) < 0.5 * OFF_PLAN_M:
             plan.off_plan = False
             self._event(t_s, plan.sysid, "on_plan", behind_m=round(error, 2))
-        fix = min(max(PLAN_GAIN_1_S * error, -PLAN_CORRECTION_M_S), PLAN_CORRECTION_M_S)
+        cap = self._plan_correction_m_s
+        fix = min(max(PLAN_GAIN_1_S * error, -cap), cap)
         return min(max(v_plan + fix, self.v_lo), self.v_hi)
 
     # -- incoming diversion -----------------------------------------------------------
@@ -1603,11 +1614,15 @@ class FleetGuidance:
             if t_s < plan.keep_until_t_s and plan.committed is not None:
                 kept.add(sid)
                 out[sid] = self._keep_to_plan(plan, t_s, length + fleet[sid].at(t_s)[0] - q_x)
+        # A real autopilot's airframe is left out: it flies the room's commands late (its
+        # speed lags them), and its follower, as slow to change speed, cannot wait for
+        # the floor (ArduPlane airframe, campaign draw 10: the follower back at V_m
+        # behind a leader still at V_min, capped at the floor and 1 m under d_s).
         room_led = frozenset(
             sid
             for room, _ in self.rooms
             for sid in room.behind_ids
-            if sid in out and sid not in kept
+            if sid in out and sid not in kept and not self.plans[sid].autopilot
         )
         guarded = self._spacing_guard(t_s, fleet, main, out, self._merging(t_s, fleet), room_led)
         # The speeds above are what each vehicle is to fly, the guard's caps among
