@@ -147,7 +147,9 @@ def test_ctrl_c_and_sigterm_stop_the_simulator_and_keep_the_results(
     signame: str, tmp_path: Path
 ) -> None:
     import os
+    import re
     import signal
+    import threading
     import time
 
     out = tmp_path / "results.json"
@@ -161,6 +163,7 @@ def test_ctrl_c_and_sigterm_stop_the_simulator_and_keep_the_results(
             "run",
             str(ROOT / "scenarios" / "paper_case1.yaml"),
             "--realtime",
+            "-v",
             "--json",
             str(out),
         ],
@@ -180,9 +183,26 @@ def test_ctrl_c_and_sigterm_stop_the_simulator_and_keep_the_results(
         if os.path.exists(path):
             children = {int(c) for c in Path(path).read_text().split()}
     assert children, "the runner started no simulator"
-    time.sleep(3.0)
+    # Signalled once the flight is a second in (the service's log, on stderr), not
+    # after a fixed sleep: on a loaded machine the simulator's start can take longer.
+    lines: list[str] = []
+    flying = threading.Event()
+
+    def read() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            m = re.match(r"\[gcs t=\s*([0-9.]+)s\]", line)
+            if m and float(m.group(1)) >= 1.0:
+                flying.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    assert flying.wait(60), "".join(lines)
     proc.send_signal(getattr(signal, signame))
-    _, err = proc.communicate(timeout=30)
+    proc.wait(timeout=30)
+    reader.join(timeout=30)
+    err = "".join(lines)
     assert proc.returncode == 1, err
     assert f"interrupted by {signame}" in err and "the simulator was stopped" in err, err
     for pid in children:
