@@ -138,6 +138,7 @@ def fly_in_process(
     log: TextIO | None = None,
     on_step: Callable[[Station], None] | None = None,
     stop_when_settled_s: float | None = None,
+    settled_from_s: float = 0.0,
     stop_under_m: float | None = None,
 ) -> InProcessRun:
     """Fly ``sc`` (every vehicle simulated) to its duration; the caller reads the
@@ -147,7 +148,8 @@ def fly_in_process(
 
     Early stops, for campaigns: ``stop_when_settled_s`` ends the flight once the
     guidance has been settled (``FleetGuidance.settled``: nothing left that could
-    bring two vehicles closer) that long; ``stop_under_m`` ends it at the first tick
+    bring two vehicles closer) that long, counted from ``settled_from_s`` on (after the
+    last of an ``on_step`` script's commands); ``stop_under_m`` ends it at the first tick
     with two vehicles closer than that (the truth's closest approach, kept online)."""
     if sc.external:
         ids = ", ".join(str(v.id) for v in sc.external)
@@ -171,7 +173,9 @@ def fly_in_process(
     served = {sid: [i] for i, sid in enumerate(sysids)}
     interrupted: str | None = None
     stopped: tuple[float, str] | None = None
-    watch = None if stop_when_settled_s is None else SettledWatch(stop_when_settled_s)
+    watch = (
+        None if stop_when_settled_s is None else SettledWatch(stop_when_settled_s, settled_from_s)
+    )
     with sim:
         sim.begin()
         end_ticks = sim.clock.ticks_for(sc.duration_s + frame_s)

@@ -541,15 +541,17 @@ class Station:
 class SettledWatch:
     """An early stop: ``update`` after each step says when the station's guidance has
     been settled (``FleetGuidance.settled``) for ``hold_s``; ``stopped`` then holds
-    (scenario time, why)."""
+    (scenario time, why). Nothing before ``from_t_s`` counts (a scripted command still
+    to come)."""
 
     hold_s: float
+    from_t_s: float = 0.0
     since_t_s: float | None = None
     stopped: tuple[float, str] | None = None
 
     def update(self, station: Station) -> bool:
         t = station.t
-        if not station.guidance.settled(t, station.fleet):
+        if t < self.from_t_s - 1e-9 or not station.guidance.settled(t, station.fleet):
             self.since_t_s = None
         elif self.since_t_s is None:
             self.since_t_s = t

@@ -28,10 +28,15 @@ CONFIG = ROOT / "scenarios" / "serve" / "sim.yaml"
 
 
 def fly(
-    sc: Scenario, script: dict[int, tuple[str, int | None]], audit: Path
+    sc: Scenario,
+    script: dict[int, tuple[str, int | None]],
+    audit: Path,
+    early: bool = False,
 ) -> tuple[Any, list[tuple[float, str, int | None, Answer]]]:
     """Fly ``sc`` in process, giving the desk ``script[step] = (command, vehicle)``
-    after that guidance step; the run and every answer."""
+    after that guidance step; the run and every answer. ``early``: stop once the
+    guidance has been settled for 5 s after the script's last command (a campaign's
+    early stop: from then on the separation cannot fall)."""
     answers: list[tuple[float, str, int | None, Answer]] = []
     desk: list[OperatorDesk] = []
 
@@ -44,7 +49,13 @@ def fly(
             answers.append((st.t, cmd, vehicle, fn() if vehicle is None else fn(vehicle)))
 
     with open(os.devnull, "w") as quiet:
-        run = fly_in_process(sc, on_step=on_step, log=quiet)
+        run = fly_in_process(
+            sc,
+            on_step=on_step,
+            log=quiet,
+            stop_when_settled_s=5.0 if early else None,
+            settled_from_s=max(script, default=0) * 0.1,
+        )
     if desk:
         desk[0].audit.close()
     return run, answers
@@ -186,13 +197,21 @@ CAMPAIGN = 100
 def test_random_operator_sequences_keep_separation(tmp_path: Path) -> None:
     lost: list[str] = []
     accepted = {"reinsert": 0, "divert": 0}
-    diverted = entered = merged = 0
+    diverted = entered = merged = stopped = 0
+    flown = 0.0
     for seed in range(CAMPAIGN):
         rng = random.Random(seed)
         sc = random_scenario(rng)
         script = random_script(rng, sc)
         audit = tmp_path / f"audit{seed}.jsonl"
-        run, answers = fly(sc, script, audit)
+        run, answers = fly(sc, script, audit, early=True)
+        if run.stopped is not None:
+            # Settled for 5 s, counted from the script's last command on.
+            assert run.stopped[0] >= max(script) * 0.1 + 5.0 - 1e-6, (seed, run.stopped)
+            stopped += 1
+            flown += run.stopped[0]
+        else:
+            flown += sc.duration_s
         d_s = sc.design.params.safety_distance_m
         closest = run.simulator.closest
         if closest is not None and closest[0] < d_s - 0.5:
@@ -213,7 +232,7 @@ def test_random_operator_sequences_keep_separation(tmp_path: Path) -> None:
         assert not run.station.report.refusals, seed
     print(
         f"{CAMPAIGN} sequences: {accepted} accepted, {diverted} diverted, {entered} entered the "
-        f"loiter, {merged} merged; lost: {lost}"
+        f"loiter, {merged} merged; {stopped} stopped early, {flown:.0f} s flown; lost: {lost}"
     )
     assert not lost
     assert accepted["divert"] >= 20 and accepted["reinsert"] >= 20  # the campaign bites
