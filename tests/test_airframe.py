@@ -1,8 +1,9 @@
 """Simulated fleets on the calibrated ArduPlane airframe (``airframe: arduplane``): the
 scenario must plan what the airframe can fly, the simulator flies its parameters, the
 campaign's draws say so, and its lanes are ones its course loop can turn (the loiter
-circle held in its slot). (Its shipped scenario flies in ``tests/test_loops.py``. The
-campaign on it is not yet safe in every draw: README, "airframe".)"""
+circle held in its slot), and the campaign's draws that lost separation keep it. (Its
+shipped scenario flies in ``tests/test_loops.py``; its whole campaign: README,
+"airframe".)"""
 
 from __future__ import annotations
 
@@ -202,13 +203,16 @@ def test_the_airframe_holds_its_slot_on_a_circle_it_can_turn() -> None:
         pytest.param(10, id="10-follower-of-a-room-led-leader-capped-at-the-floor"),
         pytest.param(115, id="115-follower-of-a-room-led-leader"),
         pytest.param(139, id="139-follower-of-a-room-led-leader"),
+        pytest.param(15, id="15-room-maker-told-vm-plus-a-wound-up-trim"),
     ],
 )
 def test_campaign_draws_that_lost_separation_on_the_airframe_keep_it(index: int) -> None:
     """Draws of the airframe's campaign that lost separation (2026-12-19, before the
     plan keeping's correction was scaled to the airframe's rate and the room-led
-    exemption was kept to the simulator's airframe): 7.6, 1.0, 1.1 and 1.0 m under d_s.
-    Flown as the campaign flies them; every leaver is reinserted too."""
+    exemption was kept to the simulator's airframe): 7.6, 1.0, 1.1 and 1.0 m under d_s;
+    and draw 15, 1.7 m under d_s before the speed trim stopped integrating a speed
+    change's lag (2026-12-20). Flown as the campaign flies them; every leaver is
+    reinserted too."""
     row = run_draw(load_sweep(SWEEP), index, paper=False)
     assert row["error"] == "" and not row["lost"], (row["margin_m"], row["pair"])
     assert row["never_merged"] == 0 and row["merged"] >= 1

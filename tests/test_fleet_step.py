@@ -482,6 +482,29 @@ def test_an_external_vehicle_under_the_guard_is_trimmed_for_its_bias() -> None:
     assert sent(-0.5) == pytest.approx(bare - 0.5)
 
 
+def test_an_external_vehicles_trim_does_not_wind_up_on_a_speed_change() -> None:
+    """The trim takes out an autopilot's bias, not its lag: a plane still speeding up
+    toward a V_max command it has held for 11 s (at 0.6 m/s2) keeps no trim, and one
+    flying 0.5 m/s over a held command is trimmed down. Wound up on the lag, the trim
+    reached +2 m/s and the plane was told V_m + 2 behind the UAV ahead (ArduPlane
+    airframe campaign draw 15, 1.7 m under d_s)."""
+    sc = load_scenario(ROOT / "scenarios" / "sitl_arduplane.yaml")
+    st = Station(sc, Recorder(), clock=SteppedClock(), log=io.StringIO())
+    g = st.guidance
+    plan = g.plans[sc.external[0].id]
+    v_m, y = sc.design.params.main_lane_speed_m_s, g.corridor.main_lane_y_m
+    v_hi = g.v_hi
+    for k in range(110):
+        t = 10.0 + 0.1 * k
+        speed = min(v_m + 0.6 * 0.1 * k, v_hi)
+        sent = g._trimmed(plan, Estimate(t, 0.0, y, speed, 0.0), t, v_hi)
+        assert plan.speed_trim_m_s == 0.0 and sent == v_hi
+    for k in range(100):
+        t = 30.0 + 0.1 * k
+        sent = g._trimmed(plan, Estimate(t, 0.0, y, v_m + 0.5, 0.0), t, v_m)
+    assert -0.5 < plan.speed_trim_m_s < -0.2 and sent < v_m - 0.2
+
+
 def test_the_spacing_guard_allows_for_a_late_fix() -> None:
     st, _ = _station()
     g = st.guidance

@@ -153,6 +153,10 @@ shorter ones the same pass in Python (making its arrays would cost more)."""
 TRIM_GAIN_1_S = 0.1
 TRIM_STEADY_S = 3.0
 TRIM_MAX_M_S = 2.0
+TRIM_BAND_M_S = 1.5
+"""The trim integrates only while the speed is this close to the command (a bias);
+further off, the autopilot is changing speed at its limit, as ``_longitudinal_accel``
+takes it, and integrating that lag winds the trim up."""
 ACCEL_GAIN = 0.1
 TOP_SPEED_RATE_M_S2 = 0.1
 """Told to go faster but speeding up slower than this: at its top speed."""
@@ -1551,8 +1555,12 @@ class FleetGuidance:
         """An autopilot holds its airspeed with a bias (ArduPlane SITL flies about
         0.5 m/s over a 25 m/s command): on the main lane, where nothing else closes the
         loop, an external vehicle's command is trimmed by the integral of its speed
-        error, once the command has held ``TRIM_STEADY_S`` (at most ``TRIM_MAX_M_S``)."""
-        if plan.trim_for_m_s != cmd:
+        error, once the command has held ``TRIM_STEADY_S`` with the speed within
+        ``TRIM_BAND_M_S`` of it (at most ``TRIM_MAX_M_S``). Integrating the lag of a speed
+        change instead wound the trim up to its limit: a plane that had lagged 13 s
+        behind a V_max command was then told V_m + 2 m/s, over the guard's cap for it
+        (ArduPlane airframe campaign draw 15, 1.7 m under d_s)."""
+        if plan.trim_for_m_s != cmd or abs(cmd - est.speed_m_s) > TRIM_BAND_M_S:
             plan.trim_for_m_s, plan.trim_since_t_s = cmd, t_s
         elif t_s - plan.trim_since_t_s >= TRIM_STEADY_S:
             plan.speed_trim_m_s += TRIM_GAIN_1_S * (cmd - est.speed_m_s) * self.frame_s
