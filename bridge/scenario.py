@@ -123,13 +123,19 @@ class Scenario:
 
     @property
     def bank_needed_deg(self) -> float:
+        """Bank the lanes need from the simulated airframe (``bank_needed_at_deg`` at its
+        ``lat_ratio``)."""
+        return self.bank_needed_at_deg(self.lat_ratio)
+
+    def bank_needed_at_deg(self, lat_ratio: float) -> float:
         """Bank the lanes need: the transit links flown at V_max, and the loiter circle at
         the slot speed plus the slot keeping's ``SLOT_HEADROOM_M_S``, on an airframe that
-        turns with ``lat_ratio`` of the lateral acceleration its bank gives."""
+        turns with ``lat_ratio`` of the lateral acceleration its bank gives (1: in
+        coordinated turns)."""
         p = self.design.params
         link = p.speed_max_m_s**2 / p.transit_link_radius_m
         loiter = (p.slot_speed_m_s + SLOT_HEADROOM_M_S) ** 2 / self.design.loiter_radius_m
-        return math.degrees(math.atan(max(link, loiter) / self.lat_ratio / G_M_S2))
+        return math.degrees(math.atan(max(link, loiter) / lat_ratio / G_M_S2))
 
     @property
     def bank_limit_deg(self) -> float:

@@ -59,6 +59,7 @@ from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, SeparationMonitor
 from mavcodec import Frame
 from mavcodec.signing import SigningKey
+from sim.profiles import ARDUPLANE_PROFILE
 from transport import Poller, Transport
 from transport.faults import FaultSpec, FaultyTransport, with_faults
 from units import G_M_S2, wrap_pi
@@ -506,13 +507,40 @@ class Station:
                     f"AIRSPEED_MAX >= {p.speed_max_m_s:g} on the vehicle"
                 )
             roll = ls.params["ROLL_LIMIT_DEG"]
-            need = self.sc.bank_needed_deg
+            # A vehicle's own airframe, not the simulated one: in coordinated turns at
+            # least (refused under it), and as ArduPlane SITL's default plane turns,
+            # with 0.73 of its bank's lateral acceleration (warned under it: a real
+            # aircraft may sideslip less, and the guidance asks for more within the limit).
+            need = self.sc.bank_needed_at_deg(1.0)
             if roll + 1e-6 < need:
                 raise ServiceAbort(
                     f"vehicle {ls.sysid}: the corridor's lanes need {need:.1f} deg of bank (the "
                     f"{p.transit_link_radius_m:g} m transit links at {p.speed_max_m_s:g} m/s, "
                     f"the loiter circle at the slot speed + 2 m/s); its ROLL_LIMIT_DEG is "
                     f"{roll:g}; set ROLL_LIMIT_DEG >= {math.ceil(need)} on the vehicle"
+                )
+            sideslip = ARDUPLANE_PROFILE["SIM_LAT_RATIO"]
+            need_slipping = self.sc.bank_needed_at_deg(sideslip)
+            if roll + 1e-6 < need_slipping:
+                self.say(
+                    f"vehicle {ls.sysid}: warning: ROLL_LIMIT_DEG {roll:g} holds the lanes "
+                    f"({need:.1f} deg) only in coordinated turns; ArduPlane SITL's default "
+                    f"plane turns with {sideslip:g} of its bank's lateral acceleration (it "
+                    f"sideslips) and would need {need_slipping:.1f} deg: set ROLL_LIMIT_DEG "
+                    f">= {math.ceil(need_slipping)} if this one does, or it flies the transit "
+                    f"links and the loiter circle wide"
+                )
+                self._event(
+                    Event(
+                        self.t,
+                        ls.sysid,
+                        "bank_limit_short",
+                        {
+                            "roll_limit_deg": roll,
+                            "coordinated_deg": round(need, 1),
+                            "sideslipping_deg": round(need_slipping, 1),
+                        },
+                    )
                 )
             self.say(
                 f"vehicle {ls.sysid}: AIRSPEED_MIN..MAX {lo:g}..{hi:g} m/s and ROLL_LIMIT_DEG "

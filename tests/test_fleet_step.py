@@ -17,7 +17,7 @@ from bridge.edge import MODE_GUIDED, Ack, Fix, Heartbeat
 from bridge.guidance.fleet import Estimate, Phase, Setpoint
 from bridge.runner import run_in_process
 from bridge.scenario import ScenarioError, load_scenario
-from bridge.station import Station
+from bridge.station import ServiceAbort, Station
 from transport import SteppedClock
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -799,3 +799,38 @@ def test_a_joining_vehicle_gives_way_by_speed_to_a_predicted_conflict(tmp_path: 
     path_1 = [(1, g._path(1, joiner, 0.3, 25.0))]
     assert g._closest(2, other, 0.3, setpoints[2].speed_m_s, path_1)[0] > d_s
     assert g._closest(2, other, 0.3, 25.0, path_1)[0] < d_s + JOIN_GUARD_BUFFER_M
+
+
+def _bank_check(roll_limit_deg: float) -> tuple[Station, str]:
+    """An ArduPlane-profile vehicle's parameters, as read over PARAM, checked against
+    ``scenarios/sitl_arduplane.yaml`` (80 m transit links at 35 m/s)."""
+    sc = load_scenario(ROOT / "scenarios" / "sitl_arduplane.yaml")
+    log = io.StringIO()
+    st = Station(sc, Recorder(), clock=SteppedClock(), log=log)
+    ls = st.links[sc.external[0].id]
+    ls.profile, ls.discovered = "arduplane", True
+    ls.params = {"AIRSPEED_MIN": 14.0, "AIRSPEED_MAX": 36.0, "ROLL_LIMIT_DEG": roll_limit_deg}
+    st.check_params()
+    assert ls.params_checked
+    return st, log.getvalue()
+
+
+def test_a_bank_limit_for_coordinated_turns_only_is_flown_with_a_warning() -> None:
+    """The lanes need 57.4 deg of bank in coordinated turns and 64.9 deg on ArduPlane
+    SITL's default plane, which turns with 0.73 of its bank's lateral acceleration:
+    under the first the run stops, between the two it is warned (a real aircraft may
+    sideslip less), over both it is flown."""
+    with pytest.raises(ServiceAbort, match=r"need 57\.4 deg of bank.*ROLL_LIMIT_DEG >= 58"):
+        _bank_check(45.0)
+    st, log = _bank_check(60.0)
+    assert "warning: ROLL_LIMIT_DEG 60 holds the lanes (57.4 deg) only in coordinated" in log
+    assert "would need 64.9 deg: set ROLL_LIMIT_DEG >= 65" in log
+    (short,) = [e for e in st.report.events if e.event == "bank_limit_short"]
+    assert short.detail == {
+        "roll_limit_deg": 60.0,
+        "coordinated_deg": 57.4,
+        "sideslipping_deg": 64.9,
+    }
+    st, log = _bank_check(65.0)
+    assert "warning" not in log and "fit the corridor" in log
+    assert not [e for e in st.report.events if e.event == "bank_limit_short"]
