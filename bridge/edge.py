@@ -35,11 +35,21 @@ CMD_HEADING = int(M.MAV_CMD_GUIDED_CHANGE_HEADING)
 CMD_SPEED = int(M.MAV_CMD_GUIDED_CHANGE_SPEED)
 KEEPALIVE_S = 1.0
 RTT_GAIN = 0.1
+"""Smoothing of the command round trip (an exponential average, about 10 ACKs)."""
 MISS_GAIN = 0.05
 """Smoothing of the missed-ACK rate (about 20 commands)."""
 COPY_MISS_RATES = (0.05, 0.25)
 """Missed-ACK rates from which each command goes out twice, and three times."""
-"""Smoothing of the command round trip (an exponential average, about 10 ACKs)."""
+ACK_PEAK_DECAY = 0.95
+"""The peak change-to-ACK time decays by this factor at each sample that does not raise
+it."""
+CONFIRM_ACK_S = 0.05
+"""On a link where a changed setpoint takes this long to be acknowledged (delayed,
+jittery or lossy: an older command can arrive after a newer one and override it until
+the next keep-alive), a changed setpoint is sent once more when the link's peak
+change-to-ACK time has passed, so that the newest value lands last. In lockstep on a
+clean link it is 0 (the ACK is read before the next frame)."""
+CONFIRM_MAX_S = 1.0
 RETRY_S = 0.1
 """A command not acknowledged this long after it went out is sent again (the link may
 have lost it, or its ACK)."""
@@ -344,6 +354,13 @@ class Commander:
         """Smoothed command round trip (send to ACK), on the station's clock."""
         self.miss_rate = 0.0
         """Smoothed share of commands that needed a retry (no ACK in time)."""
+        self.ack_peak_s = 0.0
+        """The longest recent time from a setpoint's change to its first ACK, retries
+        included (decaying: ``ACK_PEAK_DECAY``)."""
+        self.confirms = 0
+        """Changed setpoints sent once more on a delaying link (``CONFIRM_ACK_S``)."""
+        self._confirm_at: dict[int, float] = {}
+        self._changed_t_s: dict[int, float] = {}
         # What ``fly`` was given when each command last went out (for its quick check).
         self._course_raw: tuple[float, float] | None = None
         self._speed_raw: tuple[float, float] | None = None
@@ -365,11 +382,10 @@ class Commander:
     def set_speed(self, t_s: float, speed_m_s: float, accel_m_s2: float = 0.0) -> None:
         lim = self.speed_limits_m_s
         v = round(speed_m_s, 2) if lim is None else wire_speed(speed_m_s, *lim)
-        if (
-            self.speed_m_s is None
-            or abs(v - self.speed_m_s) >= 0.05
-            or t_s - self.speed_sent_t_s >= KEEPALIVE_S
-        ):
+        changed = self.speed_m_s is None or abs(v - self.speed_m_s) >= 0.05
+        if changed or t_s - self.speed_sent_t_s >= KEEPALIVE_S:
+            if changed:
+                self._confirm_later(t_s, CMD_SPEED)
             self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, v, accel_m_s2)
             self.speed_m_s, self.speed_sent_t_s = v, t_s
             self.speed_accel_m_s2 = accel_m_s2
@@ -384,6 +400,8 @@ class Commander:
             or abs(a - self.lat_accel_m_s2) >= 0.05
         )
         if changed or t_s - self.course_sent_t_s >= KEEPALIVE_S:
+            if changed:
+                self._confirm_later(t_s, CMD_HEADING)
             self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, h, a)
             self.heading_deg, self.lat_accel_m_s2, self.course_sent_t_s = h, a, t_s
 
@@ -411,9 +429,35 @@ class Commander:
         if self.sent != sent:
             self._speed_raw = (sp.speed_m_s, sp.accel_m_s2)
 
+    def _confirm_later(self, t_s: float, command: int) -> None:
+        """A changed setpoint: on a delaying link, due to be sent once more when the
+        peak change-to-ACK time has passed (``CONFIRM_ACK_S``)."""
+        self._changed_t_s[command] = t_s
+        if self.ack_peak_s >= CONFIRM_ACK_S:
+            self._confirm_at[command] = t_s + min(self.ack_peak_s, CONFIRM_MAX_S)
+
     def retry(self, t_s: float) -> None:
         """Send again what is still unacknowledged ``RETRY_S`` after it went out (the
-        current setpoint, which supersedes the lost one)."""
+        current setpoint, which supersedes the lost one), and a changed setpoint whose
+        confirmation is due (``CONFIRM_ACK_S``)."""
+        if self._confirm_at:
+            for command, due_t_s in list(self._confirm_at.items()):
+                if t_s < due_t_s - 1e-9:
+                    continue
+                del self._confirm_at[command]
+                if command == CMD_SPEED and self.speed_m_s is not None:
+                    self._send(t_s, command, 0, self.speed_m_s, self.speed_accel_m_s2)
+                    self.speed_sent_t_s = t_s
+                elif (
+                    command == CMD_HEADING
+                    and self.heading_deg is not None
+                    and self.lat_accel_m_s2 is not None
+                ):
+                    self._send(t_s, command, 0, self.heading_deg, self.lat_accel_m_s2)
+                    self.course_sent_t_s = t_s
+                else:
+                    continue
+                self.confirms += 1
         for command, sent_t_s in list(self.unacked.items()):
             if t_s - sent_t_s < RETRY_S - 1e-9:
                 continue
@@ -435,6 +479,8 @@ class Commander:
         came back may have lost some)."""
         self.speed_m_s = self.heading_deg = self.lat_accel_m_s2 = None
         self._course_raw = self._speed_raw = None
+        self._confirm_at.clear()
+        self._changed_t_s.clear()
 
     def keep_alive(self, t_s: float) -> None:
         """Send the last setpoints again when they are due for a keep-alive."""
@@ -450,6 +496,9 @@ class Commander:
         sent = self.unacked.pop(ack.command, None)
         if sent is not None:
             self.rtt_s += RTT_GAIN * (max(0.0, t_s - sent) - self.rtt_s)
+        changed = self._changed_t_s.pop(ack.command, None)
+        if changed is not None:
+            self.ack_peak_s = max(t_s - changed, ACK_PEAK_DECAY * self.ack_peak_s)
             self.miss_rate += MISS_GAIN * (0.0 - self.miss_rate)
         self.acked += 1
         if not ack.accepted:

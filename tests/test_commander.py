@@ -82,3 +82,38 @@ def test_unacknowledged_commands_are_retried_and_a_lossy_link_gets_copies() -> N
         c.set_speed(t, 20.0 + (k % 2))
         c.on_ack(t + 0.04, Ack(M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_RESULT_ACCEPTED))
     assert c.copies == 1 and abs(c.rtt_s - 0.04) < 0.005
+
+
+def test_a_changed_setpoint_is_confirmed_on_a_delaying_link_only() -> None:
+    """Over jitter an older command can arrive after a newer one and hold the vehicle
+    on it until the next keep-alive (faults campaign draw 247: a leader capped for one
+    frame at 22.4 m/s, released at once, flew the cap for 1.3 s and came within 0.95 m
+    of d_s of its follower). On a link where a change took 0.3 s to be acknowledged,
+    a change goes out once more that long after it (the newest value, once: a cap
+    released a frame later is confirmed as released); in lockstep on a clean link (every
+    ACK read before the next frame) nothing more is sent."""
+    speed = M.MAV_CMD_GUIDED_CHANGE_SPEED
+    now = [0.0]
+
+    def flown(delay_s: float) -> tuple[list[tuple[float, float]], Commander]:
+        sent: list[tuple[float, float]] = []
+        c = Commander(7, ANCHOR, lambda m: sent.append((now[0], round(m.param2, 2))), print)
+        now[0] = 0.0
+        c.set_speed(0.0, 25.0)
+        c.on_ack(delay_s, Ack(speed, M.MAV_RESULT_ACCEPTED))
+        for t, v in ((1.0, 22.4), (1.1, 26.0)):  # a one-frame cap, released
+            now[0] = t
+            c.set_speed(t, v)
+            c.on_ack(t, Ack(speed, M.MAV_RESULT_ACCEPTED))
+            c.retry(t)
+        for k in range(12, 20):
+            now[0] = round(0.1 * k, 1)
+            c.retry(now[0])
+            c.on_ack(now[0], Ack(speed, M.MAV_RESULT_ACCEPTED))
+        return sent, c
+
+    sent, c = flown(0.0)
+    assert sent == [(0.0, 25.0), (1.0, 22.4), (1.1, 26.0)] and c.confirms == 0
+    sent, c = flown(0.3)
+    assert sent == [(0.0, 25.0), (1.0, 22.4), (1.1, 26.0), (1.4, 26.0)]
+    assert c.confirms == 1
