@@ -280,6 +280,10 @@ def cmd_run(ns: argparse.Namespace) -> int:
         f"  wall time {run['wall_s']:.2f} s for {scenario.duration_s:g} s of flight "
         f"({run['clock']}" + ("" if run["loop"] == "udp" else f", {run['loop']}") + ")"
     )
+    faults = run.get("faults")
+    if faults:
+        counts = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in faults.items() if k != "spec")
+        print(f"  faults {faults['spec']}: {counts}")
     if ns.json:
         print(f"  results: {ns.json}")
     if ns.plots:

@@ -735,7 +735,9 @@ class MavlinkStation:
         return st.t if st.lockstep or st.steps == 0 else st.pacer.scenario_time_s()
 
     def fault_counts(self) -> dict[str, int]:
-        """What the fault layer did: datagrams dropped and blacked out, each way."""
+        """What the fault layer did (datagrams dropped and blacked out, each way) and
+        what it cost the commands: retries, and changed setpoints confirmed
+        (``bridge.edge.CONFIRM_ACK_S``)."""
         out = {"up_dropped": 0, "down_dropped": 0, "up_blacked_out": 0, "down_blacked_out": 0}
         for link in self.net.links:
             t = link.transport
@@ -743,6 +745,9 @@ class MavlinkStation:
                 for side in ("up", "down"):
                     out[f"{side}_dropped"] += t.dropped[side]
                     out[f"{side}_blacked_out"] += t.blacked_out[side]
+        commanders = self.station.commanders.values()
+        out["command_retries"] = sum(c.retries for c in commanders)
+        out["setpoint_confirms"] = sum(c.confirms for c in commanders)
         return out
 
     def heartbeat(self) -> None:

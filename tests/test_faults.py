@@ -177,6 +177,11 @@ def test_scenarios_keep_separation_through_faults_in_lockstep(
         back = [e for e in r["events"] if e["event"] == "link_recovered"]
         assert len(lost) == 1 and b.start_s < lost[0]["t_s"] <= b.start_s + 3.2
         assert len(back) == 1 and b.end_s <= back[0]["t_s"] <= b.end_s + 0.5
+    if spec.up.loss > 0 and spec.up.jitter_ms > 0:
+        # What the link cost the commands is in the results: retries, and changes
+        # confirmed once the link's change-to-ACK time had passed.
+        cost = r["run"]["faults"]
+        assert cost["command_retries"] > 0 and cost["setpoint_confirms"] > 0, cost
 
 
 @pytest.mark.slow
