@@ -569,6 +569,32 @@ def test_a_leaver_on_its_link_is_followed_before_it_merges() -> None:
     assert g._merging(10.0, ests) == {}
 
 
+def test_a_leaver_lagging_its_plans_speed_up_is_followed_before_it_is_late() -> None:
+    """Faults draw 19: a leaver in its last speed-up before Q (3 m/s2, commands lost)
+    fell behind its plan, and the guard saw it only once it was 1 m late, 1.3 s before
+    the closest approach: the main-lane UAV behind it came to 1.1 m under d_s. A leaver
+    0.4 m late but 2 m/s slower than its plan will be over 1 m late before a cap takes
+    hold, so it is followed now; on its plan's speed it is not."""
+    st, _ = _station()
+    g = st.guidance
+    c = g.corridor
+    plan = g.plans[7]
+    plan.phase = Phase.OUTGOING
+    plan.out_s_m = c.outgoing_path_m - 60.0
+    plan.out_s_t_s = 10.0
+
+    class Plan:  # 0.4 m further along than the leaver, speeding up: 25 m/s at its fix
+        start_t_s = 0.0
+
+        def s_at_s(self, tau: float) -> float:
+            return plan.out_s_m + 0.4 + 25.0 * (tau - 10.0) + 1.5 * (tau - 10.0) ** 2
+
+    plan.committed = Plan()  # type: ignore[assignment]
+    for speed_m_s, followed in ((23.0, True), (25.0, False)):
+        ests = {7: Estimate(10.0, 0.0, 0.0, speed_m_s, 0.0)}
+        assert (7 in g._merging(10.0, ests)) is followed, speed_m_s
+
+
 def _auto_slot_station(tmp_path: Path, others: dict[int, int]) -> Station:
     """The SITL scenario with its external vehicle on ``slot: auto`` and the simulated
     loiter vehicles ``others`` (id: slot)."""

@@ -147,6 +147,8 @@ GUARD_SLACK_M_S = 0.5
 """A follower this much under its cap is capped too: it may be speeding up to it."""
 GUARD_LATE_M = 1.0
 """A leaver on its link this far behind its plan is followed by the guard."""
+GUARD_LATE_AHEAD_S = 1.0
+"""... or this far behind it, at its present speed deficit, this long after its fix."""
 GUARD_COMPILED_MIN = 12
 """Main lanes of this many vehicles and more take the compiled pass of the guard;
 shorter ones the same pass in Python (making its arrays would cost more)."""
@@ -1451,7 +1453,15 @@ class FleetGuidance:
             c = plan.committed
             if plan.phase is not OUTGOING or plan.out_s_m < link_m or est.lost or c is None:
                 continue
-            late_m = c.s_at_s(plan.out_s_t_s - c.start_t_s) - plan.out_s_m
+            tau_s = plan.out_s_t_s - c.start_t_s
+            late_m = c.s_at_s(tau_s) - plan.out_s_m
+            if late_m < GUARD_LATE_M:
+                # Slower than its plan (a speed-up it lags, its commands late or lost),
+                # it falls further behind: as late as it will be at that deficit by the
+                # time a cap could take hold (faults draw 19: seen 0.5 s sooner).
+                plan_m_s = (c.s_at_s(tau_s + 0.1) - c.s_at_s(tau_s)) / 0.1
+                ahead_s = t_s - plan.out_s_t_s + GUARD_LATE_AHEAD_S
+                late_m += max(plan_m_s - est.speed_m_s, 0.0) * ahead_s
             if late_m < GUARD_LATE_M:
                 continue
             x = q_x - (path_m - plan.out_s_m) + est.speed_m_s * (t_s - plan.out_s_t_s)
