@@ -496,10 +496,10 @@ class Commander:
         sent = self.unacked.pop(ack.command, None)
         if sent is not None:
             self.rtt_s += RTT_GAIN * (max(0.0, t_s - sent) - self.rtt_s)
+            self.miss_rate += MISS_GAIN * (0.0 - self.miss_rate)
         changed = self._changed_t_s.pop(ack.command, None)
         if changed is not None:
             self.ack_peak_s = max(t_s - changed, ACK_PEAK_DECAY * self.ack_peak_s)
-            self.miss_rate += MISS_GAIN * (0.0 - self.miss_rate)
         self.acked += 1
         if not ack.accepted:
             # Forget what was sent, so the next step sends its setpoint again.
