@@ -536,7 +536,12 @@ def check(
     """The worst pair of ``new`` under its floor: ``required_m`` (d_s + buffer), or the
     pair's minimum in the current plan when that is lower (it is not made worse)."""
     worst: Violation | None = None
-    for (a, b), m, t in zip(new.pairs, new.min_m, new.t_rel_s, strict=True):
+    # A pair's floor is at most ``required_m``: only the pairs under it can be under
+    # their floor (the rest are not looked at one by one).
+    under = np.flatnonzero(new.min_m < required_m - TOLERANCE_M)
+    for i in under.tolist():
+        a, b = new.pairs[i]
+        m, t = new.min_m[i], new.t_rel_s[i]
         key = (int(a), int(b))
         floor = min(required_m, floors.get(key, required_m)) - TOLERANCE_M
         if m < floor and (worst is None or m - floor < worst.m - worst.floor_m):

@@ -89,19 +89,28 @@ class RoomPlan:
 
 @jit
 def _command(
-    room_m: float, speed_m_s: float, previous_m_s: float, prm: FloatArray, target_m_s: float
+    room_m: float,
+    speed_m_s: float,
+    previous_m_s: float,
+    target_m_s: float,
+    v_m: float,
+    approach_m_s2: float,
+    reaction_s: float,
+    restart_m: float,
 ) -> float:
     """The paper's V_max / V_min (``target_m_s``) while there is room to get back to V_m;
-    then down the braking curve to V_m, so the vehicle arrives at the spacing."""
-    v_m = float(prm[P_VM])
+    then down the braking curve to V_m, so the vehicle arrives at the spacing. The
+    plan's numbers come in as scalars (``room_commands`` reads them once a call: read
+    from the plan's array, the compiled loop loaded them again for every vehicle, as a
+    store to ``out`` might have changed them)."""
     if room_m <= 0.0:
         return v_m
-    a, tr = float(prm[P_APPROACH]), float(prm[P_REACTION])
+    a, tr = approach_m_s2, reaction_s
     rel = abs(speed_m_s - v_m)
     stopping = rel * rel / (2.0 * a) + rel * tr
     if previous_m_s == target_m_s and room_m > stopping:
         return target_m_s
-    if previous_m_s == v_m and rel < 0.5 and room_m > stopping + prm[P_RESTART]:
+    if previous_m_s == v_m and rel < 0.5 and room_m > stopping + restart_m:
         return target_m_s
     # The speed offset from which braking at approach_accel_m_s2 (after the reaction
     # time) ends at V_m just as the room runs out.
@@ -111,12 +120,12 @@ def _command(
 
 
 @jit
-def _runout(rel_m_s: float, prm: FloatArray) -> float:
+def _runout(rel_m_s: float, leader_brake_m_s2: float) -> float:
     """How far a vehicle moving away at ``rel_m_s`` relative to V_m still goes while it
     brakes back to V_m as hard as it can (0 when it is not moving away)."""
     if rel_m_s <= 0.0:
         return 0.0
-    return rel_m_s * rel_m_s / (2.0 * float(prm[P_LEADER_BRAKE]))
+    return rel_m_s * rel_m_s / (2.0 * leader_brake_m_s2)
 
 
 @jit
@@ -135,11 +144,14 @@ def room_commands(
     """Algorithm 2 for one plan: write the command of each of its vehicles into ``out``
     (others untouched). ``order`` lists the main-lane vehicles nearest Q first (the
     ones that count as neighbours), ``rank`` each one's place in it (-1: not there)."""
-    v_m = prm[P_VM]
+    v_m = float(prm[P_VM])
     elapsed = t_s - prm[P_T_DECISION]
     front = prm[P_FRONT] - v_m * elapsed
     end = prm[P_END] - v_m * elapsed
-    spacing = prm[P_SPACING]
+    spacing = float(prm[P_SPACING])
+    v_max, v_min = float(prm[P_VMAX]), float(prm[P_VMIN])
+    a, tr = float(prm[P_APPROACH]), float(prm[P_REACTION])
+    restart, brake = float(prm[P_RESTART]), float(prm[P_LEADER_BRAKE])
     for n in range(ahead.size):
         k = ahead[n]
         if k < 0 or rank[k] < 0:
@@ -148,8 +160,8 @@ def room_commands(
         r = rank[k]
         if r > 0:
             lead = order[r - 1]
-            room = min(room, d[k] - d[lead] - spacing + _runout(v[lead] - v_m, prm))
-        out[k] = _command(room, v[k], prev[k], prm, prm[P_VMAX])
+            room = min(room, d[k] - d[lead] - spacing + _runout(v[lead] - v_m, brake))
+        out[k] = _command(room, v[k], prev[k], v_max, v_m, a, tr, restart)
     last = behind.size - 1
     for n in range(behind.size):
         k = behind[n]
@@ -159,8 +171,8 @@ def room_commands(
         r = rank[k]
         if r + 1 < order.size:
             lead = order[r + 1]
-            room = min(room, d[lead] - d[k] - spacing + _runout(v_m - v[lead], prm))
-        out[k] = _command(room, v[k], prev[k], prm, prm[P_VMIN])
+            room = min(room, d[lead] - d[k] - spacing + _runout(v_m - v[lead], brake))
+        out[k] = _command(room, v[k], prev[k], v_min, v_m, a, tr, restart)
 
 
 def making_room_speeds(
