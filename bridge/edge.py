@@ -436,6 +436,29 @@ class Commander:
         if self.ack_peak_s >= CONFIRM_ACK_S:
             self._confirm_at[command] = t_s + min(self.ack_peak_s, CONFIRM_MAX_S)
 
+    def _send_current(self, t_s: float, command: int) -> bool:
+        """Send the current setpoint of ``command`` (speed or heading) once more; False
+        when there is none (never sent, or forgotten)."""
+        if command == CMD_SPEED:
+            if self.speed_m_s is None:
+                return False
+            self._send(t_s, command, 0, self.speed_m_s, self.speed_accel_m_s2)
+        elif command == CMD_HEADING:
+            if self.heading_deg is None or self.lat_accel_m_s2 is None:
+                return False
+            self._send(t_s, command, 0, self.heading_deg, self.lat_accel_m_s2)
+        else:
+            return False
+        return True
+
+    def _sent_fresh(self, t_s: float, command: int) -> None:
+        """The setpoint of ``command`` went out whole at ``t_s``: its keep-alive is due
+        ``KEEPALIVE_S`` from then (a retry does not count)."""
+        if command == CMD_SPEED:
+            self.speed_sent_t_s = t_s
+        else:
+            self.course_sent_t_s = t_s
+
     def retry(self, t_s: float) -> None:
         """Send again what is still unacknowledged ``RETRY_S`` after it went out (the
         current setpoint, which supersedes the lost one), and a changed setpoint whose
@@ -445,34 +468,15 @@ class Commander:
                 if t_s < due_t_s - 1e-9:
                     continue
                 del self._confirm_at[command]
-                if command == CMD_SPEED and self.speed_m_s is not None:
-                    self._send(t_s, command, 0, self.speed_m_s, self.speed_accel_m_s2)
-                    self.speed_sent_t_s = t_s
-                elif (
-                    command == CMD_HEADING
-                    and self.heading_deg is not None
-                    and self.lat_accel_m_s2 is not None
-                ):
-                    self._send(t_s, command, 0, self.heading_deg, self.lat_accel_m_s2)
-                    self.course_sent_t_s = t_s
-                else:
-                    continue
-                self.confirms += 1
+                if self._send_current(t_s, command):
+                    self._sent_fresh(t_s, command)
+                    self.confirms += 1
         for command, sent_t_s in list(self.unacked.items()):
             if t_s - sent_t_s < RETRY_S - 1e-9:
                 continue
-            if command == M.MAV_CMD_GUIDED_CHANGE_SPEED and self.speed_m_s is not None:
-                self._send(t_s, command, 0, self.speed_m_s, self.speed_accel_m_s2)
-            elif (
-                command == M.MAV_CMD_GUIDED_CHANGE_HEADING
-                and self.heading_deg is not None
-                and self.lat_accel_m_s2 is not None
-            ):
-                self._send(t_s, command, 0, self.heading_deg, self.lat_accel_m_s2)
-            else:
-                continue
-            self.retries += 1
-            self.miss_rate += MISS_GAIN * (1.0 - self.miss_rate)
+            if self._send_current(t_s, command):
+                self.retries += 1
+                self.miss_rate += MISS_GAIN * (1.0 - self.miss_rate)
 
     def forget(self) -> None:
         """Forget what was sent: the next ``fly`` sends both commands (a link that
@@ -484,13 +488,12 @@ class Commander:
 
     def keep_alive(self, t_s: float) -> None:
         """Send the last setpoints again when they are due for a keep-alive."""
-        h, a = self.heading_deg, self.lat_accel_m_s2
-        if h is not None and a is not None and t_s - self.course_sent_t_s >= KEEPALIVE_S:
-            self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, h, a)
-            self.course_sent_t_s = t_s
-        if self.speed_m_s is not None and t_s - self.speed_sent_t_s >= KEEPALIVE_S:
-            self._send(t_s, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, self.speed_m_s, self.speed_accel_m_s2)
-            self.speed_sent_t_s = t_s
+        for command, sent_t_s in (
+            (CMD_HEADING, self.course_sent_t_s),
+            (CMD_SPEED, self.speed_sent_t_s),
+        ):
+            if t_s - sent_t_s >= KEEPALIVE_S and self._send_current(t_s, command):
+                self._sent_fresh(t_s, command)
 
     def on_ack(self, t_s: float, ack: Ack) -> None:
         sent = self.unacked.pop(ack.command, None)

@@ -117,3 +117,31 @@ def test_a_changed_setpoint_is_confirmed_on_a_delaying_link_only() -> None:
     sent, c = flown(0.3)
     assert sent == [(0.0, 25.0), (1.0, 22.4), (1.1, 26.0), (1.4, 26.0)]
     assert c.confirms == 1
+
+
+def test_keep_alive_repeats_the_last_setpoints_and_a_retry_does_not_delay_it() -> None:
+    """A vehicle whose telemetry is lost keeps its last setpoints alive (the uplink may
+    still work): heading then speed, each a keep-alive period after it last went out
+    whole. A retry resends without moving that time; a forgotten setpoint is not sent."""
+    sent: list[Any] = []
+    c = _commander(sent, [])
+    c.set_course(0.0, 90.0, 6.0)
+    c.set_speed(0.0, 24.0, 0.5)
+    c.on_ack(0.05, Ack(M.MAV_CMD_GUIDED_CHANGE_HEADING, M.MAV_RESULT_ACCEPTED))
+    c.retry(0.1)  # the speed command was not acknowledged: sent again
+    assert [(m.command, m.param2) for m in sent[2:]] == [(M.MAV_CMD_GUIDED_CHANGE_SPEED, 24.0)]
+    c.on_ack(0.15, Ack(M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_RESULT_ACCEPTED))
+    assert c.copies == 1  # one retry in two commands, then an ACK: one copy each
+    c.keep_alive(0.9)
+    assert len(sent) == 3  # neither is due
+    c.keep_alive(1.0)  # both are, the retry at 0.1 s notwithstanding
+    assert [(m.command, m.param2, m.param3) for m in sent[3:]] == [
+        (M.MAV_CMD_GUIDED_CHANGE_HEADING, 90.0, 6.0),
+        (M.MAV_CMD_GUIDED_CHANGE_SPEED, 24.0, 0.5),
+    ]
+    c.keep_alive(1.5)
+    assert len(sent) == 5  # sent whole at 1.0 s: due again at 2.0 s
+    c.forget()
+    c.keep_alive(5.0)
+    c.retry(5.0)
+    assert len(sent) == 5  # nothing known to send
