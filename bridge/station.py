@@ -629,6 +629,13 @@ class MavlinkUplink:
         for link in self.links:
             link.send(msg)
 
+    def flush_faults(self) -> None:
+        """Send what every link's fault layer holds that is due by now
+        (``FaultyTransport.flush``)."""
+        for link in self.links:
+            if isinstance(link.transport, FaultyTransport):
+                link.transport.flush()
+
     @contextlib.contextmanager
     def held(self, last: Link | None = None) -> Iterator[None]:
         """What is sent inside leaves at the end, each link's packets in as few
@@ -698,7 +705,7 @@ class MavlinkStation:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
         self.clock = clock or WallClock()
         self.faults = faults
-        transports = with_faults(transports, faults, self._scenario_now_s)
+        transports = with_faults(transports, faults, self._scenario_now_s, lockstep=lockstep)
         self.net = MavlinkUplink(transports, self.clock, signing)
         self.forward = tuple(forward)
         if not lockstep and warm:
@@ -885,6 +892,9 @@ class MavlinkStation:
                 st.step(marker_ns / 1e9)
                 if self.on_step is not None:
                     self.on_step()
+            # What a fault layer has delayed until this frame goes out before the
+            # answer: the simulator has it at the frame's first tick.
+            self.net.flush_faults()
             if self._marker_link is not None:
                 self._marker_link.send(frame_answer(marker_ns))
 

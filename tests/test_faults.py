@@ -143,6 +143,63 @@ def test_a_blackout_cuts_one_vehicle_both_ways_for_its_window() -> None:
     assert link.blacked_out == {"up": 2, "down": 2}
 
 
+def test_in_lockstep_what_goes_out_waits_for_the_end_of_the_frame() -> None:
+    """In lockstep the station's datagrams leave only at ``flush`` (its end of a frame,
+    before the answer that lets the simulator run on): one sent mid-frame, as the
+    station reads, reaches the simulator at the next frame's first tick however the two
+    processes' timing goes."""
+    station, vehicle = loopback_pair("l")
+    now = Now()
+    link = FaultyTransport(station, parse_faults("up.delay_ms=100,seed=1"), now, lockstep=True)
+    vehicle.send(_gpi(1, 0))
+    link.receive()  # heard: delays from now on
+    cmd = _frame(255, command_long(1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 25.0, 0.0))
+    link.send(cmd)
+    now.t = 0.1
+    link.receive()
+    link.send(cmd)
+    assert vehicle.receive() == []  # due, but not flushed
+    link.flush()
+    assert len(vehicle.receive()) == 1  # the first; the second is due at 0.2 s
+    now.t = 0.2
+    link.flush()
+    assert len(vehicle.receive()) == 1
+
+    free = FaultyTransport(station, parse_faults("up.delay_ms=100,seed=1"), now)
+    vehicle.send(_gpi(1, 0))
+    free.receive()
+    free.send(cmd)
+    now.t = 0.35
+    free.receive()  # free-running: released as the next datagrams cross
+    assert len(vehicle.receive()) == 1
+
+
+def test_wall_timed_datagrams_do_not_move_the_other_draws() -> None:
+    """The station's heartbeat and parameter requests go out on the wall clock: however
+    many a run sends, the commands' fates are the same (they draw from a stream of
+    their own, and each direction from its own)."""
+    cmd = _frame(255, command_long(1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 25.0, 0.0))
+    heartbeat = _frame(255, M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    fates = []
+    for beats in (0, 1, 3):
+        station, vehicle = loopback_pair("w")
+        now = Now()
+        link = FaultyTransport(station, parse_faults("loss=0.5,seed=4"), now, key="vehicles 1")
+        vehicle.send(_gpi(1, 0))
+        link.receive()
+        arrived = []
+        for k in range(200):
+            for _ in range(beats if k % 7 == 0 else 0):
+                link.send(heartbeat)
+                vehicle.send(_gpi(1, k))  # the vehicle's side draws in its own order
+                link.receive()
+            link.send(cmd)
+            arrived.append(len([d for d in vehicle.receive() if d.data == cmd]))
+        fates.append(arrived)
+    assert fates[0] == fates[1] == fates[2]
+    assert 70 < sum(fates[0]) < 130  # half of the commands lost
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("scenario", "faults", "loop"),
@@ -182,6 +239,24 @@ def test_scenarios_keep_separation_through_faults_in_lockstep(
         # confirmed once the link's change-to-ACK time had passed.
         cost = r["run"]["faults"]
         assert cost["command_retries"] > 0 and cost["setpoint_confirms"] > 0, cost
+
+
+@pytest.mark.slow
+def test_a_seeded_lossy_lockstep_run_is_the_same_over_udp_every_time_and_over_loopback() -> None:
+    """A fault seed names a run: over UDP (the simulator its own process, each vehicle
+    on a port the system picks) twice, and over in-memory links, the same results file.
+    Before, the links' random streams were named by their ports, and delayed commands
+    reached the simulator at ticks of the two processes' timing."""
+    sc = load_scenario(SCENARIOS / "paper_case2.yaml")
+    spec = parse_faults("loss=0.2,duplicate=0.05,reorder=0.1,delay_ms=30,jitter_ms=120,seed=11")
+    got = []
+    for loop in (Loop.UDP, Loop.UDP, Loop.LOOPBACK):
+        res = run_scenario(sc, RunOptions(loop=loop, quiet=True, faults=spec))
+        assert res.ok, res.results["problems"]
+        got.append({k: v for k, v in res.results.items() if k != "run"})
+    assert got[0] == got[1] == got[2]
+    clean = run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, quiet=True)).results
+    assert clean["events"] != got[0]["events"]  # the faults did change the flight
 
 
 @pytest.mark.slow

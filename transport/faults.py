@@ -10,6 +10,13 @@ The lockstep handshake (TIMESYNC frame markers and their answers) is the simulat
 clock, not radio traffic: it crosses untouched. Blackouts find the vehicle in the MAVLink
 header (what a vehicle sends) or in the target field of what is sent to it.
 
+A seeded lockstep run gives the same bits over any transport, every time: each link's
+random streams are named by the vehicles it carries (``with_faults``; not by its
+address, whose port the system picks), each direction draws from its own in the order
+its datagrams come, the station's datagrams leave only at the end of a frame
+(``flush``, before the answer that lets the simulator run on), and what crosses on the
+wall clock (``WALL_TIMED_IDS``) draws from streams of its own.
+
 Spec text, as ``loiter-sitl run --faults`` takes it::
 
     loss=0.3,jitter_ms=200,blackout=5:20-25,seed=7
@@ -31,6 +38,11 @@ from dataclasses import dataclass, field
 from transport.base import Datagram, Transport
 
 TIMESYNC_ID = 111
+WALL_TIMED_IDS = {"up": frozenset({0, 20}), "down": frozenset({22})}
+"""What crosses on the station's wall clock, not its guidance's: its HEARTBEAT (1 Hz) and
+PARAM_REQUEST_READ (once a second until answered), and the vehicles' PARAM_VALUE
+answers. How many of them a lockstep run sends depends on the machine's speed."""
+_SIDES = ("up", "down")
 _TARGET_OFFSET = {
     76: 30,  # COMMAND_LONG: target_system after 7 floats and the command
     75: 30,  # COMMAND_INT: 4 floats, 2 int32, a float, the command
@@ -197,15 +209,40 @@ class FaultyTransport:
     at the spec's rates but not delayed: the station's first datagrams must find the
     simulator before its clock starts (a lockstep simulator starts once every port has
     heard from a station), and a delay on the clock of a run that has not started would
-    keep them from it for ever."""
+    keep them from it for ever.
 
-    def __init__(self, inner: Transport, spec: FaultSpec, now_s: Callable[[], float]) -> None:
+    Each direction draws from a random stream of its own, named by the seed and the
+    link's ``key``: what the station sends draws in the order it sends, what comes in
+    in the order it comes, however the two interleave (a vehicle's heartbeat, delayed,
+    has the station send its first commands mid-read)."""
+
+    def __init__(
+        self,
+        inner: Transport,
+        spec: FaultSpec,
+        now_s: Callable[[], float],
+        key: str | None = None,
+        *,
+        lockstep: bool = False,
+    ) -> None:
+        """``key`` names the link for its random streams: the vehicles it carries
+        (``with_faults``), the same from run to run and over any transport; the
+        transport's name (an address, its port the system's choice) when None.
+        ``lockstep``: what goes out leaves only at ``flush`` (the station's end of a
+        frame), not as other datagrams cross: a command sent while the simulator runs
+        a frame would reach it at a tick of the two processes' timing."""
         self.inner = inner
         self.spec = spec
         self.now_s = now_s
+        self.lockstep = lockstep
         self._heard = False
         """Whether anything has come in (``receive``)."""
-        self._rng = random.Random(f"{spec.seed}:{inner.name}")
+        self.key = inner.name if key is None else key
+        self._rng = {side: random.Random(f"{spec.seed}:{self.key}:{side}") for side in _SIDES}
+        self._wall_rng = {
+            side: random.Random(f"{spec.seed}:{self.key}:{side}:wall") for side in _SIDES
+        }
+        """The draws of the wall-timed datagrams (``WALL_TIMED_IDS``)."""
         self._queues: dict[str, list[tuple[float, int, Datagram]]] = {"up": [], "down": []}
         self._held: dict[str, Datagram | None] = {"up": None, "down": None}
         self._n = 0
@@ -220,7 +257,7 @@ class FaultyTransport:
         """Queue ``item`` for delivery: lost, once or twice, after its delay; a datagram
         held back for reordering goes right behind it."""
         d = self.spec.up if side == "up" else self.spec.down
-        rng = self._rng
+        rng = self._rng[side]
         if d.reorder and self._held[side] is None and rng.random() < d.reorder:
             self._held[side] = item
             return
@@ -240,6 +277,14 @@ class FaultyTransport:
                 self._n += 1
                 heapq.heappush(q, (now + delay / 1000.0, self._n, dg))
 
+    def _wall_timed(self, side: str) -> bool:
+        """A wall-timed datagram is lost at the link's rate, or passes at once."""
+        loss = (self.spec.up if side == "up" else self.spec.down).loss
+        if loss and self._wall_rng[side].random() < loss:
+            self.dropped[side] += 1
+            return False
+        return True
+
     def _due(self, side: str, now: float) -> list[Datagram]:
         q = self._queues[side]
         out: list[Datagram] = []
@@ -249,8 +294,8 @@ class FaultyTransport:
 
     def send(self, data: bytes) -> None:
         now = self.now_s()
-        for dg in self._due("up", now):
-            self.inner.send(dg.data)
+        if not self.lockstep:
+            self.flush()
         msg_id, _sender, target = _frame_fields(data)
         if msg_id == TIMESYNC_ID:
             self.inner.send(data)  # the lockstep clock crosses untouched
@@ -258,15 +303,27 @@ class FaultyTransport:
         if target and self.spec.blacked_out(target, now):
             self.blacked_out["up"] += 1
             return
+        if msg_id in WALL_TIMED_IDS["up"]:
+            if self._wall_timed("up"):
+                self.inner.send(data)
+            return
         self._admit("up", Datagram(data), now)
-        # Before anything has come in: finding the simulator, lost maybe, never late.
-        for dg in self._due("up", now if self._heard else math.inf):
+        if not self._heard:
+            # Before anything has come in: finding the simulator, lost maybe, never late.
+            for dg in self._due("up", math.inf):
+                self.inner.send(dg.data)
+        elif not self.lockstep:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send what is due to go out by now (the station, at the end of each frame)."""
+        for dg in self._due("up", self.now_s()):
             self.inner.send(dg.data)
 
     def receive(self) -> list[Datagram]:
         now = self.now_s()
-        for dg in self._due("up", now):
-            self.inner.send(dg.data)
+        if not self.lockstep:
+            self.flush()
         clock: list[Datagram] = []
         for dg in self.inner.receive():
             self._heard = True
@@ -275,6 +332,9 @@ class FaultyTransport:
                 clock.append(dg)  # the lockstep clock, or a TCP stream (whole or nothing)
             elif self.spec.blacked_out(sender, now):
                 self.blacked_out["down"] += 1
+            elif msg_id in WALL_TIMED_IDS["down"]:
+                if self._wall_timed("down"):
+                    clock.append(dg)
             else:
                 self._admit("down", dg, now)
         # What is due first (sent before the marker that ends a frame), then the marker.
@@ -293,17 +353,26 @@ class FaultyTransport:
 
 
 def with_faults(
-    transports: dict[int, Transport], spec: FaultSpec | None, now_s: Callable[[], float]
+    transports: dict[int, Transport],
+    spec: FaultSpec | None,
+    now_s: Callable[[], float],
+    *,
+    lockstep: bool = False,
 ) -> dict[int, Transport]:
-    """The same mapping with every distinct transport wrapped (shared ones stay shared)."""
+    """The same mapping with every distinct transport wrapped (shared ones stay shared),
+    each link's random streams named by the vehicles it carries."""
     if spec is None or spec.idle:
         return transports
+    carried: dict[int, list[int]] = {}
+    for sid, t in transports.items():
+        carried.setdefault(id(t), []).append(sid)
     wrapped: dict[int, Transport] = {}
     out: dict[int, Transport] = {}
     for sid, t in transports.items():
         w = wrapped.get(id(t))
         if w is None:
-            w = wrapped[id(t)] = FaultyTransport(t, spec, now_s)
+            key = "vehicles " + ",".join(str(v) for v in sorted(carried[id(t)]))
+            w = wrapped[id(t)] = FaultyTransport(t, spec, now_s, key, lockstep=lockstep)
         out[sid] = w
     return out
 
