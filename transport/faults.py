@@ -235,6 +235,7 @@ class FaultyTransport:
         self.spec = spec
         self.now_s = now_s
         self.lockstep = lockstep
+        self._direction = {"up": spec.up, "down": spec.down}
         self._heard = False
         """Whether anything has come in (``receive``)."""
         self.key = inner.name if key is None else key
@@ -256,7 +257,7 @@ class FaultyTransport:
     def _admit(self, side: str, item: Datagram, now: float) -> None:
         """Queue ``item`` for delivery: lost, once or twice, after its delay; a datagram
         held back for reordering goes right behind it."""
-        d = self.spec.up if side == "up" else self.spec.down
+        d = self._direction[side]
         rng = self._rng[side]
         if d.reorder and self._held[side] is None and rng.random() < d.reorder:
             self._held[side] = item
@@ -279,7 +280,7 @@ class FaultyTransport:
 
     def _wall_timed(self, side: str) -> bool:
         """A wall-timed datagram is lost at the link's rate, or passes at once."""
-        loss = (self.spec.up if side == "up" else self.spec.down).loss
+        loss = self._direction[side].loss
         if loss and self._wall_rng[side].random() < loss:
             self.dropped[side] += 1
             return False
