@@ -112,6 +112,7 @@ STREAMS: tuple[int, ...] = tuple(DEFAULT_RATES_HZ)
 STREAM_COLUMN = {msg_id: k for k, msg_id in enumerate(STREAMS)}
 POSITION = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 POSITION_COLUMN = STREAM_COLUMN[POSITION]
+HEARTBEAT_COLUMN = STREAM_COLUMN[M.MAVLINK_MSG_ID_HEARTBEAT]
 _NO_VEHICLES = np.zeros(0, dtype=np.int64)
 FAST = (
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
@@ -237,15 +238,30 @@ class FleetMavlink:
             self.send(i, packets)
         return sent
 
-    def positions_only(self, tick: int) -> np.ndarray | None:
-        """The vehicles whose GLOBAL_POSITION_INT is due at ``tick`` (maybe none) when
-        nothing else is due then; else None."""
+    def positions_only(
+        self, tick: int, heartbeats: bool = False
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(vehicles whose GLOBAL_POSITION_INT is due at ``tick``, vehicles whose
+        HEARTBEAT is) when nothing else is due then (either maybe none); else None.
+        Without ``heartbeats``, a tick with a HEARTBEAT due is None too."""
         groups = self._due(tick)
-        if not groups:
-            return _NO_VEHICLES
-        if len(groups) == 1 and groups[0][0] == POSITION_COLUMN:
-            return groups[0][1]
-        return None
+        positions = heartbeat = _NO_VEHICLES
+        for k, idx in groups:
+            if k == POSITION_COLUMN:
+                positions = idx
+            elif k == HEARTBEAT_COLUMN and heartbeats:
+                heartbeat = idx
+            else:
+                return None
+        return positions, heartbeat
+
+    def deliver_heartbeats(self, idx: np.ndarray) -> None:
+        """The HEARTBEATs of vehicles ``idx`` (``positions_only``), in process: a
+        HEARTBEAT carries the mode and state flags, which a run of plain ticks does not
+        change, so it is built after them."""
+        assert self.direct is not None
+        for i in idx.tolist():
+            self.direct.message(i, self.heartbeat(i))
 
     def position_rows(self, n: int) -> np.ndarray:
         return self.framers[POSITION].empty(n)

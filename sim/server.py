@@ -119,6 +119,7 @@ class Simulator:
         self.closest: tuple[float, float, int, int] | None = None
         """(metres, t_s, sysid, sysid) of the closest approach so far (``closest_until_s``)."""
         self._plain_rows: list[np.ndarray] = []
+        self._plain_heartbeats: list[np.ndarray] = []
         """The vehicles due a fix at each of the ticks ``_plain_ticks`` found plain."""
         self.tlog: TLog | None = None
         self.packets_out = 0
@@ -403,16 +404,20 @@ class Simulator:
 
     def _plain_ticks(self, most: int) -> int:
         """How many of the next ``most`` ticks are plain: the fleet with nothing to do
-        but its dynamics (``Fleet.plain_tick``) and nothing due but position fixes
-        (``FleetMavlink.positions_only``). Their vehicles are kept for the batch."""
+        but its dynamics (``Fleet.plain_tick``) and nothing due but position fixes and,
+        in process, heartbeats (``FleetMavlink.positions_only``). Their vehicles are
+        kept for the batch."""
         self._plain_rows = []
+        self._plain_heartbeats = []
         clock = self.clock
+        heartbeats = not self.ports
         k = 0
         while k < most and self.fleet.plain_tick(clock.t_at(clock.ticks + k)):
-            idx = self.mav.positions_only(clock.ticks + k + 1)
-            if idx is None:
+            due = self.mav.positions_only(clock.ticks + k + 1, heartbeats)
+            if due is None:
                 break
-            self._plain_rows.append(idx)
+            self._plain_rows.append(due[0])
+            self._plain_heartbeats.append(due[1])
             k += 1
         return k
 
@@ -454,10 +459,20 @@ class Simulator:
                 t = clock.t_at(ticks + s + 1)
                 if t <= until + 1e-9:
                     self._keep_closest(t, float(near_m[s]), int(near_i[s]), int(near_j[s]))
-        if not idx.size:
-            return
         if not self.ports:
-            self.mav.deliver_positions(idx, payload)
+            beats = self._plain_heartbeats[:k]
+            if not any(b.size for b in beats):
+                if idx.size:
+                    self.mav.deliver_positions(idx, payload)
+                return
+            for s in range(k):  # each tick's heartbeats, then its fixes, as ``_tick``
+                a, b = int(starts[s]), int(starts[s + 1])
+                if beats[s].size:
+                    self.mav.deliver_heartbeats(beats[s])
+                if b > a:
+                    self.mav.deliver_positions(idx[a:b], payload[a:b])
+            return
+        if not idx.size:
             return
         packets = self.mav.position_packets(idx, payload)
         vehicles = idx.tolist()

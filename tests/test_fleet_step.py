@@ -860,3 +860,35 @@ def test_a_bank_limit_for_coordinated_turns_only_is_flown_with_a_warning() -> No
     st, log = _bank_check(65.0)
     assert "warning" not in log and "fit the corridor" in log
     assert not [e for e in st.report.events if e.event == "bank_limit_short"]
+
+
+def test_the_inline_main_lane_follower_is_the_line_law_to_the_bit() -> None:
+    """``FleetGuidance._follow_main`` (every main-lane vehicle, every frame) is
+    ``_follow`` on the main lane worked out inline: the same course, the same lateral
+    limit and the same cross-track integral after it, on and off the lane, within the
+    integral's band and outside it, from a fresh integral and a wound-up one."""
+    import random
+
+    from bridge.corridor.lanes import Lane
+
+    st, _ = _station()
+    g = st.guidance
+    rng = random.Random(3)
+    for k in range(2000):
+        sid = 1 + k % 7
+        x, y = (
+            rng.uniform(-900.0, 900.0),
+            rng.choice([0.0, rng.gauss(0.0, 4.0), rng.uniform(-60, 60)]),
+        )
+        speed = rng.uniform(10.0, 35.0)
+        if k % 5 == 0:
+            g._cross_int.pop(sid, None)
+        elif k % 5 == 1:  # wound up, to either side, past its cap too
+            g._cross_int[sid] = (g.corridor.segments[Lane.MAIN], rng.uniform(-600.0, 600.0))
+        held = dict(g._cross_int)
+        course, lat = g._follow_main(sid, x, y, speed)
+        after = g._cross_int[sid]
+        g._cross_int = held
+        cmd = g._follow(sid, Lane.MAIN, x, y, Estimate(0.0, x, y, speed, rng.uniform(-3, 3)))
+        assert (course, lat) == (cmd.course_rad, cmd.lat_accel_m_s2)
+        assert g._cross_int[sid] == after

@@ -22,6 +22,7 @@ from mavcodec.signing import SigningKey
 from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
+from sim.mavlink_vehicle import FleetMavlink
 from sim.network import Port
 from sim.server import SimConfig, Simulator
 from transport import SteppedClock
@@ -177,3 +178,32 @@ def test_batched_ticks_behind_ports_send_the_same_datagrams(
     assert len(one_by_one["datagrams"]) > 1000 and one_by_one["truth"] and one_by_one["tlog"]
     for key in one_by_one:
         assert batched[key] == one_by_one[key], key
+
+
+def test_in_process_ticks_with_heartbeats_due_run_batched(monkeypatch: pytest.MonkeyPatch) -> None:
+    """In process, a tick whose only other message is a HEARTBEAT (the station turns
+    the rest off) runs in the batch, its heartbeats handed over before its fixes: Case
+    1 ticks one by one only where a command or the failsafe check needs it. (That the
+    batch gives the tick-by-tick bits: the tests above, whose fleets have heartbeats.)"""
+    from bridge.runner import run_in_process
+    from bridge.scenario import load_scenario
+
+    beats: list[int] = []
+    single: list[int] = []
+    deliver, tick = FleetMavlink.deliver_heartbeats, Simulator._tick
+
+    def counted_beats(self: FleetMavlink, idx: np.ndarray) -> None:
+        beats.append(idx.size)
+        deliver(self, idx)
+
+    def counted_tick(self: Simulator) -> None:
+        single.append(1)
+        tick(self)
+
+    monkeypatch.setattr(FleetMavlink, "deliver_heartbeats", counted_beats)
+    monkeypatch.setattr(Simulator, "_tick", counted_tick)
+    root = Path(__file__).resolve().parent.parent
+    results = run_in_process(load_scenario(root / "scenarios" / "paper_case1.yaml"))
+    assert results["ok"]
+    assert sum(beats) >= 7 * 50  # each vehicle's 1 Hz heartbeat, nearly all batched
+    assert len(single) < 60  # of 3,000 ticks

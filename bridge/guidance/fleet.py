@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from bridge.corridor.design import CorridorDesign
-from bridge.corridor.geometry import Arc, Segment
+from bridge.corridor.geometry import Arc, Line, Segment
 from bridge.corridor.lanes import Corridor, Lane
 from bridge.corridor.slots import LoiterSlots
 from bridge.guidance.diversion import DivertDecision, plan_diversion
@@ -499,6 +499,16 @@ class FleetGuidance:
         self._last_setpoint: dict[int, Setpoint] = {}
         self._cross_int: dict[int, tuple[Segment, float]] = {}
         """Each vehicle's integrated cross-track error (m s) on the segment it follows."""
+        main_line = corridor.segments[Lane.MAIN]
+        if not isinstance(main_line, Line):
+            raise TypeError(f"the main lane must be a line, not {type(main_line).__name__}")
+        self._main_line = (
+            main_line,
+            main_line.start,
+            (math.cos(main_line.course), math.sin(main_line.course)),
+            gains,
+        )
+        """What ``_follow_main`` reads of the main lane and the gains."""
         self.ring = self._ring()
         """The holding ring of joining vehicles (``_ring``), fixed by the corridor."""
 
@@ -534,25 +544,27 @@ class FleetGuidance:
             accel = 0.0
             if plan.phase is JOIN:
                 cmd, speed = self._join(plan, est, t_s, x, y)
+                course, lat = cmd.course_rad, cmd.lat_accel_m_s2
             elif plan.phase is MAIN:
                 if plan.merge_pending:
                     self._merge_check(plan, est, t_s, y)
-                cmd = self._follow(sid, Lane.MAIN, x, y, est)
+                course, lat = self._follow_main(sid, x, y, est.speed_m_s)
                 speed = main_speeds.get(sid, v_m)
-            elif plan.phase is LOITER:
-                cmd, speed = self._loiter(plan, est, t_s, x, y)
-            elif plan.phase is INCOMING:
-                cmd, speed = self._incoming(plan, est, t_s, x, y)
             else:
-                cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
+                if plan.phase is LOITER:
+                    cmd, speed = self._loiter(plan, est, t_s, x, y)
+                elif plan.phase is INCOMING:
+                    cmd, speed = self._incoming(plan, est, t_s, x, y)
+                else:
+                    cmd, speed, accel = self._outgoing(plan, est, t_s, x, y)
+                course, lat = cmd.course_rad, cmd.lat_accel_m_s2
             self._longitudinal_accel(sid, raw)
-            lat = cmd.lat_accel_m_s2
             ratio = self._lateral_ratio(sid, est)
             if ratio < LAT_RATIO_DEADBAND:
                 # The airframe turns with only part of the lateral acceleration asked
                 # for (it sideslips): ask for that much more, within its bank limit.
                 lat = min(lat / ratio, self.gains.accel_max_m_s2)
-            setpoints[sid] = Setpoint(cmd.course_rad, lat, speed, accel)
+            setpoints[sid] = Setpoint(course, lat, speed, accel)
         self._join_guard(t_s, fleet, setpoints)
         self._last_setpoint.update(setpoints)
         return StepResult(setpoints, self._events, self._decisions)
@@ -731,6 +743,26 @@ class FleetGuidance:
             integral = min(max(integral, -cap), cap)
         self._cross_int[sid] = (seg, integral)
         return cmd
+
+    def _follow_main(self, sid: int, x: float, y: float, speed_m_s: float) -> tuple[float, float]:
+        """``_follow`` on the main lane, worked out inline (every main-lane vehicle, every
+        frame): the same arithmetic as ``follow_line`` with its integral, without the
+        projection and command values. Returns (course, lateral acceleration limit)."""
+        line, (x0, y0), (c, s), g = self._main_line
+        held = self._cross_int.get(sid)
+        integral = held[1] if held is not None and held[0] is line else 0.0
+        dx = x - x0
+        dy = y - y0
+        cross = -dx * s + dy * c
+        look = max(g.min_lookahead_m, g.lookahead_s * speed_m_s)
+        trim = min(max(g.line_ki_1_s * integral, -g.line_int_max_m), g.line_int_max_m)
+        course = wrap_pi(line.course - math.atan2(cross + trim, look))
+        if abs(cross) < CROSS_INT_BAND_M:
+            integral += cross * self.frame_s
+            cap = g.cross_int_cap_m_s
+            integral = min(max(integral, -cap), cap)
+        self._cross_int[sid] = (line, integral)
+        return course, g.line_accel_m_s2
 
     # -- join ------------------------------------------------------------------------
     def _join(
