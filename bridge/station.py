@@ -764,15 +764,19 @@ class MavlinkStation:
             self.net.broadcast(gcs_heartbeat())
 
     def poll(self, deadline_s: float) -> None:
-        """Read and deliver what arrives until ``deadline_s``. A run of position fixes
-        (a tick's telemetry of many vehicles) is converted in one batch when it is long
-        enough to gain by it (``FIX_BATCH_MIN``), delivered in the order it came,
-        before whatever follows it."""
+        """Read and deliver what arrives until ``deadline_s``. The position fixes read
+        (a tick's telemetry of many vehicles) are converted in one batch when there
+        are enough to gain by it (``FIX_BATCH_MIN``), delivered in the order they came,
+        before the next other message of a vehicle with a fix among them: each
+        vehicle's messages reach the station in order (it handles each vehicle's apart
+        from the others'; a fleet's heartbeats, between its fixes, do not break the
+        batch up)."""
         st = self.station
         by_vehicle = self.net.by_vehicle
         decode = st.decoder.decode_frame
         deliver = st.deliver
         fix_frames: list[Frame] = []
+        fixed: set[int] = set()
         for link, frame in self.net.receive(deadline_s, st.say):
             sid = frame.sysid
             if by_vehicle.get(sid) is not link:
@@ -781,10 +785,12 @@ class MavlinkStation:
                 out.send(frame.raw)
             if frame.msg_id == FIX_MSG_ID:
                 fix_frames.append(frame)
+                fixed.add(sid)
                 continue
-            if fix_frames:
+            if sid in fixed:
                 self._deliver_fixes(fix_frames)
                 fix_frames = []
+                fixed.clear()
             value = decode(frame, link.reader)
             if value is None:
                 continue
