@@ -463,6 +463,8 @@ class Commander:
         """Send again what is still unacknowledged ``RETRY_S`` after it went out (the
         current setpoint, which supersedes the lost one), and a changed setpoint whose
         confirmation is due (``CONFIRM_ACK_S``)."""
+        if not self.unacked and not self._confirm_at:
+            return  # everything acknowledged (each frame, on a clean link)
         if self._confirm_at:
             for command, due_t_s in list(self._confirm_at.items()):
                 if t_s < due_t_s - 1e-9:

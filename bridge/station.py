@@ -204,6 +204,8 @@ class Station:
         plans: list[VehiclePlan] = []
         self.links: dict[int, LinkState] = {}
         self.commanders: dict[int, Commander] = {}
+        self._external_ids: list[int] = []
+        """The external vehicles, in the links' order (their tracks are kept)."""
         for spec in scenario.vehicles:
             sid = spec.id
             profile = "sim" if spec.profile == "auto" and not spec.external else spec.profile
@@ -221,6 +223,8 @@ class Station:
                 self._refused,
                 (scenario.design.params.speed_min_m_s, scenario.design.params.speed_max_m_s),
             )
+            if spec.external:
+                self._external_ids.append(sid)
             lane_phase = Phase.MAIN if spec.lane == "main" else Phase.LOITER
             plans.append(
                 VehiclePlan(
@@ -454,12 +458,12 @@ class Station:
         if len(fleet) >= 2:
             pts = np.array([est.at(t) for est in fleet.values()])
             self.report.separation_estimate.update(t, list(fleet), pts[:, 0], pts[:, 1])
-        for sid, est in fleet.items():
-            if est.lost:
-                continue
-            if self.keep_history and self.links[sid].external:
-                x, y = est.at(t)
-                self.report.history.append((t, sid, x, y, est.speed_m_s))
+        if self.keep_history:
+            for sid in self._external_ids:
+                track = fleet.get(sid)
+                if track is not None and not track.lost:
+                    x, y = track.at(t)
+                    self.report.history.append((t, sid, x, y, track.speed_m_s))
 
     def _commandable(self, ls: LinkState, t: float) -> bool:
         """Only GUIDED accepts 43000/43002. An external vehicle is put in GUIDED once, as
