@@ -57,7 +57,7 @@ from bridge.guidance.planner import Decision, warm_up
 from bridge.links import Link, LinkError
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, SeparationMonitor
-from mavcodec import Frame
+from mavcodec import Frame, scan
 from mavcodec.signing import SigningKey
 from sim.profiles import ARDUPLANE_PROFILE
 from transport import Poller, Transport
@@ -711,6 +711,7 @@ class MavlinkStation:
         self.faults = faults
         transports = with_faults(transports, faults, self._scenario_now_s, lockstep=lockstep)
         self.net = MavlinkUplink(transports, self.clock, signing)
+        scan.load_kernels()  # a fleet's datagram of fixes is scanned compiled
         self.forward = tuple(forward)
         if not lockstep and warm:
             # Free-running, a first decision must not stall the loop for the seconds a

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -26,6 +27,9 @@ V2_HEADER = 10
 V1_OVERHEAD = 8
 V2_OVERHEAD = 12
 SIGNATURE_LEN = 13
+SCAN_MIN_BYTES = 256
+"""Buffers this long or longer are scanned compiled (``mavcodec.scan``); a compiled
+call costs about what checking two frames in Python does."""
 
 _LAYOUT: dict[int, tuple[bytes, int]] = {
     msg_id: (bytes([cls.crc_extra]), int(cls.unpacker.size))
@@ -100,7 +104,10 @@ class FrameReader:
         """(frames, bytes consumed). In a stream a partial frame at the end is left for
         the next bytes; in a whole datagram it is skipped byte by byte (a corrupt length
         must not hide the frames after it). A frame that fails its check is skipped by
-        one byte, so a frame start inside it is still found."""
+        one byte, so a frame start inside it is still found. A long buffer is scanned
+        compiled (``mavcodec.scan``: the same rules), a short one here."""
+        if len(buf) >= SCAN_MIN_BYTES:
+            return self._split_compiled(buf, whole)
         out: list[Frame] = []
         i, n = 0, len(buf)
         while i < n:
@@ -138,6 +145,38 @@ class FrameReader:
             self.frames_read += 1
             out.append(frame)
         return out, i
+
+    def _split_compiled(self, buf: bytes, whole: bool) -> tuple[list[Frame], int]:
+        from mavcodec import scan as compiled
+
+        cap = len(buf) // 8 + 1
+        starts = np.empty(cap, dtype=np.int64)
+        sizes = np.empty(cap, dtype=np.int64)
+        ids = np.empty(cap, dtype=np.int64)
+        extra, full = compiled.TABLES
+        count, bad, used = compiled.scan(
+            np.frombuffer(buf, dtype=np.uint8), whole, extra, full, starts, sizes, ids
+        )
+        self.bad_frames += bad
+        self.frames_read += count
+        out: list[Frame] = []
+        layout = _LAYOUT
+        for i, size, msg_id in zip(
+            starts[:count].tolist(), sizes[:count].tolist(), ids[:count].tolist(), strict=True
+        ):
+            length = buf[i + 1]
+            if buf[i] == V2:
+                start, signed = i + V2_HEADER, bool(buf[i + 2] & SIGNED)
+                seq, sysid, compid = buf[i + 4], buf[i + 5], buf[i + 6]
+            else:
+                start, signed = i + V1_HEADER, False
+                seq, sysid, compid = buf[i + 2], buf[i + 3], buf[i + 4]
+            payload = buf[start : start + length]
+            pad = layout[msg_id][1] - length
+            if pad:
+                payload += bytes(pad)
+            out.append(Frame(msg_id, sysid, compid, seq, payload, buf[i : i + size], signed))
+        return out, used
 
     @staticmethod
     def _check(buf: bytes, i: int, size: int, magic: int, signed: bool) -> Frame | None:

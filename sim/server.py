@@ -31,6 +31,7 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavcodec import scan
 from mavcodec.signing import Signer, SigningKey, Verifier
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
@@ -133,6 +134,8 @@ class Simulator:
         self._bad_kinds: set[tuple[str, str]] = set()
         self._closed = False
         warm_up()  # the compiled tick ready before the clock starts
+        if ports:
+            scan.load_kernels()  # and the scan of a fleet's datagram of commands
         try:
             self.mav = FleetMavlink(
                 self.fleet,

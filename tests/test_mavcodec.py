@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import random
+from typing import Any
+
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from mavcodec import Framer
+import mavcodec.reader as reader_module
+from mavcodec import Framer, FrameReader
+from mavcodec.signing import Signer, SigningKey
+from tests import fuzzframes
+from tests.fuzzframes import RandomChooser
 
 
 def test_global_position_int_matches_pymavlink_byte_for_byte() -> None:
@@ -197,3 +205,65 @@ def test_every_plain_message_packs_and_decodes_as_pymavlink_does() -> None:
     (frame,) = reader.frames(text.pack(M.MAVLink(None)))
     assert plain.decode(frame) is None
     assert reader.decode(frame).text == "hello"
+
+
+def _split_both(buf: bytes, whole: bool) -> tuple[Any, Any]:
+    """(Python loop, compiled scan) on the same bytes: frames, counts, bytes used."""
+    out = []
+    for compiled in (False, True):
+        reader = FrameReader()
+        if compiled:
+            frames, used = reader._split_compiled(buf, whole)
+        else:
+            with pytest.MonkeyPatch.context() as m:
+                m.setattr(reader_module, "SCAN_MIN_BYTES", 1 << 30)
+                frames, used = reader._split(buf, whole)
+        out.append((frames, used, reader.bad_frames, reader.frames_read))
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_scan_finds_what_the_python_loop_finds(seed: int) -> None:
+    """``mavcodec.scan`` (long buffers) against ``FrameReader._split``'s own loop, on
+    datagrams and stream chunks of valid, corrupt, truncated, MAVLink 1, signed and
+    random frames run together: the same frames (every field and byte), the same bad
+    frame count and the same bytes consumed."""
+    rng = random.Random(seed)
+    chooser = RandomChooser(rng)
+    key = SigningKey.from_passphrase("scan")
+    signer = Signer(key, lambda: 1_800_000_000.0)
+    classes = fuzzframes.FROM_VEHICLE + fuzzframes.TO_VEHICLE
+    tried = found = 0
+    for _ in range(150):
+        parts = []
+        for _ in range(rng.randint(1, 40)):
+            part = fuzzframes.frame(chooser, classes, [1, 2, 250])
+            if rng.random() < 0.1 and part[:1] == b"\xfd":
+                part = signer.sign(part)
+            parts.append(part)
+        buf = b"".join(parts)
+        for whole in (True, False):
+            for cut in (len(buf), rng.randint(0, len(buf))):
+                py, compiled = _split_both(buf[:cut], whole)
+                assert compiled == py
+                tried += 1
+                found += len(py[0])
+    assert tried == 600 and found > 2000
+
+
+def test_a_fleets_datagram_is_scanned_compiled() -> None:
+    """A datagram of 36 position fixes (one link for a fleet) takes the compiled scan;
+    one fix alone the Python loop. Both give pymavlink's messages."""
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = [
+        M.MAVLink_global_position_int_message(
+            t, 212_500_000 + t, 816_300_000, 100_000, 0, 1, 2, 0, 9
+        )
+        for t in range(36)
+    ]
+    data = b"".join(bytes(m.pack(mav)) for m in msgs)
+    assert len(data) >= reader_module.SCAN_MIN_BYTES > len(data) // 36
+    reader = FrameReader()
+    got = reader.datagram(data)
+    assert [m.time_boot_ms for m in got] == list(range(36))
+    assert reader.frames_read == 36 and reader.bad_frames == 0

@@ -1,0 +1,123 @@
+"""``FrameReader._split``'s scan of a buffer, compiled: where each checked frame is.
+
+A fleet on one link sends datagrams of 30-odd frames; finding and checking them one by
+one in Python costs a few microseconds each (the station reads some 300 a frame at 251
+vehicles). ``scan`` walks the buffer with the same rules as the Python loop (the same
+resynchronisation after a bad byte, the same length and CRC checks with each
+message's CRC_EXTRA, the same partial-frame rule for streams) and records the start,
+size and message id of every frame that passes; the reader then cuts the frames out.
+``tests/test_mavcodec.py`` checks it against the Python loop on valid, corrupt and
+random input. Imported by the reader only for buffers long enough to gain by it
+(numba is loaded then, not with ``mavcodec``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from units.compiled import jit
+
+V1 = 0xFE
+V2 = 0xFD
+MAX_MSG_ID = 1 << 16
+"""Message ids at or over this are unknown to the tables (the dialect's run to 52001)."""
+
+
+def tables() -> tuple[np.ndarray, np.ndarray]:
+    """(CRC_EXTRA, full payload length) by message id; length -1: unknown message."""
+    extra = np.zeros(MAX_MSG_ID, dtype=np.uint8)
+    full = np.full(MAX_MSG_ID, -1, dtype=np.int64)
+    for msg_id, cls in mavlink.mavlink_map.items():
+        if msg_id < MAX_MSG_ID:
+            extra[msg_id] = cls.crc_extra
+            full[msg_id] = int(cls.unpacker.size)
+    return extra, full
+
+
+TABLES = tables()
+"""``tables()``, made once."""
+
+
+@jit
+def _crc_ok(buf: np.ndarray, a: int, end: int, extra: int) -> bool:
+    """MAVLink's X.25 CRC (CRC-16/MCRF4XX) of ``buf[a:end]`` and then ``extra``,
+    against the two bytes at ``end``."""
+    crc = 0xFFFF
+    for k in range(a, end + 1):
+        b = buf[k] if k < end else extra
+        tmp = (b ^ (crc & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return bool(crc == (buf[end] | (buf[end + 1] << 8)))
+
+
+@jit
+def scan(
+    buf: np.ndarray,
+    whole: bool,
+    extra: np.ndarray,
+    full: np.ndarray,
+    starts: np.ndarray,
+    sizes: np.ndarray,
+    msg_ids: np.ndarray,
+) -> tuple[int, int, int]:
+    """Checked frames of ``buf`` (uint8) into ``starts``, ``sizes`` and ``msg_ids``
+    (each at least ``buf.size // 8 + 1`` long). Returns (frames, bad frames, bytes
+    consumed), as ``FrameReader._split`` counts them."""
+    n = buf.size
+    i = 0
+    count = 0
+    bad = 0
+    while i < n:
+        magic = buf[i]
+        if magic != V1 and magic != V2:
+            j = i + 1
+            while j < n and buf[j] != V1 and buf[j] != V2:
+                j += 1
+            bad += 1
+            i = j
+            continue
+        if n - i < 3:
+            if whole:
+                bad += 1
+            break
+        length = int(buf[i + 1])
+        if magic == V2:
+            signed = (buf[i + 2] & 0x01) != 0
+            size = length + 12 + (13 if signed else 0)
+        else:
+            size = length + 8
+        if n - i < size:
+            if not whole:
+                break
+            bad += 1
+            i += 1
+            continue
+        if magic == V2:
+            msg_id = int(buf[i + 7]) | (int(buf[i + 8]) << 8) | (int(buf[i + 9]) << 16)
+            start = i + 10
+        else:
+            msg_id = int(buf[i + 5])
+            start = i + 6
+        ok = msg_id < MAX_MSG_ID and full[msg_id] >= 0 and length <= full[msg_id]
+        if ok:
+            ok = _crc_ok(buf, i + 1, start + length, int(extra[msg_id]))
+        if not ok:
+            bad += 1
+            i += 1
+            continue
+        starts[count] = i
+        sizes[count] = size
+        msg_ids[count] = msg_id
+        count += 1
+        i += size
+    return count, bad, i
+
+
+def load_kernels() -> None:
+    """Load (or, the first time, compile) ``scan`` before a run's first long datagram."""
+    n = 64
+    out = np.empty(n // 8 + 1, dtype=np.int64)
+    for buf in (np.zeros(n, dtype=np.uint8), np.frombuffer(bytes(n), dtype=np.uint8)):
+        scan(buf, True, *TABLES, out, out.copy(), out.copy())
