@@ -218,18 +218,25 @@ class Decoder:
     ) -> list[Fix | None]:
         """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values."""
         rows = self.anchor.fixes_to_corridor(lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s).tolist()
+        # ``_plausible``: the position's part for the whole batch, the speed's below.
+        on_globe = (
+            (lat_e7 >= -900_000_000)
+            & (lat_e7 <= 900_000_000)
+            & (lon_e7 >= -1_800_000_000)
+            & (lon_e7 <= 1_800_000_000)
+        ).tolist()
         out: list[Fix | None] = []
+        append = out.append
         hypot = math.hypot
-        columns = (lat_e7.tolist(), lon_e7.tolist(), vx_cm_s.tolist(), vy_cm_s.tolist())
-        for t_ms, lat, lon, vx, vy, (x, y, up, course) in zip(
-            time_boot_ms, *columns, rows, strict=True
+        for t_ms, ok, vx, vy, (x, y, up, course) in zip(
+            time_boot_ms, on_globe, vx_cm_s.tolist(), vy_cm_s.tolist(), rows, strict=True
         ):
             speed = hypot(vx, vy)
-            if not _plausible(lat, lon, speed):
+            if ok and speed <= MAX_FIX_SPEED_CM_S:
+                append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
+            else:
                 self.bad_fixes += 1
-                out.append(None)
-                continue
-            out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
+                append(None)
         return out
 
     def fix_frames(self, payloads: list[bytes]) -> list[Fix | None]:
@@ -286,9 +293,16 @@ class Decoder:
 
 
 # -- outbound -----------------------------------------------------------------------
+_F32 = struct.Struct("<f")
+
+
 def wire_float(value: float) -> float:
-    """A value as a MAVLink float parameter carries it (float32)."""
-    return float(np.float32(value))
+    """A value as a MAVLink float parameter carries it (float32: rounded to nearest;
+    past float32's range, an infinity, as numpy casts it)."""
+    try:
+        return float(_F32.unpack(_F32.pack(value))[0])
+    except OverflowError:
+        return math.copysign(math.inf, value)
 
 
 def command_long(target: int, command: int, *params: float) -> Any:

@@ -145,3 +145,25 @@ def test_keep_alive_repeats_the_last_setpoints_and_a_retry_does_not_delay_it() -
     c.keep_alive(5.0)
     c.retry(5.0)
     assert len(sent) == 5  # nothing known to send
+
+
+def test_a_wire_float_is_numpys_float32_cast() -> None:
+    """``wire_float`` (struct's float32) rounds as numpy's cast does, to the bit, and
+    past float32's range gives numpy's infinities."""
+    import math
+    import random
+
+    import numpy as np
+
+    from bridge.edge import wire_float
+
+    rng = random.Random(5)
+    values = [rng.uniform(-400.0, 400.0) for _ in range(20_000)]
+    values += [rng.uniform(-1.0, 1.0) * 10.0 ** rng.randint(-50, 50) for _ in range(5_000)]
+    values += [0.0, -0.0, 1e-46, 3.4028235e38, 3.4028236e38, 1e39, -1e39, math.inf, -math.inf]
+    with np.errstate(over="ignore"):
+        for v in values:
+            want = float(np.float32(v))
+            assert math.copysign(1.0, wire_float(v)) == math.copysign(1.0, want)
+            assert wire_float(v) == want, v
+    assert math.isnan(wire_float(math.nan))

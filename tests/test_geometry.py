@@ -211,7 +211,10 @@ def test_a_frame_of_fixes_converts_to_the_same_bits_as_one_at_a_time() -> None:
         alt = rng.integers(-100_000, 3_000_000, n).astype(np.int32)
         vx = rng.integers(-32000, 32000, n).astype(np.int16)
         vy = rng.integers(-32000, 32000, n).astype(np.int16)
-        lat[::97] = 950_000_000  # off the globe
+        lat[::97] = 950_000_000  # off the globe, each way and at int32's ends
+        lat[5::89] = -(2**31)
+        lon[3::83] = 1_800_000_001
+        lon[7::79] = -(2**31)
         t_ms = rng.integers(0, 2**32, n).tolist()
         one, batch = Decoder(a), Decoder(a)
         singles = [
