@@ -218,25 +218,18 @@ class Decoder:
     ) -> list[Fix | None]:
         """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values."""
         rows = self.anchor.fixes_to_corridor(lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s).tolist()
-        # ``_plausible``: the position's part for the whole batch, the speed's below.
-        on_globe = (
-            (lat_e7 >= -900_000_000)
-            & (lat_e7 <= 900_000_000)
-            & (lon_e7 >= -1_800_000_000)
-            & (lon_e7 <= 1_800_000_000)
-        ).tolist()
         out: list[Fix | None] = []
-        append = out.append
         hypot = math.hypot
-        for t_ms, ok, vx, vy, (x, y, up, course) in zip(
-            time_boot_ms, on_globe, vx_cm_s.tolist(), vy_cm_s.tolist(), rows, strict=True
+        columns = (lat_e7.tolist(), lon_e7.tolist(), vx_cm_s.tolist(), vy_cm_s.tolist())
+        for t_ms, lat, lon, vx, vy, (x, y, up, course) in zip(
+            time_boot_ms, *columns, rows, strict=True
         ):
             speed = hypot(vx, vy)
-            if ok and speed <= MAX_FIX_SPEED_CM_S:
-                append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
-            else:
+            if not _plausible(lat, lon, speed):
                 self.bad_fixes += 1
-                append(None)
+                out.append(None)
+                continue
+            out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
         return out
 
     def fix_frames(self, payloads: list[bytes]) -> list[Fix | None]:
