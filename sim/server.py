@@ -458,10 +458,11 @@ class Simulator:
             times = np.array([clock.t_at(ticks + s + 1) for s in range(k)])[:, None]
             self._write_truth(truth, times, *states.swapaxes(0, 1))
         if until is not None:
-            for s in range(k):
+            near = zip(near_m.tolist(), near_i.tolist(), near_j.tolist(), strict=True)
+            for s, (m, i, j) in enumerate(near):
                 t = clock.t_at(ticks + s + 1)
                 if t <= until + 1e-9:
-                    self._keep_closest(t, float(near_m[s]), int(near_i[s]), int(near_j[s]))
+                    self._keep_closest(t, m, i, j)
         if not self.ports:
             beats = self._plain_heartbeats[:k]
             if not any(b.size for b in beats):
