@@ -504,11 +504,18 @@ class FleetGuidance:
             raise TypeError(f"the main lane must be a line, not {type(main_line).__name__}")
         self._main_line = (
             main_line,
-            main_line.start,
-            (math.cos(main_line.course), math.sin(main_line.course)),
-            gains,
+            *main_line.start,
+            math.cos(main_line.course),
+            math.sin(main_line.course),
+            main_line.course,
+            gains.min_lookahead_m,
+            gains.lookahead_s,
+            gains.line_ki_1_s,
+            gains.line_int_max_m,
+            gains.cross_int_cap_m_s,
+            gains.line_accel_m_s2,
         )
-        """What ``_follow_main`` reads of the main lane and the gains."""
+        """What ``_follow_main`` reads of the main lane and the gains, read once."""
         self.ring = self._ring()
         """The holding ring of joining vehicles (``_ring``), fixed by the corridor."""
 
@@ -748,21 +755,20 @@ class FleetGuidance:
         """``_follow`` on the main lane, worked out inline (every main-lane vehicle, every
         frame): the same arithmetic as ``follow_line`` with its integral, without the
         projection and command values. Returns (course, lateral acceleration limit)."""
-        line, (x0, y0), (c, s), g = self._main_line
+        line, x0, y0, c, s, line_course, look_min, look_s, ki, int_max, cap, accel = self._main_line
         held = self._cross_int.get(sid)
         integral = held[1] if held is not None and held[0] is line else 0.0
         dx = x - x0
         dy = y - y0
         cross = -dx * s + dy * c
-        look = max(g.min_lookahead_m, g.lookahead_s * speed_m_s)
-        trim = min(max(g.line_ki_1_s * integral, -g.line_int_max_m), g.line_int_max_m)
-        course = wrap_pi(line.course - math.atan2(cross + trim, look))
+        look = max(look_min, look_s * speed_m_s)
+        trim = min(max(ki * integral, -int_max), int_max)
+        course = wrap_pi(line_course - math.atan2(cross + trim, look))
         if abs(cross) < CROSS_INT_BAND_M:
             integral += cross * self.frame_s
-            cap = g.cross_int_cap_m_s
             integral = min(max(integral, -cap), cap)
         self._cross_int[sid] = (line, integral)
-        return course, g.line_accel_m_s2
+        return course, accel
 
     # -- join ------------------------------------------------------------------------
     def _join(
@@ -1679,13 +1685,16 @@ class FleetGuidance:
         # them: an external vehicle's command is trimmed for its autopilot's bias last
         # (trimmed before the guard, a plane flying 0.5 m/s over its cap settled 1-2 m
         # under the guard's floor, 1.1 m under d_s in a two-plane ArduPlane SITL run).
+        # (One pass: each vehicle's trim is its own; the guard above capped only
+        # main-lane vehicles, so ``out`` holds ``main``, in its order.)
+        plans = self.plans
         for sid in main:
-            plan = self.plans[sid]
+            plan = plans[sid]
             if plan.autopilot and sid not in kept:
                 out[sid] = self._trimmed(plan, fleet[sid], t_s, out[sid])
-        for sid, v in out.items():
             if sid in kept or sid in guarded:
                 continue
+            v = out[sid]
             before = self.last_main_cmd.get(sid, v_m)
             if v == before:
                 continue
