@@ -159,34 +159,23 @@ class FrameReader:
         )
         self.bad_frames += bad
         self.frames_read += count
-        out: list[Frame] = []
-        layout = _LAYOUT
-        for i, size, msg_id in zip(
-            starts[:count].tolist(), sizes[:count].tolist(), ids[:count].tolist(), strict=True
-        ):
-            length = buf[i + 1]
-            if buf[i] == V2:
-                start, signed = i + V2_HEADER, bool(buf[i + 2] & SIGNED)
-                seq, sysid, compid = buf[i + 4], buf[i + 5], buf[i + 6]
-            else:
-                start, signed = i + V1_HEADER, False
-                seq, sysid, compid = buf[i + 2], buf[i + 3], buf[i + 4]
-            payload = buf[start : start + length]
-            pad = layout[msg_id][1] - length
-            if pad:
-                payload += bytes(pad)
-            out.append(Frame(msg_id, sysid, compid, seq, payload, buf[i : i + size], signed))
+        cut = self._cut
+        out = [
+            cut(buf, i, size, msg_id, _LAYOUT[msg_id][1])
+            for i, size, msg_id in zip(
+                starts[:count].tolist(), sizes[:count].tolist(), ids[:count].tolist(), strict=True
+            )
+        ]
         return out, used
 
     @staticmethod
     def _check(buf: bytes, i: int, size: int, magic: int, signed: bool) -> Frame | None:
         length = buf[i + 1]
         if magic == V2:
-            seq, sysid, compid = buf[i + 4], buf[i + 5], buf[i + 6]
             msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
             start = i + V2_HEADER
         else:
-            seq, sysid, compid, msg_id = buf[i + 2], buf[i + 3], buf[i + 4], buf[i + 5]
+            msg_id = buf[i + 5]
             start = i + V1_HEADER
         layout = _LAYOUT.get(msg_id)
         if layout is None:
@@ -198,7 +187,20 @@ class FrameReader:
         crc = buf[end] | (buf[end + 1] << 8)
         if mcrf4xx(buf[i + 1 : end] + crc_extra, 0xFFFF) != crc:
             return None
-        payload = buf[start:end]
+        return FrameReader._cut(buf, i, size, msg_id, full)
+
+    @staticmethod
+    def _cut(buf: bytes, i: int, size: int, msg_id: int, full: int) -> Frame:
+        """The checked frame of ``size`` bytes at ``i``: its header fields, its payload
+        zero-extended to the message's ``full`` length, its bytes."""
+        length = buf[i + 1]
+        if buf[i] == V2:
+            start, signed = i + V2_HEADER, bool(buf[i + 2] & SIGNED)
+            seq, sysid, compid = buf[i + 4], buf[i + 5], buf[i + 6]
+        else:
+            start, signed = i + V1_HEADER, False
+            seq, sysid, compid = buf[i + 2], buf[i + 3], buf[i + 4]
+        payload = buf[start : start + length]
         if length < full:
             payload += bytes(full - length)
         return Frame(msg_id, sysid, compid, seq, payload, buf[i : i + size], signed)

@@ -14,24 +14,33 @@ random input. Imported by the reader only for buffers long enough to gain by it
 from __future__ import annotations
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavcodec.reader import (
+    _LAYOUT,
+    SIGNATURE_LEN,
+    SIGNED,
+    V1,
+    V1_HEADER,
+    V1_OVERHEAD,
+    V2,
+    V2_HEADER,
+    V2_OVERHEAD,
+)
 from units.compiled import jit
 
-V1 = 0xFE
-V2 = 0xFD
 MAX_MSG_ID = 1 << 16
 """Message ids at or over this are unknown to the tables (the dialect's run to 52001)."""
 
 
 def tables() -> tuple[np.ndarray, np.ndarray]:
-    """(CRC_EXTRA, full payload length) by message id; length -1: unknown message."""
+    """The reader's layouts (``_LAYOUT``) as arrays by message id: (CRC_EXTRA, full
+    payload length); length -1: unknown message."""
     extra = np.zeros(MAX_MSG_ID, dtype=np.uint8)
     full = np.full(MAX_MSG_ID, -1, dtype=np.int64)
-    for msg_id, cls in mavlink.mavlink_map.items():
+    for msg_id, (crc_extra, size) in _LAYOUT.items():
         if msg_id < MAX_MSG_ID:
-            extra[msg_id] = cls.crc_extra
-            full[msg_id] = int(cls.unpacker.size)
+            extra[msg_id] = crc_extra[0]
+            full[msg_id] = size
     return extra, full
 
 
@@ -84,10 +93,10 @@ def scan(
             break
         length = int(buf[i + 1])
         if magic == V2:
-            signed = (buf[i + 2] & 0x01) != 0
-            size = length + 12 + (13 if signed else 0)
+            signed = (buf[i + 2] & SIGNED) != 0
+            size = length + V2_OVERHEAD + (SIGNATURE_LEN if signed else 0)
         else:
-            size = length + 8
+            size = length + V1_OVERHEAD
         if n - i < size:
             if not whole:
                 break
@@ -96,10 +105,10 @@ def scan(
             continue
         if magic == V2:
             msg_id = int(buf[i + 7]) | (int(buf[i + 8]) << 8) | (int(buf[i + 9]) << 16)
-            start = i + 10
+            start = i + V2_HEADER
         else:
             msg_id = int(buf[i + 5])
-            start = i + 6
+            start = i + V1_HEADER
         ok = msg_id < MAX_MSG_ID and full[msg_id] >= 0 and length <= full[msg_id]
         if ok:
             ok = _crc_ok(buf, i + 1, start + length, int(extra[msg_id]))
