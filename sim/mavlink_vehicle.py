@@ -238,7 +238,7 @@ class FleetMavlink:
             self.send(i, packets)
         return sent
 
-    def positions_only(
+    def batch_due(
         self, tick: int, heartbeats: bool = False
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """(vehicles whose GLOBAL_POSITION_INT is due at ``tick``, vehicles whose
@@ -256,12 +256,10 @@ class FleetMavlink:
         return positions, heartbeat
 
     def deliver_heartbeats(self, idx: np.ndarray) -> None:
-        """The HEARTBEATs of vehicles ``idx`` (``positions_only``), in process: a
+        """The HEARTBEATs of vehicles ``idx`` (``batch_due``), in process: a
         HEARTBEAT carries the mode and state flags, which a run of plain ticks does not
         change, so it is built after them."""
-        assert self.direct is not None
-        for i in idx.tolist():
-            self.direct.message(i, self.heartbeat(i))
+        self._direct(M.MAVLINK_MSG_ID_HEARTBEAT, idx)
 
     def position_rows(self, n: int) -> np.ndarray:
         return self.framers[POSITION].empty(n)
@@ -277,13 +275,13 @@ class FleetMavlink:
         )
 
     def deliver_positions(self, idx: np.ndarray, rows: np.ndarray) -> None:
-        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``positions_only``),
+        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``batch_due``),
         in process."""
         assert self.direct is not None
         self.direct.fast(POSITION, idx, rows)
 
     def position_packets(self, idx: np.ndarray, rows: np.ndarray) -> list[bytes]:
-        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``positions_only``),
+        """GLOBAL_POSITION_INT rows filled for vehicles ``idx`` (``batch_due``),
         packed: each vehicle's packets take its next sequence numbers in row order."""
         return self._framed(POSITION, idx, rows)
 

@@ -120,8 +120,9 @@ class Simulator:
         self.closest: tuple[float, float, int, int] | None = None
         """(metres, t_s, sysid, sysid) of the closest approach so far (``closest_until_s``)."""
         self._plain_rows: list[np.ndarray] = []
-        self._plain_heartbeats: list[np.ndarray] = []
         """The vehicles due a fix at each of the ticks ``_plain_ticks`` found plain."""
+        self._plain_heartbeats: list[np.ndarray] = []
+        """And those due a heartbeat (in process)."""
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
@@ -408,7 +409,7 @@ class Simulator:
     def _plain_ticks(self, most: int) -> int:
         """How many of the next ``most`` ticks are plain: the fleet with nothing to do
         but its dynamics (``Fleet.plain_tick``) and nothing due but position fixes and,
-        in process, heartbeats (``FleetMavlink.positions_only``). Their vehicles are
+        in process, heartbeats (``FleetMavlink.batch_due``). Their vehicles are
         kept for the batch."""
         self._plain_rows = []
         self._plain_heartbeats = []
@@ -416,7 +417,7 @@ class Simulator:
         heartbeats = not self.ports
         k = 0
         while k < most and self.fleet.plain_tick(clock.t_at(clock.ticks + k)):
-            due = self.mav.positions_only(clock.ticks + k + 1, heartbeats)
+            due = self.mav.batch_due(clock.ticks + k + 1, heartbeats)
             if due is None:
                 break
             self._plain_rows.append(due[0])
