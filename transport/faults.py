@@ -296,7 +296,7 @@ class FaultyTransport:
     def send(self, data: bytes) -> None:
         now = self.now_s()
         if not self.lockstep:
-            self.flush()
+            self.flush(now)
         msg_id, _sender, target = _frame_fields(data)
         if msg_id == TIMESYNC_ID:
             self.inner.send(data)  # the lockstep clock crosses untouched
@@ -314,17 +314,18 @@ class FaultyTransport:
             for dg in self._due("up", math.inf):
                 self.inner.send(dg.data)
         elif not self.lockstep:
-            self.flush()
+            self.flush(now)
 
-    def flush(self) -> None:
-        """Send what is due to go out by now (the station, at the end of each frame)."""
-        for dg in self._due("up", self.now_s()):
+    def flush(self, now_s: float | None = None) -> None:
+        """Send what is due to go out by ``now_s`` (default: now; the station, at the end
+        of each frame)."""
+        for dg in self._due("up", self.now_s() if now_s is None else now_s):
             self.inner.send(dg.data)
 
     def receive(self) -> list[Datagram]:
         now = self.now_s()
         if not self.lockstep:
-            self.flush()
+            self.flush(now)
         clock: list[Datagram] = []
         for dg in self.inner.receive():
             self._heard = True
