@@ -225,31 +225,50 @@ class FleetMavlink:
         groups = self._due(self.clock.ticks)
         if not groups:
             return 0
-        outbox: dict[int, list[bytes]] = {}
-        sent = 0
-        for k, idx in groups:
-            if self.direct is not None:
-                sent += self._direct(STREAMS[k], idx)
-                continue
-            for i, packet in zip(idx.tolist(), self.packets(STREAMS[k], idx), strict=True):
-                outbox.setdefault(i, []).append(packet)
-                sent += 1
+        if self.direct is not None:
+            return sum(self._direct(STREAMS[k], idx) for k, idx in groups)
+        outbox = self._outbox(groups)
         for i, packets in outbox.items():
             self.send(i, packets)
-        return sent
+        return sum(len(packets) for packets in outbox.values())
 
-    def batch_due(
-        self, tick: int, heartbeats: bool = False
-    ) -> tuple[np.ndarray, np.ndarray] | None:
+    def _outbox(
+        self, groups: list[tuple[int, np.ndarray]], positions: np.ndarray | None = None
+    ) -> dict[int, list[bytes]]:
+        """The packets of the streams ``groups`` (``_due``) by vehicle, in the order they
+        are sent: the vehicles as they first come, each one's packets in stream order,
+        taking its next sequence numbers so. ``positions``: the GLOBAL_POSITION_INT
+        rows already filled (a batch's, ``batch_outbox``), else filled now."""
+        outbox: dict[int, list[bytes]] = {}
+        for k, idx in groups:
+            if k == POSITION_COLUMN and positions is not None:
+                packets = self._framed(POSITION, idx, positions)
+            else:
+                packets = self.packets(STREAMS[k], idx)
+            for i, packet in zip(idx.tolist(), packets, strict=True):
+                outbox.setdefault(i, []).append(packet)
+        return outbox
+
+    def batch_outbox(
+        self, heartbeats: np.ndarray, positions: np.ndarray, rows: np.ndarray
+    ) -> dict[int, list[bytes]]:
+        """One batched tick's packets by vehicle, as ``send_due`` would have sent them
+        at it: the HEARTBEATs of vehicles ``heartbeats`` and the GLOBAL_POSITION_INTs
+        of vehicles ``positions`` (``batch_due``), their ``rows`` filled. A HEARTBEAT
+        carries the mode and state flags, which plain ticks do not change, so it is
+        built after them (as ``deliver_heartbeats``)."""
+        groups = [(HEARTBEAT_COLUMN, heartbeats), (POSITION_COLUMN, positions)]
+        return self._outbox(sorted((g for g in groups if g[1].size), key=lambda g: g[0]), rows)
+
+    def batch_due(self, tick: int) -> tuple[np.ndarray, np.ndarray] | None:
         """(vehicles whose GLOBAL_POSITION_INT is due at ``tick``, vehicles whose
-        HEARTBEAT is) when nothing else is due then (either maybe none); else None.
-        Without ``heartbeats``, a tick with a HEARTBEAT due is None too."""
+        HEARTBEAT is) when nothing else is due then (either maybe none); else None."""
         groups = self._due(tick)
         positions = heartbeat = _NO_VEHICLES
         for k, idx in groups:
             if k == POSITION_COLUMN:
                 positions = idx
-            elif k == HEARTBEAT_COLUMN and heartbeats:
+            elif k == HEARTBEAT_COLUMN:
                 heartbeat = idx
             else:
                 return None

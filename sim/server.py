@@ -408,16 +408,15 @@ class Simulator:
 
     def _plain_ticks(self, most: int) -> int:
         """How many of the next ``most`` ticks are plain: the fleet with nothing to do
-        but its dynamics (``Fleet.plain_tick``) and nothing due but position fixes and,
-        in process, heartbeats (``FleetMavlink.batch_due``). Their vehicles are
-        kept for the batch."""
+        but its dynamics (``Fleet.plain_tick``) and nothing due but position fixes and
+        heartbeats (``FleetMavlink.batch_due``). Their vehicles are kept for the
+        batch."""
         self._plain_rows = []
         self._plain_heartbeats = []
         clock = self.clock
-        heartbeats = not self.ports
         k = 0
         while k < most and self.fleet.plain_tick(clock.t_at(clock.ticks + k)):
-            due = self.mav.batch_due(clock.ticks + k + 1, heartbeats)
+            due = self.mav.batch_due(clock.ticks + k + 1)
             if due is None:
                 break
             self._plain_rows.append(due[0])
@@ -428,8 +427,8 @@ class Simulator:
     def _ticks_batched(self, k: int) -> None:
         """The next ``k`` plain ticks (``_plain_ticks``) in one compiled call
         (``sim.kernels.frame_ticks``): the same kernels as ``_tick``, in the same order,
-        so the same bits. Then, in tick order, the truth log's rows and the fixes: to
-        the sink together in process, else each tick's in its own datagrams, as
+        so the same bits. Then, in tick order, the truth log's rows, the heartbeats and
+        the fixes: to the sink in process, else each tick's in its own datagrams, as
         ``_tick`` sends them (so a lossy link drops the same ones)."""
         rows = self._plain_rows[:k]
         clock = self.clock
@@ -464,8 +463,8 @@ class Simulator:
                 t = clock.t_at(ticks + s + 1)
                 if t <= until + 1e-9:
                     self._keep_closest(t, m, i, j)
+        beats = self._plain_heartbeats[:k]
         if not self.ports:
-            beats = self._plain_heartbeats[:k]
             if not any(b.size for b in beats):
                 if idx.size:
                     self.mav.deliver_positions(idx, payload)
@@ -476,6 +475,17 @@ class Simulator:
                     self.mav.deliver_heartbeats(beats[s])
                 if b > a:
                     self.mav.deliver_positions(idx[a:b], payload[a:b])
+            return
+        if any(b.size for b in beats):
+            for s in range(k):  # each tick's packets, as ``_tick`` sends them
+                a, b = int(starts[s]), int(starts[s + 1])
+                if b > a or beats[s].size:
+                    outbox = self.mav.batch_outbox(beats[s], idx[a:b], payload[a:b])
+                    stamp = clock.unix_time_us_at(ticks + s + 1)
+                    self._hold()
+                    for i, packets in outbox.items():
+                        self._send(i, packets, stamp)
+                    self._release()
             return
         if not idx.size:
             return

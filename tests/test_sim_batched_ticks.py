@@ -207,3 +207,37 @@ def test_in_process_ticks_with_heartbeats_due_run_batched(monkeypatch: pytest.Mo
     assert results["ok"]
     assert sum(beats) >= 7 * 50  # each vehicle's 1 Hz heartbeat, nearly all batched
     assert len(single) < 60  # of 3,000 ticks
+
+
+def test_ticks_with_heartbeats_due_run_batched_behind_ports(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Behind ports too: a tick with HEARTBEATs due runs in the batch, its packets
+    (each vehicle's HEARTBEAT, then its fix) sent in that tick's datagrams. Case 1 over
+    loopback links ticks one by one only where a command or the failsafe check needs
+    it. (The datagrams' bytes and order: the test above.)"""
+    from bridge.runner import Loop, RunOptions, run_scenario
+    from bridge.scenario import load_scenario
+
+    beats: list[int] = []
+    single: list[int] = []
+    outbox, tick = FleetMavlink.batch_outbox, Simulator._tick
+
+    def counted_outbox(
+        self: FleetMavlink, heartbeats: np.ndarray, positions: np.ndarray, rows: np.ndarray
+    ) -> dict[int, list[bytes]]:
+        beats.append(heartbeats.size)
+        return outbox(self, heartbeats, positions, rows)
+
+    def counted_tick(self: Simulator) -> None:
+        single.append(1)
+        tick(self)
+
+    monkeypatch.setattr(FleetMavlink, "batch_outbox", counted_outbox)
+    monkeypatch.setattr(Simulator, "_tick", counted_tick)
+    root = Path(__file__).resolve().parent.parent
+    sc = load_scenario(root / "scenarios" / "paper_case1.yaml")
+    res = run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, quiet=True))
+    assert res.ok
+    assert sum(beats) >= 7 * 50
+    assert len(single) < 60
