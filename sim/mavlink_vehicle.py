@@ -179,7 +179,10 @@ class FleetMavlink:
         # What is due depends only on the tick modulo the periods' least common
         # multiple: each residue's (stream, vehicles) list is worked out once.
         self._schedule: dict[int, list[tuple[int, np.ndarray]]] = {}
-        self._cycle = self._schedule_cycle()
+        self._cycle: int | None = None
+        """The periods' common multiple in ticks (0: too long to keep the schedule by
+        residue); None until worked out again after a period changed (a station turns a
+        fleet's streams off in one burst of commands: worked out once for it)."""
         self.framers = {msg_id: Framer(mavlink.mavlink_map[msg_id]) for msg_id in FAST}
         self._snapshot: Snapshot | None = None
         self._snapshot_tick = -1
@@ -210,6 +213,8 @@ class FleetMavlink:
 
     def _due(self, now: int) -> list[tuple[int, np.ndarray]]:
         """(stream column, vehicle indices) of every stream due at tick ``now``."""
+        if self._cycle is None:
+            self._cycle = self._schedule_cycle()
         key = now % self._cycle if self._cycle else -1
         groups = self._schedule.get(key) if key >= 0 else None
         if groups is None:
@@ -582,7 +587,7 @@ class FleetMavlink:
             # Keep the vehicle's phase, so its streams still share datagrams.
             self.offset[i, k] = self.phase[i] % period
         self._schedule.clear()
-        self._cycle = self._schedule_cycle()
+        self._cycle = None
 
     def _velocity_target(self, i: int, msg: Any) -> None:
         ignore_velocity = (
