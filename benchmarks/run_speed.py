@@ -1,8 +1,10 @@
-"""Case 1 end to end in lockstep, the three loops side by side: over UDP (the simulator
-as its own process), over loopback transports and in process. For each: the real-time
-factor of the flight loop (first guidance step to last: what the issue's targets
-measure) and of the whole command (with the simulator's start and discovery), and
-the CPU seconds of the simulator and of the service for the UDP run.
+"""Case 1 end to end in lockstep, the loops side by side: over UDP (the simulator as its
+own process; a port per vehicle, as SITL autopilots have, then every vehicle on one
+port, one link for the fleet), over loopback transports and in process. For each: the
+real-time factor of the flight loop (first guidance step to last: what the issue's
+targets measure) and of the whole command (with the simulator's start and discovery),
+and the CPU seconds of the simulator and of the service for the UDP runs. The loops
+take turns, round by round, so a slow spell of the host slows each of them.
 
 Baselines (this 2-core machine, before the ground-station redesign, issue 8): Case 1
 over UDP 20-29x whole command; the in-process loop did not exist.
@@ -20,7 +22,7 @@ import argparse
 import statistics
 from pathlib import Path
 
-from bridge.runner import Loop, RunOptions, run_scenario
+from bridge.runner import Loop, RunOptions, RunResult, run_scenario
 from bridge.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,30 +42,32 @@ def main() -> None:
         f"  {'loop':<12} {'flight (s)':>10} {'factor':>8} {'vs udp':>7}"
         f" {'best (s)':>9} {'factor':>8} {'command (s)':>12} {'factor':>8}"
     )
-    udp_flight = None
-    for loop in Loop:
-        walls, flights, sims, gcss = [], [], [], []
-        for _ in range(ns.repeat):
-            res = run_scenario(sc, RunOptions(loop=loop, quiet=True))
+    runs = [(Loop.UDP, False), (Loop.UDP, True)] + [
+        (lp, False) for lp in Loop if lp is not Loop.UDP
+    ]
+    got: dict[tuple[Loop, bool], list[RunResult]] = {run: [] for run in runs}
+    for _ in range(ns.repeat):  # round by round: a slow spell of the host slows every row
+        for loop, one_port in runs:
+            res = run_scenario(sc, RunOptions(loop=loop, quiet=True, single_port=one_port))
             assert res.ok, res.results["problems"]
-            walls.append(res.wall_s)
-            flights.append(res.flight_wall_s)
-            sims.append(res.sim_cpu_s)
-            gcss.append(res.gcs_cpu_s)
-        wall = statistics.median(walls)
+            got[loop, one_port].append(res)
+    udp_flight = None
+    for (loop, one_port), results in got.items():
+        wall = statistics.median(r.wall_s for r in results)
+        flights = [r.flight_wall_s for r in results]
         flight = statistics.median(flights)
         best = min(flights)
         udp_flight = udp_flight or flight
+        name = "udp, 1 port" if one_port else loop.value
         print(
-            f"  {loop.value:<12} {flight:10.3f} {sc.duration_s / flight:7.0f}x"
+            f"  {name:<12} {flight:10.3f} {sc.duration_s / flight:7.0f}x"
             f" {udp_flight / flight:6.1f}x {best:9.3f} {sc.duration_s / best:7.0f}x"
             f" {wall:12.3f} {sc.duration_s / wall:7.0f}x"
         )
         if loop is Loop.UDP:
-            print(
-                f"  {'':<12} simulator CPU {statistics.median(sims):.2f} s, "
-                f"service + runner CPU {statistics.median(gcss):.2f} s"
-            )
+            sim_cpu = statistics.median(r.sim_cpu_s for r in results)
+            gcs_cpu = statistics.median(r.gcs_cpu_s for r in results)
+            print(f"  {'':<12} simulator CPU {sim_cpu:.2f} s, service + runner CPU {gcs_cpu:.2f} s")
 
 
 if __name__ == "__main__":
