@@ -180,48 +180,28 @@ def test_batched_ticks_behind_ports_send_the_same_datagrams(
         assert batched[key] == one_by_one[key], key
 
 
-def test_in_process_ticks_with_heartbeats_due_run_batched(monkeypatch: pytest.MonkeyPatch) -> None:
-    """In process, a tick whose only other message is a HEARTBEAT (the station turns
-    the rest off) runs in the batch, its heartbeats handed over before its fixes: Case
-    1 ticks one by one only where a command or the failsafe check needs it. (That the
-    batch gives the tick-by-tick bits: the tests above, whose fleets have heartbeats.)"""
-    from bridge.runner import run_in_process
-    from bridge.scenario import load_scenario
-
-    beats: list[int] = []
-    single: list[int] = []
-    deliver, tick = FleetMavlink.deliver_heartbeats, Simulator._tick
-
-    def counted_beats(self: FleetMavlink, idx: np.ndarray) -> None:
-        beats.append(idx.size)
-        deliver(self, idx)
-
-    def counted_tick(self: Simulator) -> None:
-        single.append(1)
-        tick(self)
-
-    monkeypatch.setattr(FleetMavlink, "deliver_heartbeats", counted_beats)
-    monkeypatch.setattr(Simulator, "_tick", counted_tick)
-    root = Path(__file__).resolve().parent.parent
-    results = run_in_process(load_scenario(root / "scenarios" / "paper_case1.yaml"))
-    assert results["ok"]
-    assert sum(beats) >= 7 * 50  # each vehicle's 1 Hz heartbeat, nearly all batched
-    assert len(single) < 60  # of 3,000 ticks
-
-
-def test_ticks_with_heartbeats_due_run_batched_behind_ports(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """Behind ports too: a tick with HEARTBEATs due runs in the batch, its packets
-    (each vehicle's HEARTBEAT, then its fix) sent in that tick's datagrams. Case 1 over
-    loopback links ticks one by one only where a command or the failsafe check needs
-    it. (The datagrams' bytes and order: the test above.)"""
+@pytest.mark.parametrize("loop", ["in-process", "loopback"])
+def test_ticks_with_heartbeats_due_run_batched(loop: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tick whose only other message is a HEARTBEAT (the station turns the rest off)
+    runs in the batch: in process its heartbeats are handed over before its fixes;
+    behind ports its packets (each vehicle's HEARTBEAT, then its fix) leave in that
+    tick's datagrams. Case 1 ticks one by one only where a command or the failsafe
+    check needs it. (That the batch gives the tick-by-tick bits and datagrams: the
+    tests above, whose fleets have heartbeats.)"""
     from bridge.runner import Loop, RunOptions, run_scenario
     from bridge.scenario import load_scenario
 
     beats: list[int] = []
     single: list[int] = []
-    outbox, tick = FleetMavlink.batch_outbox, Simulator._tick
+    deliver, outbox, tick = (
+        FleetMavlink.deliver_heartbeats,
+        FleetMavlink.batch_outbox,
+        Simulator._tick,
+    )
+
+    def counted_beats(self: FleetMavlink, idx: np.ndarray) -> None:
+        beats.append(idx.size)
+        deliver(self, idx)
 
     def counted_outbox(
         self: FleetMavlink, heartbeats: np.ndarray, positions: np.ndarray, rows: np.ndarray
@@ -233,11 +213,11 @@ def test_ticks_with_heartbeats_due_run_batched_behind_ports(
         single.append(1)
         tick(self)
 
+    monkeypatch.setattr(FleetMavlink, "deliver_heartbeats", counted_beats)
     monkeypatch.setattr(FleetMavlink, "batch_outbox", counted_outbox)
     monkeypatch.setattr(Simulator, "_tick", counted_tick)
     root = Path(__file__).resolve().parent.parent
     sc = load_scenario(root / "scenarios" / "paper_case1.yaml")
-    res = run_scenario(sc, RunOptions(loop=Loop.LOOPBACK, quiet=True))
-    assert res.ok
-    assert sum(beats) >= 7 * 50
-    assert len(single) < 60
+    assert run_scenario(sc, RunOptions(loop=Loop(loop), quiet=True)).ok
+    assert sum(beats) >= 7 * 50  # each vehicle's 1 Hz heartbeat, nearly all batched
+    assert len(single) < 60  # of 3,000 ticks
