@@ -253,6 +253,7 @@ def test_a_campaign_resumes_from_its_rows_and_refuses_another_campaigns(
         run_campaign(spec, out, draws=4, paper=False, workers=1, progress=None, resume=True)
 
 
+@pytest.mark.slow  # six campaign draws, flown whole and in two slices (about 20 s)
 def test_a_campaign_flown_in_slices_is_the_campaign_flown_whole(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
