@@ -409,7 +409,15 @@ class Station:
 
     # -- the frame -------------------------------------------------------------------
     def step(self, t: float) -> None:
-        """One guidance frame at scenario time ``t``."""
+        """One guidance frame at scenario time ``t``: its commands (``command``), then
+        its records (``record``)."""
+        self.command(t)
+        self.record(t)
+
+    def command(self, t: float) -> None:
+        """One guidance frame's estimates, decisions and commands at scenario time
+        ``t``; ``record`` books it (a lockstep loop does that after its answer, while
+        the simulator runs the next frame)."""
         self.t = t
         self.steps += 1
         fleet: dict[int, Estimate] = {}
@@ -454,6 +462,11 @@ class Station:
                 # The uplink may still work when the downlink does not: keep the last
                 # setpoints alive so the vehicle flies on and no setpoint failsafe trips.
                 self.commanders[sid].keep_alive(t)
+
+    def record(self, t: float) -> None:
+        """Book the frame ``command`` stepped at ``t``: the estimated separation and the
+        external vehicles' tracks."""
+        fleet = self.fleet
         # Silent vehicles stay in the estimate, dead-reckoned from their last fix.
         if len(fleet) >= 2:
             pts = np.array([est.at(t) for est in fleet.values()])
@@ -899,8 +912,9 @@ class MavlinkStation:
         # untouched, never rides with commands it delays (a delay on a clock that
         # waits for the answer would stall the run).
         with self.step_lock:
+            t = marker_ns / 1e9
             with self.net.held(last=self._marker_link):
-                st.step(marker_ns / 1e9)
+                st.command(t)
                 if self.on_step is not None:
                     self.on_step()
             # What a fault layer has delayed until this frame goes out before the
@@ -908,6 +922,7 @@ class MavlinkStation:
             self.net.flush_faults()
             if self._marker_link is not None:
                 self._marker_link.send(frame_answer(marker_ns))
+            st.record(t)  # while the simulator runs the next frame
 
     def check_peers(self) -> None:
         """Datagrams from an address other than a link's vehicle are dropped by the
