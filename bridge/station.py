@@ -448,6 +448,7 @@ class Station:
                 ls.turn_rate_rad_s,
             )
         self.fleet = fleet
+        self.guidance.command_latency_s = self._command_latency_s(fleet)
         result = self.guidance.step(t, fleet)
         for decision in result.decisions:
             self.report.decisions.append(decision)
@@ -462,6 +463,16 @@ class Station:
                 # The uplink may still work when the downlink does not: keep the last
                 # setpoints alive so the vehicle flies on and no setpoint failsafe trips.
                 self.commanders[sid].keep_alive(t)
+
+    def _command_latency_s(self, fleet: dict[int, Estimate]) -> float:
+        """The median of the commandable vehicles' peak change-to-ACK times
+        (``FleetGuidance.command_latency_s``)."""
+        peaks = sorted(
+            self.commanders[sid].ack_peak_s
+            for sid, est in fleet.items()
+            if est.commandable and not est.lost
+        )
+        return peaks[len(peaks) // 2] if peaks else 0.0
 
     def record(self, t: float) -> None:
         """Book the frame ``command`` stepped at ``t``: the estimated separation and the

@@ -174,6 +174,9 @@ EXTERNAL_FLOOR_HEADROOM_M_S = 2.0
 """An external vehicle's plans cruise at least this far above the lowest speed command,
 so that plan keeping can slow it (an autopilot holding a low airspeed with a bias, as
 ArduPlane SITL does, otherwise runs ahead of a plan at V_min and merges early)."""
+COMMAND_LATENCY_MAX_S = 1.0
+"""The most of the fleet's command latency (``FleetGuidance.command_latency_s``) a plan's
+spacing allows for (the commanders confirm a changed setpoint within a second)."""
 EXTERNAL_TIMING_S = 0.5
 """An external vehicle keeps to its plan's timing less closely than the simulator's
 (ArduPlane SITL merges within about 0.6 s of plan): it merges with V_m times this more
@@ -473,6 +476,10 @@ class FleetGuidance:
         self.held = False
         """The operator's hold: no new reinsertion decisions (plans already committed fly
         on; requests wait for the first pass of D after the hold ends)."""
+        self.command_latency_s = 0.0
+        """How late a changed setpoint lands on this fleet's links: the median of the
+        vehicles' peak change-to-ACK times (the edge's ``Commander.ack_peak_s``, which
+        the station sets each frame); 0 on a clean lockstep link."""
         self.gains = gains
         self._external_loiter_gains = replace(gains, radial_k2_s=EXTERNAL_LOITER_RADIAL_K2_S)
         self.frame_s = frame_s
@@ -1071,9 +1078,9 @@ class FleetGuidance:
         main-lane travel further from the main-lane vehicles. A rate not identified yet
         is taken as ``EXTERNAL_UNKNOWN_ACCEL_M_S2``. A profile it cannot fly is not
         chosen."""
+        cfg = self._planner_for_links()
         if not plan.autopilot:
-            return self.planner
-        cfg = self.planner
+            return cfg
         accel = self._accel.get(plan.sysid, EXTERNAL_UNKNOWN_ACCEL_M_S2)
         a = max(EXTERNAL_ACCEL_SHARE * accel, 0.2)
         if a < cfg.accel_m_s2:
@@ -1089,6 +1096,19 @@ class FleetGuidance:
         margin = EXTERNAL_TIMING_S * self.design.params.main_lane_speed_m_s
         bottom = self.v_lo + EXTERNAL_FLOOR_HEADROOM_M_S
         return replace(cfg, top_speed_m_s=top, bottom_speed_m_s=bottom, merge_margin_m=margin)
+
+    def _planner_for_links(self) -> PlannerConfig:
+        """The planner, its spacing buffer widened for the fleet's links: a speed change
+        that lands ``command_latency_s`` late, on a pair closing at up to the command
+        range's speed difference, closes that much further than planned (faults draw
+        126 of seed 1220, 30 % loss and 200 ms jitter each way: two leavers merging
+        1 s apart closed at 11 m/s, each one's speed change late, 2.3 m under d_s
+        against a 2 m buffer). On a clean link the planner is as configured."""
+        latency = min(self.command_latency_s, COMMAND_LATENCY_MAX_S)
+        if latency <= 0.0:
+            return self.planner
+        extra = latency * (self.v_hi - self.v_lo)
+        return replace(self.planner, buffer_m=self.planner.buffer_m + extra)
 
     def _missed_pass(self, plan: VehiclePlan, prev_t_s: float, t_s: float) -> None:
         """A step came more than a frame after the last one: a requested pass of D
