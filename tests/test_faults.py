@@ -260,9 +260,12 @@ def test_a_seeded_lossy_lockstep_run_is_the_same_over_udp_every_time_and_over_lo
 
 
 @pytest.mark.slow
-def test_a_follower_still_speeding_up_is_caught_through_faults() -> None:
-    """Draw 288 of the faults sweep, flown through its own faults (the file's comment)."""
-    path = ROOT / "tests" / "cases" / "faults_speeding_up.yaml"
+@pytest.mark.parametrize("case", ["faults_speeding_up", "faults_late_speed_changes"])
+def test_faults_sweep_draws_that_lost_separation_keep_it(case: str) -> None:
+    """Faults sweep draws that once lost separation, each flown through its own faults
+    (the file's comment): a follower still speeding up, caught by the spacing guard;
+    two leavers whose speed changes landed late, planned for the links' latency."""
+    path = ROOT / "tests" / "cases" / f"{case}.yaml"
     line = next(ln for ln in path.read_text().splitlines() if "--faults" in ln)
     spec = parse_faults(line.split("--faults", 1)[1].strip())
     sc = load_scenario(path)

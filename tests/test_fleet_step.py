@@ -892,3 +892,35 @@ def test_the_inline_main_lane_follower_is_the_line_law_to_the_bit() -> None:
         cmd = g._follow(sid, Lane.MAIN, x, y, Estimate(0.0, x, y, speed, rng.uniform(-3, 3)))
         assert (course, lat) == (cmd.course_rad, cmd.lat_accel_m_s2)
         assert g._cross_int[sid] == after
+
+
+def test_plans_allow_for_the_fleets_command_latency() -> None:
+    """The station hands the guidance the median of the commandable vehicles' peak
+    change-to-ACK times; a decision's spacing buffer grows by that latency (at most
+    ``COMMAND_LATENCY_MAX_S``) times the command range's speed difference, and on a
+    clean lockstep link (every ACK read before the next step: no latency) it is the
+    planner as configured. (Through faults: ``tests/test_faults.py``.)"""
+    from bridge.guidance.fleet import COMMAND_LATENCY_MAX_S
+
+    st, _rec = _station()
+    t = 0.0
+    while t < 2.0:
+        for v in st.sc.vehicles:
+            st.deliver(v.id, _ideal_fix(st, v.id, t))
+        st.step(t)
+        for sid, commander in st.commanders.items():  # every command acknowledged at once
+            for command in list(commander.unacked):
+                st.deliver(sid, Ack(command, M.MAV_RESULT_ACCEPTED))
+        t = round(t + 0.1, 10)
+    g = st.guidance
+    assert g.command_latency_s == 0.0
+    assert g._planner_for_links() is g.planner
+    for k, commander in enumerate(st.commanders.values()):
+        commander.ack_peak_s = [0.1, 0.2, 0.4, 0.4, 0.5, 2.0, 3.0][k]
+    st.step(t)
+    assert g.command_latency_s == 0.4  # the median of the seven
+    buffer = g._planner_for_links().buffer_m
+    assert buffer == pytest.approx(g.planner.buffer_m + 0.4 * (g.v_hi - g.v_lo))
+    g.command_latency_s = 5.0
+    capped = g._planner_for_links().buffer_m
+    assert capped == pytest.approx(g.planner.buffer_m + COMMAND_LATENCY_MAX_S * (g.v_hi - g.v_lo))
