@@ -216,3 +216,14 @@ def test_campaign_draws_that_lost_separation_on_the_airframe_keep_it(index: int)
     row = run_draw(load_sweep(SWEEP), index, paper=False)
     assert row["error"] == "" and not row["lost"], (row["margin_m"], row["pair"])
     assert row["never_merged"] == 0 and row["merged"] >= 1
+
+
+def test_a_draw_whose_leader_slowed_with_its_follower_keeps_separation() -> None:
+    """Draw 1 of the airframe's campaign with seed 1222: it started a pair 0.63 m over
+    d_s closing at 0.79 m/s with the leader 0.6 m/s over V_m; both slowed to V_m at the
+    airframe's rate and they came to 0.8 m under d_s. The draw now counts the leader's
+    slowing (``tests/test_sweep.py``) and starts the follower slower."""
+    text = SWEEP.read_text().replace("seed: 20261217", "seed: 1222")
+    row = run_draw(parse_sweep(text, "arduplane-1222.yaml"), 1, paper=False)
+    assert row["error"] == "" and not row["lost"], (row["margin_m"], row["pair"])
+    assert row["never_merged"] == 0 and row["merged"] >= 1

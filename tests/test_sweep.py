@@ -155,6 +155,35 @@ def test_no_draw_starts_a_pair_closing_faster_than_a_station_could_stop(
     assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved
 
 
+def test_on_a_calibrated_airframe_no_pair_starts_closing_faster_than_it_could_stop() -> None:
+    """On the ArduPlane airframe (planned at 0.48 m/s2) the leader of a pair is told
+    V_m too, and while it slows to it, as fast as its follower does, the pair closes as
+    at the start: a draw counts that time. (ArduPlane airframe draw 1 of seed 1222
+    started 0.63 m over d_s closing at 0.79 m/s, its leader 0.6 m/s over V_m, and came
+    to 0.8 m under d_s.)"""
+    spec = parse_sweep(
+        "name: x\nseed: 5\ndraws: 10\nfamilies:\n"
+        "  - {name: a, airframe: arduplane, traffic: [packed], off_speed_share: 1.0,"
+        " off_speed_m_s: 1.5}\n"
+    )
+    closest = math.inf
+    for k in range(10):
+        sc = parse_scenario(draw(spec, k).text, f"draw {k}")
+        p = sc.design.params
+        a = sc.planner.approach_accel_m_s2
+        main = sorted(
+            (sc.initial_pose(v) for v in sc.vehicles if v.lane == "main"), key=lambda q: -q[0]
+        )
+        for (x1, _, _, v1), (x2, _, _, v2) in itertools.pairwise(main):
+            closing = v2 - v1
+            if closing <= 0.0:
+                continue
+            slowing_s = max(v1 - p.main_lane_speed_m_s, 0.0) / a
+            least = x1 - x2 - closing * slowing_s - closing**2 / (2.0 * a)
+            closest = min(closest, least - p.safety_distance_m)
+    assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved
+
+
 _OUTCOME = (
     "ok", "min_separation_m", "pair", "pair_phases", "kinds", "refusals", "merged",
     "never_merged", "merge_errors_s", "off_plan", "lost",

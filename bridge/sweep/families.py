@@ -35,7 +35,9 @@ could save the pair: closing at c with a gap g, it needs g - d_s + 0.25 m >= c t
 c^2 / (2 a) (tau the family's ``reaction_s``, a = 3 m/s2, the simulator's speed-change
 rate, or what a calibrated airframe's draws plan), and is slowed to the fastest start
 that meets it. A family on a calibrated airframe (``airframe: arduplane``) keeps V_max
-under the airframe's top speed and plans its speed-change rate (``AIRFRAME_PLANS``).
+under the airframe's top speed and plans its speed-change rate (``AIRFRAME_PLANS``);
+there tau also counts the time the leader takes to slow to V_m at that rate (it is told
+V_m too, and the pair closes as at the start meanwhile).
 A link that loses frames (the faults families) earns its reaction time: the station may
 hear of a vehicle, or reach it, only after a few lost frames.
 """
@@ -381,9 +383,16 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             off = float(rng.uniform(-fam.off_speed_m_s, fam.off_speed_m_s))
             speed = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
         if ahead_v is not None and ahead_x is not None:
-            fastest = ahead_v + _recoverable_closing(
-                ahead_x - x - d_s, fam.reaction_s, RECOVERY_ACCEL_M_S2 if plan is None else plan[1]
-            )
+            a = RECOVERY_ACCEL_M_S2 if plan is None else plan[1]
+            reaction = fam.reaction_s
+            if plan is not None:
+                # The leader is told V_m too: while it slows to it, at the airframe's
+                # rate as its follower does, the pair closes as fast as at the start.
+                # On the simulator's airframe that lasts at most 0.5 s and the spacing
+                # guard absorbs it; at 0.48 m/s2 it lasts up to 3 s (ArduPlane airframe
+                # draw 1 of seed 1222: 0.8 m under d_s at 2.4 s).
+                reaction += max(ahead_v - v_m, 0.0) / a
+            fastest = ahead_v + _recoverable_closing(ahead_x - x - d_s, reaction, a)
             if speed > fastest:
                 speed = math.floor(fastest * 1000.0) / 1000.0
         if speed != v_m:
