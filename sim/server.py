@@ -122,7 +122,7 @@ class Simulator:
         self._plain_rows: list[np.ndarray] = []
         """The vehicles due a fix at each of the ticks ``_plain_ticks`` found plain."""
         self._plain_heartbeats: list[np.ndarray] = []
-        """And those due a heartbeat (in process)."""
+        """And those due a HEARTBEAT."""
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0

@@ -16,7 +16,7 @@ import pytest
 
 from bridge.cli import main
 from bridge.scenario import parse_scenario
-from bridge.sweep.families import SweepSpecError, draw, load_sweep, parse_sweep
+from bridge.sweep.families import SweepSpec, SweepSpecError, draw, load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 CI_SWEEP = ROOT / "scenarios" / "sweeps" / "ci.yaml"
@@ -129,6 +129,33 @@ def test_a_family_with_faults_flies_its_draws_through_them() -> None:
     assert row["error"] == "" and not row["lost"], row
 
 
+def _closest_start_m(spec: SweepSpec, reaction_s: float = 0.0) -> float:
+    """Over the spec's first 10 draws, the least margin over d_s any pair of main-lane
+    UAVs comes to when the follower acts ``reaction_s`` late (plus, on a calibrated
+    airframe, the time its leader takes to slow to V_m: told V_m too, it slows as fast)
+    and then brakes at the draw's rate (3 m/s2 on the simulator's airframe, the planned
+    approach rate on a calibrated one)."""
+    closest = math.inf
+    for k in range(10):
+        sc = parse_scenario(draw(spec, k).text, f"draw {k}")
+        p = sc.design.params
+        calibrated = sc.airframe != "sim"
+        a = sc.planner.approach_accel_m_s2 if calibrated else 3.0
+        main = sorted(
+            (sc.initial_pose(v) for v in sc.vehicles if v.lane == "main"), key=lambda q: -q[0]
+        )
+        for (x1, _, _, v1), (x2, _, _, v2) in itertools.pairwise(main):
+            closing = v2 - v1
+            if closing <= 0.0:
+                continue
+            late_s = reaction_s
+            if calibrated:
+                late_s += max(v1 - p.main_lane_speed_m_s, 0.0) / a
+            least = x1 - x2 - closing * late_s - closing**2 / (2.0 * a)
+            closest = min(closest, least - p.safety_distance_m)
+    return closest
+
+
 @pytest.mark.parametrize("reaction_s", [0.0, 1.0])
 def test_no_draw_starts_a_pair_closing_faster_than_a_station_could_stop(
     reaction_s: float,
@@ -138,20 +165,7 @@ def test_no_draw_starts_a_pair_closing_faster_than_a_station_could_stop(
         "  - {name: a, traffic: [packed], off_speed_share: 1.0, off_speed_m_s: 3.0,"
         f" reaction_s: {reaction_s}}}\n"
     )
-    closest = math.inf
-    for k in range(10):
-        sc = parse_scenario(draw(spec, k).text, f"draw {k}")
-        p = sc.design.params
-        main = sorted(
-            (sc.initial_pose(v) for v in sc.vehicles if v.lane == "main"), key=lambda q: -q[0]
-        )
-        for (x1, _, _, v1), (x2, _, _, v2) in itertools.pairwise(main):
-            closing = v2 - v1
-            if closing <= 0.0:
-                continue
-            # Acting reaction_s late, braking at 3 m/s2: the closest the pair comes.
-            least = x1 - x2 - closing * reaction_s - closing**2 / 6.0
-            closest = min(closest, least - p.safety_distance_m)
+    closest = _closest_start_m(spec, reaction_s)
     assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved
 
 
@@ -166,21 +180,7 @@ def test_on_a_calibrated_airframe_no_pair_starts_closing_faster_than_it_could_st
         "  - {name: a, airframe: arduplane, traffic: [packed], off_speed_share: 1.0,"
         " off_speed_m_s: 1.5}\n"
     )
-    closest = math.inf
-    for k in range(10):
-        sc = parse_scenario(draw(spec, k).text, f"draw {k}")
-        p = sc.design.params
-        a = sc.planner.approach_accel_m_s2
-        main = sorted(
-            (sc.initial_pose(v) for v in sc.vehicles if v.lane == "main"), key=lambda q: -q[0]
-        )
-        for (x1, _, _, v1), (x2, _, _, v2) in itertools.pairwise(main):
-            closing = v2 - v1
-            if closing <= 0.0:
-                continue
-            slowing_s = max(v1 - p.main_lane_speed_m_s, 0.0) / a
-            least = x1 - x2 - closing * slowing_s - closing**2 / (2.0 * a)
-            closest = min(closest, least - p.safety_distance_m)
+    closest = _closest_start_m(spec)
     assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved
 
 
