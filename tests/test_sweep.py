@@ -131,10 +131,10 @@ def test_a_family_with_faults_flies_its_draws_through_them() -> None:
 
 def _closest_start_m(spec: SweepSpec, reaction_s: float = 0.0) -> float:
     """Over the spec's first 10 draws, the least margin over d_s any pair of main-lane
-    UAVs comes to when the follower acts ``reaction_s`` late (plus, on a calibrated
-    airframe, the time its leader takes to slow to V_m: told V_m too, it slows as fast)
-    and then brakes at the draw's rate (3 m/s2 on the simulator's airframe, the planned
-    approach rate on a calibrated one)."""
+    UAVs comes to when the follower acts ``reaction_s`` late (plus the time its leader
+    takes to slow to V_m: told V_m too, it slows as fast) and then brakes at the draw's
+    rate (3 m/s2 on the simulator's airframe, the planned approach rate on a calibrated
+    one)."""
     closest = math.inf
     for k in range(10):
         sc = parse_scenario(draw(spec, k).text, f"draw {k}")
@@ -148,9 +148,7 @@ def _closest_start_m(spec: SweepSpec, reaction_s: float = 0.0) -> float:
             closing = v2 - v1
             if closing <= 0.0:
                 continue
-            late_s = reaction_s
-            if calibrated:
-                late_s += max(v1 - p.main_lane_speed_m_s, 0.0) / a
+            late_s = reaction_s + max(v1 - p.main_lane_speed_m_s, 0.0) / a
             least = x1 - x2 - closing * late_s - closing**2 / (2.0 * a)
             closest = min(closest, least - p.safety_distance_m)
     return closest
@@ -182,6 +180,60 @@ def test_on_a_calibrated_airframe_no_pair_starts_closing_faster_than_it_could_st
     )
     closest = _closest_start_m(spec)
     assert -0.25 - 1e-6 <= closest < 0.5  # some pairs start as close as can be saved
+
+
+_WIDE = """name: wide
+seed: 20261221
+draws: 400
+families:
+  - name: many-leavers
+    weight: 2
+    slots: [8, 14]
+    safety_distance_m: [20, 120]
+    speed_min_m_s: [10, 25]
+    speed_span_m_s: [8, 30]
+    main_speed_at: [0.15, 0.85]
+    transit_link_radius_m: [30, 120]
+    patch_length_m: [200, 1000]
+    traffic: [sparse, dense, packed, gap]
+    leavers: [4, 7]
+    leaver_spacing_s: [0, 12]
+    off_speed_share: 0.4
+    off_speed_m_s: 2.5
+  - name: leavers-and-diverters
+    weight: 1
+    slots: [5, 12]
+    safety_distance_m: [20, 120]
+    speed_min_m_s: [10, 25]
+    speed_span_m_s: [8, 30]
+    main_speed_at: [0.15, 0.85]
+    transit_link_radius_m: [30, 120]
+    patch_length_m: [200, 1000]
+    traffic: [dense, packed, gap]
+    leavers: [2, 4]
+    leaver_spacing_s: [0, 3]
+    diverters: [1, 4]
+    off_speed_share: 0.4
+    off_speed_m_s: 2.5
+"""
+"""A spec wider than the shipped ones (4-7 leavers, 2.5 m/s off V_m), as a user might
+write: its draw 84 started main-lane UAV 62 2.2 m/s over V_m, 0.5 m over d_s behind
+UAV 61, itself 0.3 m/s over V_m."""
+
+
+def test_a_wide_draw_whose_leader_slowed_with_its_follower_keeps_separation() -> None:
+    """Draw 84 of ``_WIDE`` came to 0.70 m under d_s at 0.9 s while the pair closed as
+    at the start (the leader slowing to V_m, the follower too); counting the leader's
+    slowing, the draw starts the follower slower. Its first 6 s, in process."""
+    import dataclasses
+
+    from bridge.runner import run_in_process
+    from bridge.sweep.campaign import LOSS_ALLOWANCE_M
+
+    sc = parse_scenario(draw(parse_sweep(_WIDE, "wide.yaml"), 84).text, "wide draw 84")
+    res = run_in_process(dataclasses.replace(sc, duration_s=6.0))
+    d_s = sc.design.params.safety_distance_m
+    assert res["min_separation"]["m"] >= d_s - LOSS_ALLOWANCE_M, res["min_separation"]
 
 
 _OUTCOME = (

@@ -34,10 +34,10 @@ A main-lane UAV that starts faster than the one ahead is never put where no stat
 could save the pair: closing at c with a gap g, it needs g - d_s + 0.25 m >= c tau +
 c^2 / (2 a) (tau the family's ``reaction_s``, a = 3 m/s2, the simulator's speed-change
 rate, or what a calibrated airframe's draws plan), and is slowed to the fastest start
-that meets it. A family on a calibrated airframe (``airframe: arduplane``) keeps V_max
-under the airframe's top speed and plans its speed-change rate (``AIRFRAME_PLANS``);
-there tau also counts the time the leader takes to slow to V_m at that rate (it is told
-V_m too, and the pair closes as at the start meanwhile).
+that meets it. tau also counts the time the leader takes to slow to V_m at that rate
+(it is told V_m too, and the pair closes as at the start meanwhile). A family on a
+calibrated airframe (``airframe: arduplane``) keeps V_max under the airframe's top speed
+and plans its speed-change rate (``AIRFRAME_PLANS``).
 A link that loses frames (the faults families) earns its reaction time: the station may
 hear of a vehicle, or reach it, only after a few lost frames.
 """
@@ -384,14 +384,12 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             speed = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
         if ahead_v is not None and ahead_x is not None:
             a = RECOVERY_ACCEL_M_S2 if plan is None else plan[1]
-            reaction = fam.reaction_s
-            if plan is not None:
-                # The leader is told V_m too: while it slows to it, at the airframe's
-                # rate as its follower does, the pair closes as fast as at the start.
-                # On the simulator's airframe that lasts at most 0.5 s and the spacing
-                # guard absorbs it; at 0.48 m/s2 it lasts up to 3 s (ArduPlane airframe
-                # draw 1 of seed 1222: 0.8 m under d_s at 2.4 s).
-                reaction += max(ahead_v - v_m, 0.0) / a
+            # The leader is told V_m too: while it slows to it, at the airframe's rate
+            # as its follower does, the pair closes as fast as at the start (ArduPlane
+            # airframe, seed 1222 draw 1: 0.8 m under d_s at 2.4 s; the simulator's,
+            # starting 2.5 m/s off V_m, seed 20261221 draw 84 of a wide spec: 0.7 m
+            # under at 0.9 s). No draw of the shipped specs changes for it.
+            reaction = fam.reaction_s + max(ahead_v - v_m, 0.0) / a
             fastest = ahead_v + _recoverable_closing(ahead_x - x - d_s, reaction, a)
             if speed > fastest:
                 speed = math.floor(fastest * 1000.0) / 1000.0
