@@ -2,7 +2,8 @@
 lockstep, 10 Hz telemetry and a guidance step every 0.1 s frame, 60 s of flight.
 
 For each N: the real-time factor of the flight loop over full MAVLink (a simulator
-process, every vehicle on one UDP port: one link) and in process, flown round by
+process, every vehicle on one UDP port: one link; with the lockstep waits spinning,
+the default, and sleeping at once, ``--no-spin``) and in process, flown round by
 round, and the peak resident memory of this process. N - 1 vehicles fly the main lane
 55 m apart (d_s 50 m), one leaves the loiter. ``--memory-s 600`` first flies each N
 that long in process, in a process of its own, and prints its peak resident memory
@@ -80,23 +81,25 @@ def main() -> None:
             f"peak resident memory {rss} MB"
         )
     print(
-        f"{'N':>5} {'udp (one port)':>15} {'best':>7} {'in process':>11} {'best':>7}"
-        f" {'baseline udp':>13}   (medians and best of {ns.repeat} run(s))"
+        f"{'N':>5} {'udp (one port)':>15} {'best':>7} {'no spin':>8} {'best':>7}"
+        f" {'in process':>11} {'best':>7} {'baseline udp':>13}"
+        f"   (medians and best of {ns.repeat} run(s))"
     )
-    loops = ((Loop.UDP, True), (Loop.IN_PROCESS, False))
+    # (loop, lockstep waits spin): over UDP with the spin (the default) and without.
+    loops = ((Loop.UDP, True), (Loop.UDP, False), (Loop.IN_PROCESS, True))
     for n in sizes:
         sc = scenario(n)
-        flights: dict[Loop, list[float]] = {loop: [] for loop, _ in loops}
-        for _ in range(ns.repeat):  # round by round: a slow spell falls on both loops
-            for loop, one_port in loops:
-                res = run_scenario(sc, RunOptions(loop=loop, quiet=True, single_port=one_port))
-                flights[loop].append(res.flight_wall_s)
+        flights: dict[tuple[Loop, bool], list[float]] = {run: [] for run in loops}
+        for _ in range(ns.repeat):  # round by round: a slow spell falls on every loop
+            for loop, spin in loops:
+                opts = RunOptions(loop=loop, quiet=True, single_port=True, spin=spin)
+                flights[loop, spin].append(run_scenario(sc, opts).flight_wall_s)
         out: list[float] = []
         for runs in flights.values():
             out += [sc.duration_s / statistics.median(runs), sc.duration_s / min(runs)]
         print(
-            f"{n:>5} {out[0]:>14.1f}x {out[1]:>6.1f}x {out[2]:>10.1f}x {out[3]:>6.1f}x"
-            f" {BASELINE.get(n, '-'):>13}"
+            f"{n:>5} {out[0]:>14.1f}x {out[1]:>6.1f}x {out[2]:>7.1f}x {out[3]:>6.1f}x"
+            f" {out[4]:>10.1f}x {out[5]:>6.1f}x {BASELINE.get(n, '-'):>13}"
         )
     print(f"peak resident memory of this process: {peak_rss_mb():.0f} MB")
 

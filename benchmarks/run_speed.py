@@ -1,6 +1,7 @@
 """Case 1 end to end in lockstep, the loops side by side: over UDP (the simulator as its
 own process; a port per vehicle, as SITL autopilots have, then every vehicle on one
-port, one link for the fleet), over loopback transports and in process. For each: the
+port, one link for the fleet; each also with the lockstep waits sleeping at once,
+``--no-spin``), over loopback transports and in process. For each: the
 real-time factor of the flight loop (first guidance step to last: what the issue's
 targets measure) and of the whole command (with the simulator's start and discovery),
 and the CPU seconds of the simulator and of the service for the UDP runs. The loops
@@ -39,35 +40,40 @@ def main() -> None:
         f"lockstep, {ns.repeat} runs each (medians; best of the runs)"
     )
     print(
-        f"  {'loop':<12} {'flight (s)':>10} {'factor':>8} {'vs udp':>7}"
+        f"  {'loop':<15} {'flight (s)':>10} {'factor':>8} {'vs udp':>7}"
         f" {'best (s)':>9} {'factor':>8} {'command (s)':>12} {'factor':>8}"
     )
-    runs = [(Loop.UDP, False), (Loop.UDP, True)] + [
-        (lp, False) for lp in Loop if lp is not Loop.UDP
-    ]
-    got: dict[tuple[Loop, bool], list[RunResult]] = {run: [] for run in runs}
+    # (row, loop, every vehicle on one port, lockstep waits spin)
+    runs = [
+        ("udp", Loop.UDP, False, True),
+        ("udp, 1 port", Loop.UDP, True, True),
+        ("udp, no spin", Loop.UDP, False, False),
+        ("1 port, no spin", Loop.UDP, True, False),
+    ] + [(lp.value, lp, False, True) for lp in Loop if lp is not Loop.UDP]
+    got: dict[str, list[RunResult]] = {run[0]: [] for run in runs}
     for _ in range(ns.repeat):  # round by round: a slow spell of the host slows every row
-        for loop, one_port in runs:
-            res = run_scenario(sc, RunOptions(loop=loop, quiet=True, single_port=one_port))
+        for name, loop, one_port, spin in runs:
+            opts = RunOptions(loop=loop, quiet=True, single_port=one_port, spin=spin)
+            res = run_scenario(sc, opts)
             assert res.ok, res.results["problems"]
-            got[loop, one_port].append(res)
+            got[name].append(res)
     udp_flight = None
-    for (loop, one_port), results in got.items():
+    for name, loop, _, _ in runs:
+        results = got[name]
         wall = statistics.median(r.wall_s for r in results)
         flights = [r.flight_wall_s for r in results]
         flight = statistics.median(flights)
         best = min(flights)
         udp_flight = udp_flight or flight
-        name = "udp, 1 port" if one_port else loop.value
         print(
-            f"  {name:<12} {flight:10.3f} {sc.duration_s / flight:7.0f}x"
+            f"  {name:<15} {flight:10.3f} {sc.duration_s / flight:7.0f}x"
             f" {udp_flight / flight:6.1f}x {best:9.3f} {sc.duration_s / best:7.0f}x"
             f" {wall:12.3f} {sc.duration_s / wall:7.0f}x"
         )
         if loop is Loop.UDP:
             sim_cpu = statistics.median(r.sim_cpu_s for r in results)
             gcs_cpu = statistics.median(r.gcs_cpu_s for r in results)
-            print(f"  {'':<12} simulator CPU {sim_cpu:.2f} s, service + runner CPU {gcs_cpu:.2f} s")
+            print(f"  {'':<15} simulator CPU {sim_cpu:.2f} s, service + runner CPU {gcs_cpu:.2f} s")
 
 
 if __name__ == "__main__":

@@ -242,6 +242,7 @@ def cmd_run(ns: argparse.Namespace) -> int:
         tlog_path=ns.tlog,
         truth_path=ns.truth,
         single_port=ns.single_port,
+        spin=not ns.no_spin,
         quiet=not ns.verbose,
         faults=ns.faults,
         signing_key=ns.signing_key,
@@ -602,6 +603,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--single-port",
         action="store_true",
         help="every simulated vehicle on one UDP port: one MAVLink link for the fleet",
+    )
+    p_run.add_argument(
+        "--no-spin",
+        action="store_true",
+        help="lockstep over UDP: the station and the simulator sleep at once while "
+        "waiting for each other (default: each spins briefly first, adaptively)",
     )
     p_run.add_argument("--truth", type=Path, metavar="FILE", help="keep the truth log")
     p_run.add_argument(

@@ -60,12 +60,14 @@ def start_process(
     single_port: bool = False,
     signing_key: Path | None = None,
     stderr_path: Path | None = None,
+    spin: bool = True,
 ) -> subprocess.Popen[str]:
     """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports (or
     all on one, ``single_port``). A scenario without an end (a service configuration)
     runs the simulator until it is stopped; ``truth`` None keeps no truth log;
     ``stderr_path`` takes its diagnostics (a long-running simulator must not fill a
-    pipe that nobody reads)."""
+    pipe that nobody reads); ``spin`` False: its lockstep wait sleeps at once
+    (``SimConfig.spin``)."""
     fleet = work / "fleet.yaml"
     fleet.write_text(sc.fleet_yaml())
     args = [sys.executable, "-m", "sim", *sim_args(sc, fleet), "--base-port", "0"]
@@ -79,6 +81,8 @@ def start_process(
         args += ["--truth", str(truth)]
     if lockstep:
         args.append("--lockstep")
+        if not spin:
+            args.append("--no-spin")
     elif speedup is not None:
         args += ["--speedup", f"{speedup:g}"]
     if tlog is not None:

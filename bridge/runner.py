@@ -74,6 +74,9 @@ class RunOptions:
     scenario's duration (campaigns)."""
     stop_under_m: float | None = None
     """In process: end the flight at the first tick with two vehicles closer than this."""
+    spin: bool = True
+    """Over UDP in lockstep: each side's wait for the other spins briefly before it
+    sleeps (adaptive, ``transport.poller.Poller``); False: both sleep at once."""
 
 
 @dataclass
@@ -162,6 +165,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             tlog=opts.tlog_path,
             single_port=opts.single_port,
             signing_key=opts.signing_key,
+            spin=opts.spin,
         )
         if sc.simulated
         else None
@@ -184,6 +188,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             faults=opts.faults,
             signing=_keys(sc, opts),
             forward=open_forwards(opts.out),
+            spin=opts.spin,
         )
         flown = _Flown(gcs.station)
         hold = opts.stop_when_settled_s

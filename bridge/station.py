@@ -60,7 +60,7 @@ from bridge.separation import MinSeparation, SeparationMonitor
 from mavcodec import Frame, scan
 from mavcodec.signing import SigningKey
 from sim.profiles import ARDUPLANE_PROFILE
-from transport import Poller, Transport
+from transport import LOCKSTEP_SPIN_S, Poller, Transport
 from transport.faults import FaultSpec, FaultyTransport, with_faults
 from units import G_M_S2, wrap_pi
 
@@ -644,9 +644,12 @@ class MavlinkUplink:
                 )
             self.by_vehicle[sid] = link
         self._link_of = {id(link.transport): link for link in self.links}
+        self.clock = clock
         self.poller = Poller(clock)
         for link in self.links:
             self.poller.add(link.transport)
+        self._marker_poller: Poller | None = None
+        self._marker_transport: Transport | None = None
 
     def send(self, sysid: int, msg: Any) -> None:
         link = self.by_vehicle.get(sysid)
@@ -699,8 +702,23 @@ class MavlinkUplink:
             out.extend((link, m) for m in msgs)
         return out
 
+    def wait_on(self, link: Link, deadline_s: float) -> None:
+        """Wait until ``link`` has data (or ``deadline_s``), spinning first
+        (``LOCKSTEP_SPIN_S``, adaptive): the lockstep marker's link, which the
+        simulator sends on after every other datagram of its frame."""
+        if self._marker_transport is not link.transport:
+            if self._marker_poller is not None:
+                self._marker_poller.close()
+            self._marker_poller = Poller(self.clock, spin_s=LOCKSTEP_SPIN_S)
+            self._marker_poller.add(link.transport)
+            self._marker_transport = link.transport
+        assert self._marker_poller is not None
+        self._marker_poller.wait(deadline_s)
+
     def close(self) -> None:
         self.poller.close()
+        if self._marker_poller is not None:
+            self._marker_poller.close()
         for link in self.links:
             link.close()
 
@@ -723,11 +741,14 @@ class MavlinkStation:
         faults: FaultSpec | None = None,
         signing: dict[int, SigningKey] | None = None,
         forward: Sequence[Transport] = (),
+        spin: bool = True,
     ) -> None:
         """``faults``: a seeded fault layer on every link (``transport.faults``), timed
         in scenario seconds. ``forward``: every checked frame from a vehicle is sent on
         to these too, as it arrived (``--out``: QGroundControl or MAVProxy beside the
-        station; one way, nothing they send is read)."""
+        station; one way, nothing they send is read). ``spin``: in lockstep, once the
+        frame marker's link is known, wait on it alone, spinning first (``wait_on``);
+        False: sleep on every link at once."""
         missing = sorted(set(transports) - {v.id for v in scenario.vehicles})
         if missing:
             raise ValueError(f"connection for vehicle(s) {missing}, which the scenario lacks")
@@ -759,6 +780,7 @@ class MavlinkStation:
         its view of the fleet never see a step half done)."""
         self.on_step: Callable[[], None] | None = None
         """Called after each step, under ``step_lock``."""
+        self.spin = spin
         self._marker_link: Link | None = None
         self._stall_since_s: float | None = None
         """Lockstep: wall time since which ``run`` has had no frame marker."""
@@ -858,7 +880,13 @@ class MavlinkStation:
             self.check_peers()
             now = self.clock.monotonic_s()
             if st.lockstep:
-                self.poll(now + 0.05)
+                link = self._marker_link
+                if self.spin and link is not None and link in self.net.links:
+                    # One wake-up a frame, spun for: the marker comes last.
+                    self.net.wait_on(link, now + 0.05)
+                    self.poll(-1.0)
+                else:
+                    self.poll(now + 0.05)
                 repeat, st.marker_repeat = st.marker_repeat, None
                 # Answer a repeated marker with its own value, and only for a frame
                 # already stepped: the same read may have brought the next frame's

@@ -198,6 +198,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     clk.add_argument("--peer-sysid", type=whole(1, 255), default=255, help="lockstep peer's sysid")
     clk.add_argument("--lockstep-timeout", type=positive, default=30.0, metavar="S")
     clk.add_argument(
+        "--no-spin",
+        action="store_true",
+        help="lockstep: sleep at once while waiting for the ground station's answer "
+        "(default: spin briefly first, adaptively)",
+    )
+    clk.add_argument(
         "--duration",
         type=positive,
         default=None,
@@ -296,6 +302,7 @@ def config_from(ns: argparse.Namespace) -> SimConfig:
         tlog_path=ns.tlog,
         peer_sysid=ns.peer_sysid,
         timeout_s=ns.lockstep_timeout,
+        spin=not ns.no_spin,
     )
 
 

@@ -40,7 +40,7 @@ from sim.kernels import frame_ticks, warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import DirectSink, FleetMavlink
 from sim.network import Port, Received
-from transport import Address, Poller, coalesce
+from transport import LOCKSTEP_SPIN_S, Address, Poller, coalesce
 from units.compiled import closest_pair
 
 DRAIN_ROUNDS = 4
@@ -80,6 +80,9 @@ class SimConfig:
     signing_key: SigningKey | None = None
     """MAVLink 2 signing: every port signs what it sends and takes only frames signed
     with this key (unsigned, wrongly signed and replayed frames are dropped, counted)."""
+    spin: bool = True
+    """Lockstep: the wait for the peer's answer spins before it sleeps
+    (``transport.poller.LOCKSTEP_SPIN_S``, adaptive; False: it sleeps at once)."""
 
 
 class Simulator:
@@ -172,7 +175,8 @@ class Simulator:
                 table.setdefault(self.fleet.sysids[i], []).append(i)
             self._served_by[id(port)] = table
         self._poller = Poller(self.clock.wall)
-        self._marker_poller = Poller(self.clock.wall)
+        spin = LOCKSTEP_SPIN_S if cfg.spin and cfg.mode is ClockMode.LOCKSTEP else 0.0
+        self._marker_poller = Poller(self.clock.wall, spin_s=spin)
         """Only the first vehicle's port: where lockstep answers arrive."""
         if ports:
             self._marker_poller.add(self._port_of[0].transport)

@@ -59,3 +59,18 @@ def test_a_station_stalled_for_seconds_flies_the_same_lockstep_run(
     assert {k: v for k, v in late.items() if k != "run"} == {
         k: v for k, v in steady.items() if k != "run"
     }
+
+
+@pytest.mark.parametrize("single_port", [False, True], ids=["port-per-vehicle", "one-port"])
+def test_spinning_waits_fly_the_same_lockstep_run(single_port: bool) -> None:
+    """Both sides' lockstep waits spin before they sleep (``transport.poller``), the
+    station's on the frame marker's link alone; without the spin (``--no-spin``), the
+    same results."""
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    runs = [
+        run_scenario(sc, RunOptions(loop=Loop.UDP, quiet=True, single_port=single_port, spin=s))
+        for s in (True, False)
+    ]
+    spun, slept = ({k: v for k, v in r.results.items() if k != "run"} for r in runs)
+    assert spun == slept
+    assert spun["min_separation"]["m"] >= sc.design.params.safety_distance_m

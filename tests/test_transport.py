@@ -113,6 +113,67 @@ def test_loopback_close_is_reported_and_poller_waits_on_a_stepped_clock() -> Non
         b.receive()
 
 
+def _udp_pair() -> tuple[UdpServer, Transport]:
+    server = UdpServer(("127.0.0.1", 0))
+    client = open_client(f"udpout:127.0.0.1:{server.port}")
+    client.send(b"hello")
+    _receive_until(server, 1)
+    return server, client
+
+
+def test_a_spinning_wait_catches_what_is_there_and_gives_up_a_spin_that_does_not_pay() -> None:
+    """``Poller(spin_s=...)``: data already queued is caught by the spin (no sleep); a
+    wait whose data does not come during the spin halves the next one, down to none,
+    and then only every ``SPIN_PROBE_EVERY``-th wait spins (a probe)."""
+    from transport.poller import LOCKSTEP_SPIN_S, SPIN_MIN_S, SPIN_PROBE_EVERY
+
+    server, client = _udp_pair()
+    clock = WallClock()
+    poller = Poller(clock, spin_s=LOCKSTEP_SPIN_S)
+    poller.add(client)
+    server.send(b"x")  # on loopback, queued at the client before sendto returns
+    assert poller.wait(clock.monotonic_s() + 1.0) == [client]
+    assert (poller.spins_caught, poller.spins_missed) == (1, 0)
+    client.receive()
+    halvings = 0
+    spin_s = LOCKSTEP_SPIN_S
+    while spin_s >= SPIN_MIN_S:
+        halvings += 1
+        spin_s *= 0.5
+    for _ in range(halvings):  # nothing comes: each wait spins half as long as before
+        assert poller.wait(clock.monotonic_s() + 0.002) == []
+    assert poller.spins_missed == halvings
+    for _ in range(SPIN_PROBE_EVERY - 1):  # no spin now
+        assert poller.wait(clock.monotonic_s() + 0.001) == []
+    assert poller.spins_missed == halvings
+    assert poller.wait(clock.monotonic_s() + 0.002) == []  # the probe
+    assert poller.spins_missed == halvings + 1
+    server.send(b"y")
+    for _ in range(SPIN_PROBE_EVERY):  # the next probe catches it: the whole spin back
+        if poller.wait(clock.monotonic_s() + 0.002):
+            break
+    assert poller.spins_caught == 2
+    client.receive()
+    assert poller.wait(clock.monotonic_s() + 0.002) == []
+    assert poller.spins_missed == halvings + 2  # it spun again
+    poller.close()
+    client.close()
+    server.close()
+
+
+def test_a_spinning_wait_on_a_stepped_clock_ends() -> None:
+    """A clock that does not move cannot end a spin by time: a poll a microsecond of the
+    spin bounds it, and the wait then sleeps to its deadline as without a spin."""
+    server, client = _udp_pair()
+    poller = Poller(SteppedClock(), spin_s=1e-3)
+    poller.add(client)
+    assert poller.wait(0.01) == []
+    assert poller.spins_missed == 1
+    poller.close()
+    client.close()
+    server.close()
+
+
 @pytest.mark.parametrize(
     "text", ["udpout:h", "tcp:127.0.0.1:99999", "tcp:127.0.0.1:0", "serial:/dev/x:1", "udp::5"]
 )

@@ -12,8 +12,8 @@ that has arrived (never blocks), ``close()``. Implementations:
 - ``loopback_pair()``: two in-memory ends for one process, no sockets.
 
 ``Poller`` waits until any transport has data or an absolute deadline on an injected
-clock passes. Errors derive from ``TransportError``; ``TransportClosed`` means the
-other side hung up.
+clock passes (a lockstep loop's wait may spin first, ``LOCKSTEP_SPIN_S``). Errors
+derive from ``TransportError``; ``TransportClosed`` means the other side hung up.
 """
 
 from transport.base import (
@@ -30,7 +30,7 @@ from transport.base import (
 from transport.clock import SteppedClock, WallClock
 from transport.connection import Connection, parse_address, parse_connection
 from transport.loopback import LoopbackEnd, loopback_pair
-from transport.poller import Poller
+from transport.poller import LOCKSTEP_SPIN_S, Poller
 from transport.sockets import (
     ReconnectingTcpClient,
     TcpClient,
@@ -42,6 +42,7 @@ from transport.sockets import (
 
 __all__ = [
     "DATAGRAM_BYTES",
+    "LOCKSTEP_SPIN_S",
     "Address",
     "AddressError",
     "Connection",
