@@ -705,7 +705,11 @@ class MavlinkUplink:
     def wait_on(self, link: Link, deadline_s: float) -> None:
         """Wait until ``link`` has data (or ``deadline_s``), spinning first
         (``LOCKSTEP_SPIN_S``, adaptive): the lockstep marker's link, which the
-        simulator sends on after every other datagram of its frame."""
+        simulator sends on after every other datagram of its frame. A link no longer
+        read (a TCP vehicle that hung up): every link, as ``receive`` waits."""
+        if not self.poller.watches(link.transport):
+            self.poller.wait(deadline_s)
+            return
         if self._marker_transport is not link.transport:
             if self._marker_poller is not None:
                 self._marker_poller.close()
@@ -881,7 +885,7 @@ class MavlinkStation:
             now = self.clock.monotonic_s()
             if st.lockstep:
                 link = self._marker_link
-                if self.spin and link is not None and link in self.net.links:
+                if self.spin and link is not None:
                     # One wake-up a frame, spun for: the marker comes last.
                     self.net.wait_on(link, now + 0.05)
                     self.poll(-1.0)

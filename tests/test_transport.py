@@ -169,6 +169,9 @@ def test_a_spinning_wait_on_a_stepped_clock_ends() -> None:
     poller.add(client)
     assert poller.wait(0.01) == []
     assert poller.spins_missed == 1
+    assert poller.watches(client)
+    poller.remove(client)  # what the station does with a TCP link that hung up
+    assert not poller.watches(client)
     poller.close()
     client.close()
     server.close()

@@ -57,6 +57,10 @@ class Poller:
     def transports(self) -> list[Transport]:
         return list(self._transports)
 
+    def watches(self, transport: Transport) -> bool:
+        """Whether ``transport`` is among those waited on (added, not removed)."""
+        return id(transport) in self._registered
+
     def add(self, transport: Transport) -> None:
         self._transports.append(transport)
         self._registered[id(transport)] = (transport, set(), -1)
