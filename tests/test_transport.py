@@ -26,6 +26,15 @@ from transport import (
 )
 
 
+def _udp_pair() -> tuple[UdpServer, Transport]:
+    """A vehicle's UDP port and a station's client of it, connected."""
+    server = UdpServer(("127.0.0.1", 0))
+    client = open_client(f"udpout:127.0.0.1:{server.port}")
+    client.send(b"hello")  # the server answers whoever it has heard
+    _receive_until(server, 1)
+    return server, client
+
+
 @pytest.fixture(params=["loopback", "udp", "tcp"])
 def pair(request: pytest.FixtureRequest) -> Iterator[tuple[Transport, Transport]]:
     """(vehicle side, ground-station side), connected."""
@@ -33,10 +42,7 @@ def pair(request: pytest.FixtureRequest) -> Iterator[tuple[Transport, Transport]
         a, b = loopback_pair()
         yield a, b
     elif request.param == "udp":
-        server = UdpServer(("127.0.0.1", 0))
-        client = open_client(f"udpout:127.0.0.1:{server.port}")
-        client.send(b"hello")  # the server answers whoever it has heard
-        _receive_until(server, 1)
+        server, client = _udp_pair()
         yield server, client
         client.close()
         server.close()
@@ -111,14 +117,6 @@ def test_loopback_close_is_reported_and_poller_waits_on_a_stepped_clock() -> Non
     a.close()
     with pytest.raises(TransportClosed):
         b.receive()
-
-
-def _udp_pair() -> tuple[UdpServer, Transport]:
-    server = UdpServer(("127.0.0.1", 0))
-    client = open_client(f"udpout:127.0.0.1:{server.port}")
-    client.send(b"hello")
-    _receive_until(server, 1)
-    return server, client
 
 
 def test_a_spinning_wait_catches_what_is_there_and_gives_up_a_spin_that_does_not_pay() -> None:
