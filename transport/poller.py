@@ -101,7 +101,11 @@ class Poller:
             self.clock.sleep_until(deadline_s)
             return []
         timeout = max(0.0, deadline_s - self.clock.monotonic_s())
-        events = self._spun(deadline_s) if timeout > 0.0 and self.spin_s else []
+        events = []
+        if timeout > 0.0 and self.spin_s:
+            events = self._spun(deadline_s)
+            if not events:  # the spin took its time off the deadline
+                timeout = max(0.0, deadline_s - self.clock.monotonic_s())
         if not events:
             events = self._selector.select(timeout=timeout)
         seen: dict[int, Transport] = {}
