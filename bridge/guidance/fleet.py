@@ -149,6 +149,9 @@ GUARD_LATE_M = 1.0
 """A leaver on its link this far behind its plan is followed by the guard."""
 GUARD_LATE_AHEAD_S = 1.0
 """... or this far behind it, at its present speed deficit, this long after its fix."""
+PLAN_SPEED_DT_S = 0.1
+"""The step over which a leaver's planned speed is taken from its plan's path length (a
+finite difference of ``s_at_s``; not the frame, which may be longer)."""
 GUARD_COMPILED_MIN = 12
 """Main lanes of this many vehicles and more take the compiled pass of the guard;
 shorter ones the same pass in Python (making its arrays would cost more)."""
@@ -1517,7 +1520,8 @@ class FleetGuidance:
                 # Slower than its plan (a speed-up it lags, its commands late or lost),
                 # it falls further behind: as late as it will be at that deficit by the
                 # time a cap could take hold (faults draw 19: seen 0.5 s sooner).
-                plan_m_s = (c.s_at_s(tau_s + 0.1) - c.s_at_s(tau_s)) / 0.1
+                dt = PLAN_SPEED_DT_S
+                plan_m_s = (c.s_at_s(tau_s + dt) - c.s_at_s(tau_s)) / dt
                 ahead_s = t_s - plan.out_s_t_s + GUARD_LATE_AHEAD_S
                 late_m += max(plan_m_s - est.speed_m_s, 0.0) * ahead_s
             if late_m < GUARD_LATE_M:
