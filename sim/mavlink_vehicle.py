@@ -237,6 +237,23 @@ class FleetMavlink:
             self.send(i, packets)
         return sum(len(packets) for packets in outbox.values())
 
+    def send_positions_not_due(self) -> int:
+        """Send the GLOBAL_POSITION_INT of every vehicle whose position stream is on but
+        not due at this tick (``Simulator.begin``: the fleet's first fixes all at t = 0);
+        returns the packets sent."""
+        due = self._due(self.clock.ticks)
+        now = next((idx for k, idx in due if k == POSITION_COLUMN), _NO_VEHICLES)
+        on = self.period[:, POSITION_COLUMN] > 0
+        on[now] = False
+        idx = np.flatnonzero(on)
+        if not idx.size:
+            return 0
+        if self.direct is not None:
+            return self._direct(POSITION, idx)
+        for i, packet in zip(idx.tolist(), self.packets(POSITION, idx), strict=True):
+            self.send(i, [packet])
+        return int(idx.size)
+
     def _outbox(
         self, groups: list[tuple[int, np.ndarray]], positions: np.ndarray | None = None
     ) -> dict[int, list[bytes]]:

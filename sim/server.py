@@ -394,9 +394,22 @@ class Simulator:
             self.poll(now + 0.05)
 
     def begin(self) -> None:
-        """Start the clock and send the telemetry due at t = 0."""
+        """Start the clock and send the telemetry due at t = 0, and every vehicle's
+        position with it. The vehicles' streams are spread over their periods (a fifth
+        of the fleet's 10 Hz fixes at each 50 Hz tick); without these, a station at
+        t = 0 would have heard only the first fifth, and would command the rest a frame
+        late, as one that joins a fleet already streaming never does (a pair started
+        closing at the limit a draw allows lost 0.25 m more in that frame)."""
         self.clock.start()
         self._send_due()
+        if not self.ports:
+            self.mav.send_positions_not_due()
+            return
+        self._hold()
+        try:
+            self.mav.send_positions_not_due()
+        finally:
+            self._release()
 
     def advance_frame(self, most: int | None = None, drained: bool = False) -> None:
         """Handle what has arrived (unless just ``drained``), then run the ticks of one
