@@ -16,7 +16,14 @@ import pytest
 
 from bridge.cli import main
 from bridge.scenario import parse_scenario
-from bridge.sweep.families import SweepSpec, SweepSpecError, draw, load_sweep, parse_sweep
+from bridge.sweep.families import (
+    RECOVERY_MARGIN_M,
+    SweepSpec,
+    SweepSpecError,
+    draw,
+    load_sweep,
+    parse_sweep,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 CI_SWEEP = ROOT / "scenarios" / "sweeps" / "ci.yaml"
@@ -234,6 +241,81 @@ def test_a_wide_draw_whose_leader_slowed_with_its_follower_keeps_separation() ->
     res = run_in_process(dataclasses.replace(sc, duration_s=6.0))
     d_s = sc.design.params.safety_distance_m
     assert res["min_separation"]["m"] >= d_s - LOSS_ALLOWANCE_M, res["min_separation"]
+    # With every vehicle heard at t = 0 (``Simulator.begin``), the station commands the
+    # pair at once, as the draw's check assumes: the closest is the draw's own margin.
+    assert res["min_separation"]["m"] >= d_s - RECOVERY_MARGIN_M - 0.01, res["min_separation"]
+
+
+_EDGE = """name: edge
+seed: 20261222
+draws: 300
+families:
+  - name: tight-corridors
+    weight: 2
+    slots: [3, 6]
+    safety_distance_m: [15, 150]
+    speed_min_m_s: [9, 30]
+    speed_span_m_s: [5, 35]
+    main_speed_at: [0.05, 0.95]
+    transit_link_radius_m: [20, 150]
+    patch_length_m: [150, 1200]
+    traffic: [sparse, dense, packed, gap]
+    leavers: [1, 3]
+    leaver_spacing_s: [0, 4]
+    diverters: [0, 2]
+    off_speed_share: 0.6
+    off_speed_m_s: 3.0
+    reaction_s: 0.1
+  - name: big-rings
+    weight: 1
+    slots: [12, 16]
+    safety_distance_m: [15, 60]
+    speed_min_m_s: [15, 30]
+    speed_span_m_s: [10, 30]
+    main_speed_at: [0.05, 0.95]
+    transit_link_radius_m: [20, 150]
+    patch_length_m: [150, 1200]
+    traffic: [dense, packed, gap]
+    leavers: [3, 8]
+    leaver_spacing_s: [0, 2]
+    diverters: [0, 3]
+    off_speed_share: 0.6
+    off_speed_m_s: 3.0
+    reaction_s: 0.1
+"""
+"""Another spec wider than the shipped ones (60 % of the main-lane UAVs up to 3 m/s off
+V_m, packed traffic behind big loiter rings), as flown on 2026-12-21: its draw 92 put
+a UAV 1.9 m/s over V_m 0.54 m over d_s behind one at V_m that was itself 1.6 m over d_s
+behind a UAV 2.9 m/s under V_m."""
+
+
+def test_a_train_whose_middle_uav_is_slowed_under_v_m_starts_its_follower_slower() -> None:
+    """The guard slows the middle UAV of ``_EDGE`` draw 92's train under V_m while the
+    slow one ahead speeds up; the one behind closes all that while, longer than the
+    closed-form rule (the leader no slower than V_m) counts. ``trains`` works the
+    leader's speeds out and starts the follower slower: its first 4 s, in process, keep
+    within the draw's margin (0.54 m under d_s at 0.74 s before)."""
+    import dataclasses
+
+    import yaml
+
+    from bridge.runner import run_in_process
+    from bridge.sweep import trains
+
+    v_m, d_s, a = 36.46, 48.862, 3.0
+    slow = trains.plain_speeds(33.536, v_m, 0.1, a)
+    middle = trains.guarded_speeds(v_m, slow, 50.48, d_s, v_m, 0.1, a)
+    assert trains.slows_under_plain(middle, trains.plain_speeds(v_m, v_m, 0.1, a))
+    assert 34.5 < middle.min() < 36.0  # the guard took it 0.84 m/s under V_m in flight
+    start = trains.fastest_start(middle, 49.403, d_s, v_m, 0.1, a, RECOVERY_MARGIN_M, 38.359, 24.0)
+    assert 36.46 < start < 38.2  # the closed form allowed 38.359
+
+    made = draw(parse_sweep(_EDGE, "edge.yaml"), 92)
+    starts = {v["id"]: v.get("speed_m_s", v_m) for v in yaml.safe_load(made.text)["vehicles"]}
+    assert (starts[66], starts[67]) == (33.536, v_m) and starts[68] < 38.2
+    sc = parse_scenario(made.text, "edge draw 92")
+    res = run_in_process(dataclasses.replace(sc, duration_s=4.0))
+    assert res["min_separation"]["m"] >= d_s - RECOVERY_MARGIN_M, res["min_separation"]
 
 
 _OUTCOME = (

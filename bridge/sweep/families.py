@@ -35,7 +35,10 @@ could save the pair: closing at c with a gap g, it needs g - d_s + 0.25 m >= c t
 c^2 / (2 a) (tau the family's ``reaction_s``, a = 3 m/s2, the simulator's speed-change
 rate, or what a calibrated airframe's draws plan), and is slowed to the fastest start
 that meets it. tau also counts the time the leader takes to slow to V_m at that rate
-(it is told V_m too, and the pair closes as at the start meanwhile). A family on a
+(it is told V_m too, and the pair closes as at the start meanwhile). Behind a leader
+that the spacing guard slows under V_m for the UAV ahead of it (a train), the follower
+starts no faster than braking to its leader's speeds, then following them, can save
+(``bridge.sweep.trains`` works each UAV's speeds out front to back). A family on a
 calibrated airframe (``airframe: arduplane``) keeps V_max under the airframe's top speed
 and plans its speed-change rate (``AIRFRAME_PLANS``).
 A link that loses frames (the faults families) earns its reaction time: the station may
@@ -55,6 +58,7 @@ import yaml
 from bridge.corridor import CorridorParams, design_corridor
 from bridge.corridor.design import DesignError
 from bridge.scenario import AIRFRAMES, ScenarioError, parse_scenario
+from bridge.sweep import trains
 from inputs import InputFileError, load, read_text
 from transport.faults import FaultSpec, FaultSpecError, parse_faults
 
@@ -375,6 +379,11 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
     vehicles: list[dict[str, Any]] = []
     vid = 1
     ahead_v = ahead_x = None
+    a = RECOVERY_ACCEL_M_S2 if plan is None else plan[1]
+    ahead_speeds: np.ndarray | None = None
+    """The leader's speeds over the first seconds (``trains``)."""
+    ahead_slowed = False
+    """... and whether the guard slows it under its plain speeds."""
     for up in ups:
         x = round(q_x - up, 3)
         v: dict[str, Any] = {"id": vid, "lane": "main", "x_m": x}
@@ -383,7 +392,6 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             off = float(rng.uniform(-fam.off_speed_m_s, fam.off_speed_m_s))
             speed = round(min(max(v_m + off, v_min + 0.5), v_max - 0.5), 3)
         if ahead_v is not None and ahead_x is not None:
-            a = RECOVERY_ACCEL_M_S2 if plan is None else plan[1]
             # The leader is told V_m too: while it slows to it, at the airframe's rate
             # as its follower does, the pair closes as fast as at the start (ArduPlane
             # airframe, seed 1222 draw 1: 0.8 m under d_s at 2.4 s; the simulator's,
@@ -393,8 +401,24 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             fastest = ahead_v + _recoverable_closing(ahead_x - x - d_s, reaction, a)
             if speed > fastest:
                 speed = math.floor(fastest * 1000.0) / 1000.0
+            if ahead_slowed and ahead_speeds is not None:
+                # A leader slowed under V_m for the UAV ahead of it (a train): its
+                # follower closes on it all that while (edge spec, draw 92).
+                least = min(speed, v_min + 0.5)
+                speed = trains.fastest_start(
+                    ahead_speeds, ahead_x - x, d_s, v_m, fam.reaction_s, a,
+                    RECOVERY_MARGIN_M, speed, least,
+                )  # fmt: skip
         if speed != v_m:
             v["speed_m_s"] = speed
+        plain = trains.plain_speeds(speed, v_m, fam.reaction_s, a)
+        if ahead_speeds is None or ahead_x is None:
+            ahead_speeds, ahead_slowed = plain, False
+        else:
+            ahead_speeds = trains.guarded_speeds(
+                speed, ahead_speeds, ahead_x - x, d_s, v_m, fam.reaction_s, a
+            )
+            ahead_slowed = trains.slows_under_plain(ahead_speeds, plain)
         ahead_v, ahead_x = speed, x
         vehicles.append(v)
         vid += 1
