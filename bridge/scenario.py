@@ -21,7 +21,7 @@ from bridge.guidance.path_following import MAX_ARC_LEAD_RAD
 from bridge.guidance.planner import PlannerConfig
 from inputs import InputFileError, compose, construct_scalar, read_text
 from mavcodec.signing import SigningError, SigningKey
-from sim.profiles import ARDUPLANE_PROFILE
+from sim.profiles import ARDUPLANE_PROFILE, SIM_HDG_TAU_S
 from transport.connection import parse_connection
 from units import G_M_S2
 
@@ -610,15 +610,14 @@ needed up to 0.83 of it (at V_s + 2) reinserted all its leavers; every draw need
 0.834 or more left a UAV unable to hold its slot, outside the circle and behind."""
 
 
-def airframe_turn_rate_rad_s(airframe: str) -> float | None:
-    """The fastest an airframe holds a turn through its course loop (None: no limit
-    that binds): its turn rate is its course error over ``SIM_HDG_TAU``, the arc law's
-    lead is at most ``MAX_ARC_LEAD_RAD``, and it flies ``SIM_LAT_RATIO`` of that turn
-    (it sideslips). The calibrated ArduPlane: 0.73 x 90 deg / 2 s = 0.57 rad/s."""
+def airframe_turn_rate_rad_s(airframe: str) -> float:
+    """The fastest an airframe holds a turn through its course loop: its turn rate is
+    its course error over ``SIM_HDG_TAU``, the arc law's lead is at most
+    ``MAX_ARC_LEAD_RAD``, and it flies ``SIM_LAT_RATIO`` of that turn (it sideslips).
+    The calibrated ArduPlane: 0.73 x 90 deg / 2 s = 0.57 rad/s; the simulator's own
+    airframe: 90 deg / 1 s = 1.57 rad/s."""
     params = AIRFRAMES[airframe]
-    tau = params.get("SIM_HDG_TAU")
-    if tau is None:
-        return None
+    tau = params.get("SIM_HDG_TAU", SIM_HDG_TAU_S)
     return params.get("SIM_LAT_RATIO", 1.0) * MAX_ARC_LEAD_RAD / tau
 
 
@@ -629,8 +628,6 @@ def _check_turn_rate(doc: _Doc, airframe: str, design: CorridorDesign) -> None:
     widens it), and a UAV diverted into the next slot on plan closes on it (sweep
     arduplane draw 159: 17 m at d_s 50)."""
     fastest = airframe_turn_rate_rad_s(airframe)
-    if fastest is None:
-        return
     w_max = TURN_RATE_SHARE * fastest
     p = design.params
     lanes = (

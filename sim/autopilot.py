@@ -19,6 +19,7 @@ import numpy as np
 
 from sim.dynamics import FleetState, FloatArray, Limits
 from sim.kernels import KIND_CIRCLE, KIND_GUIDED, KIND_HOLD, fleet_tick
+from sim.profiles import SIM_HDG_TAU_S
 from units import G_M_S2, compass_to_math_rad
 
 
@@ -86,7 +87,7 @@ PARAMS: dict[str, ParamSpec] = {
     "ROLL_LIMIT_DEG": ParamSpec(45.0, 5, 80, "bank limit, deg (lateral acceleration g tan)"),
     "WP_LOITER_RAD": ParamSpec(80.0, 10, 1000, "loiter radius, m"),
     "SIM_ACCEL_MAX": ParamSpec(3.0, 0.1, 20, "simulator: speed change limit, m/s^2"),
-    "SIM_HDG_TAU": ParamSpec(1.0, 0.1, 10, "simulator: course loop time constant, s"),
+    "SIM_HDG_TAU": ParamSpec(SIM_HDG_TAU_S, 0.1, 10, "simulator: course loop time constant, s"),
     "SIM_LAT_RATIO": ParamSpec(
         1.0, 0.3, 1.0, "simulator: achieved / demanded lateral acceleration (sideslip)"
     ),

@@ -3,6 +3,10 @@ autopilot's airframe does (a leaf: plain numbers, importable without numpy)."""
 
 from __future__ import annotations
 
+SIM_HDG_TAU_S = 1.0
+"""The simulator's own airframe: its course loop's time constant (``SIM_HDG_TAU``'s
+default): it turns at its course error over this, within its bank limit."""
+
 ARDUPLANE_PROFILE: dict[str, float] = {
     "SIM_SP_TIMEOUT": 0.0,
     "SIM_LAT_RATIO": 0.73,
@@ -18,4 +22,4 @@ deg alike), banks in about 0.3 s, closes the last of a heading step slowly, chan
 speed at about 0.55 m/s2 (10-90 % of a 5 m/s step) and tops out at 32.7 m/s at full
 throttle with AIRSPEED_MAX 36; ArduPlane has no setpoint timeout."""
 
-__all__ = ["ARDUPLANE_PROFILE"]
+__all__ = ["ARDUPLANE_PROFILE", "SIM_HDG_TAU_S"]

@@ -102,7 +102,7 @@ def test_the_campaigns_draws_plan_the_airframe() -> None:
         assert sc.design.params.speed_max_m_s <= 32.0
         assert (sc.planner.accel_m_s2, sc.planner.approach_accel_m_s2) == (0.6, 0.48)
         p = sc.design.params
-        w_max = TURN_RATE_SHARE * (airframe_turn_rate_rad_s("arduplane") or 0.0)
+        w_max = TURN_RATE_SHARE * airframe_turn_rate_rad_s("arduplane")
         assert (p.slot_speed_m_s + SLOT_HEADROOM_M_S) / sc.design.loiter_radius_m <= w_max
         assert p.speed_max_m_s / p.transit_link_radius_m <= w_max
 
@@ -227,3 +227,38 @@ def test_a_draw_whose_leader_slowed_with_its_follower_keeps_separation() -> None
     row = run_draw(parse_sweep(text, "arduplane-1222.yaml"), 1, paper=False)
     assert row["error"] == "" and not row["lost"], (row["margin_m"], row["pair"])
     assert row["never_merged"] == 0 and row["merged"] >= 1
+
+
+def test_a_loiter_circle_the_simulators_own_airframe_cannot_turn_is_refused() -> None:
+    """The simulator's own airframe has a course loop too (1 s: 1.571 rad/s at the arc
+    law's largest lead): edge spec draw 161's 13.3 m circle at V_s 18.03 m/s needs 1.51
+    rad/s at V_s + 2, over the 0.8 share its lanes may need, and is refused, as on the
+    calibrated airframe (the campaign then draws another corridor)."""
+    doc = {
+        "name": "tight",
+        "duration_s": 60,
+        "corridor": {
+            "origin": {"lat_deg": 9.41439, "lon_deg": -167.51131, "alt_m": 614.5},
+            "main_lane_bearing_deg": 111.856,
+            "slots": 3,
+            "safety_distance_m": 19.924,
+            "speed_min_m_s": 12.68,
+            "speed_max_m_s": 20.44,
+            "main_lane_speed_m_s": 17.36,
+            "slot_speed_m_s": 18.03,
+            "transit_link_radius_m": 99.698,
+            "patch_length_m": 895.938,
+        },
+        "vehicles": [
+            {"id": 1, "lane": "main", "x_m": -1300},
+            {"id": 2, "lane": "loiter", "slot": 0},
+        ],
+    }
+    assert abs(airframe_turn_rate_rad_s("sim") - math.pi / 2) < 1e-12
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(yaml.safe_dump(doc, sort_keys=False), "tight.yaml")
+    message = str(err.value)
+    assert "the sim airframe turns at most 1.571 rad/s" in message, message
+    assert "its loiter circle needs 1.508 rad/s (R = 13.3 m at V_s + 2 = 20.03 m/s)" in message
+    doc["corridor"]["slot_speed_m_s"] = 13.9  # 1.20 rad/s at V_s + 2: flown (test_fleet_step)
+    parse_scenario(yaml.safe_dump(doc, sort_keys=False), "tight.yaml")
