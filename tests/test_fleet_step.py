@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import MODE_GUIDED, Ack, Fix, Heartbeat
 from bridge.guidance.fleet import Estimate, Phase, Setpoint
+from bridge.in_process import fly_in_process
 from bridge.runner import run_in_process
 from bridge.scenario import ScenarioError, load_scenario
 from bridge.station import ServiceAbort, Station
@@ -924,3 +925,54 @@ def test_plans_allow_for_the_fleets_command_latency() -> None:
     g.command_latency_s = 5.0
     capped = g._planner_for_links().buffer_m
     assert capped == pytest.approx(g.planner.buffer_m + COMMAND_LATENCY_MAX_S * (g.v_hi - g.v_lo))
+
+
+_TIGHT_LOITER = """name: tight-loiter
+duration_s: 200
+corridor:
+  origin: {lat_deg: 9.41439, lon_deg: -167.51131, alt_m: 614.5}
+  main_lane_bearing_deg: 111.856
+  slots: 3
+  safety_distance_m: 19.924
+  speed_min_m_s: 12.68
+  speed_max_m_s: 20.44
+  main_lane_speed_m_s: 17.36
+  slot_speed_m_s: 13.9
+  transit_link_radius_m: 99.698
+  patch_length_m: 895.938
+  slot_phase_deg: 126.399
+vehicles:
+  - {id: 1, lane: main, x_m: -1300}
+  - {id: 2, lane: main, x_m: -1900}
+  - {id: 3, lane: loiter, slot: 0}
+  - {id: 4, lane: loiter, slot: 1}
+requests:
+  - {vehicle: 4, reinsert_after_s: 20}
+"""
+"""A 13.3 m loiter circle flown at 13.9 m/s (1.05 rad/s, most of what the simulator's
+airframe turns through its 1 s course loop at the arc law's 60 degree lead), from edge
+spec draw 161's corridor."""
+
+
+def test_a_course_loop_turn_on_a_tight_circle_is_not_read_as_a_sideslip() -> None:
+    """On the tight circle the simulated vehicles turn as fast as their course loop
+    does, under the limit the arc law asks for; those frames are no samples of a
+    sideslip (``LAT_RATIO_COURSE_TAU_S``): the airframe's ratio stays 1, and the leaver
+    flies its 100 m transit link on the lane and merges on time. (Read as samples, the
+    ratio came to 0.64, the limits were inflated by it, and the leaver flew the link
+    7 m inside and merged late.)"""
+    from bridge.scenario import parse_scenario
+
+    sc = parse_scenario(_TIGHT_LOITER, "tight-loiter")
+    lowest: dict[int, float] = {}
+
+    def on_step(station: Station) -> None:
+        for sid, r in station.guidance._lat_ratio.items():
+            lowest[sid] = min(lowest.get(sid, 1.0), r)
+
+    run = fly_in_process(sc, log=io.StringIO(), on_step=on_step)
+    assert min(lowest.values(), default=1.0) > 0.95, lowest
+    events = run.station.report.events
+    (merged,) = [e for e in events if e.event == "merged" and e.vehicle == 4]
+    assert abs(merged.t_s - merged.detail["planned_t_s"]) < 0.2, merged
+    assert abs(merged.detail["cross_track_m"]) < 1.0, merged

@@ -204,6 +204,16 @@ LAT_RATIO_DEADBAND = 0.95
 """A vehicle's lateral-acceleration ratio is identified from frames spent at its limit
 (course error over 25 degrees), smoothed over about 20 of them; under 0.95 its commands
 are scaled up by it."""
+LAT_RATIO_COURSE_TAU_S = 2.0
+"""... at its limit only if its course loop would have turned it faster: an autopilot
+turns at its course error over a time constant (the simulator's airframe 1 s, the
+calibrated ArduPlane 2 s: the slower is assumed), so a frame in which the vehicle
+turned at its course error over this or faster is its course loop's turn, not its
+limit's, and no sample. On a tight loiter circle the course loop needs most of the arc
+law's lead to turn as fast as the circle does, the limit the law asks for does not
+bind, and such frames read as a sideslip that is not there (a 13 m circle at 14 m/s,
+from edge spec draw 161: the ratio came to 0.64 on the simulator's airframe, and the
+inflated limits then flew a 100 m transit link 7 m inside, merging a second late)."""
 CROSS_INT_BAND_M = 10.0
 """Cross-track integral action only this close to the segment followed (further off,
 the proportional laws bring the vehicle in without winding the integral up)."""
@@ -718,16 +728,15 @@ class FleetGuidance:
     def _lateral_ratio(self, sid: int, est: Estimate) -> float:
         """Each vehicle's achieved over commanded lateral acceleration, identified from
         its telemetry: a sample each frame in which the last command held it at its
-        limit (a course error over ``LAT_RATIO_MIN_ERROR_DEG``), smoothed."""
+        limit (a course error over ``LAT_RATIO_MIN_ERROR_DEG``, and over
+        ``LAT_RATIO_COURSE_TAU_S`` times its turn rate), smoothed."""
         ratio = self._lat_ratio.get(sid, 1.0)
         prev = self._last_setpoint.get(sid)
-        if (
-            prev is not None
-            and prev.lat_accel_m_s2 > 2.0
-            and est.speed_m_s > 5.0
-            and abs(wrap_pi(prev.course_rad - est.course_rad))
-            > math.radians(LAT_RATIO_MIN_ERROR_DEG)
-        ):
+        if prev is not None and prev.lat_accel_m_s2 > 2.0 and est.speed_m_s > 5.0:
+            error = abs(wrap_pi(prev.course_rad - est.course_rad))
+            loop = LAT_RATIO_COURSE_TAU_S * abs(est.turn_rate_rad_s)
+            if error <= max(math.radians(LAT_RATIO_MIN_ERROR_DEG), loop):
+                return ratio
             sample = abs(est.speed_m_s * est.turn_rate_rad_s) / prev.lat_accel_m_s2
             sample = min(max(sample, LAT_RATIO_MIN), 1.2)
             ratio += LAT_RATIO_GAIN * (sample - ratio)
