@@ -492,12 +492,28 @@ def test_a_sweep_stopped_by_sigterm_keeps_its_draws_and_resumes(tmp_path: Path) 
 
 
 @pytest.mark.slow
-def test_a_leaver_still_on_its_way_at_the_end_is_reported_with_its_planned_merge() -> None:
+def test_a_leaver_still_on_its_way_at_the_end_is_flown_on_to_its_merge() -> None:
     """Draw 100 of the traffic families: deferrals push its last leaver's decision so
-    late that the planned merge falls after the draw's duration; the row says so."""
-    from bridge.sweep.campaign import run_draw
+    late that the planned merge (155 s) falls after the draw's 143 s. The draw is flown
+    again, on past that merge, and every leaver merges (the row was one never merged,
+    its reason the planned merge after the run's end)."""
+    from bridge.sweep.campaign import MERGE_GRACE_S, run_draw
 
-    row = run_draw(load_sweep(ROOT / "scenarios" / "sweeps" / "traffic.yaml"), 100, paper=False)
-    assert row["never_merged"] == 1 and not row["lost"] and row["problems"] == ""
-    assert "merge planned at" in row["never_merged_reasons"]
-    assert f"after the run's end at {row['duration_s']:g} s" in row["never_merged_reasons"]
+    spec = load_sweep(ROOT / "scenarios" / "sweeps" / "traffic.yaml")
+    assert parse_scenario(draw(spec, 100).text, "traffic draw 100").duration_s == 143.0
+    row = run_draw(spec, 100, paper=False)
+    assert row["never_merged"] == 0 and row["merged"] == 3 and row["ok"], row
+    assert 155.0 + MERGE_GRACE_S <= row["duration_s"] <= 156.0 + MERGE_GRACE_S
+
+
+def test_a_draw_whose_leaver_plans_its_merge_after_the_end_is_flown_on_to_it() -> None:
+    """``_EDGE`` draw 46: a leaver deferred until it decided ``end`` at 148 s, its merge
+    planned at 234 s, after the draw's 209 s. Counted as never merged before; the draw
+    is now flown again to 15 s past that merge, and the leaver merges."""
+    from bridge.sweep.campaign import MERGE_GRACE_S, run_draw
+
+    spec = parse_sweep(_EDGE, "edge.yaml")
+    drawn = parse_scenario(draw(spec, 46).text, "edge draw 46").duration_s
+    row = run_draw(spec, 46, paper=False)
+    assert row["never_merged"] == 0 and row["ok"], row["never_merged_reasons"]
+    assert drawn < row["duration_s"] <= drawn + 200 + MERGE_GRACE_S

@@ -31,6 +31,27 @@ LOSS_ALLOWANCE_M = 0.5
 """A draw loses separation when its truth minimum is under d_s - this."""
 SETTLED_STOP_S = 5.0
 """A campaign's in-process flight ends after this long settled (``early``)."""
+MERGE_GRACE_S = 15.0
+"""A draw whose flight ended before a leaver's planned merge (a leaver that decided
+late, after long deferrals) is flown again to this long past the latest such merge."""
+EXTENSIONS = 3
+"""... at most this many times (each flight may bring a later decision of its own)."""
+
+
+def _late_merge_s(sc: Scenario, res: dict[str, Any]) -> float | None:
+    """The latest merge a leaver's last decision planned after the flight's end, for a
+    leaver that has not merged; None if there is none."""
+    merged = {e["vehicle"] for e in res["events"] if e["event"] == "merged"}
+    last: dict[int, dict[str, Any]] = {}
+    for dec in res["decisions"]:
+        last[dec["vehicle"]] = dec
+    late = [
+        float(dec["merge_t_s"])
+        for v, dec in last.items()
+        if v not in merged and dec.get("merge_t_s") is not None
+        and float(dec["merge_t_s"]) > sc.duration_s
+    ]  # fmt: skip
+    return max(late) if late else None
 
 
 def _phase_at(events: list[dict[str, Any]], vehicle: int, lane: str, t_s: float) -> str:
@@ -122,6 +143,16 @@ def run_draw(
     }
     try:
         res, wall, flown = _fly(sc, mavlink, d.faults, early=early)
+        for _ in range(EXTENSIONS):
+            # The draw's duration comes from its requests; a leaver that decided late
+            # (long deferrals) is flown on to its merge, not counted as never merged.
+            late = _late_merge_s(sc, res)
+            if late is None:
+                break
+            sc = dataclasses.replace(sc, duration_s=float(math.ceil(late + MERGE_GRACE_S)))
+            res, more, flown = _fly(sc, mavlink, d.faults, early=early)
+            wall += more
+        row["duration_s"] = sc.duration_s
     except Exception as exc:  # a crash is a failing draw, with its reason
         row.update(
             ok=False, lost=True, error=f"{type(exc).__name__}: {exc}", wall_s=0.0, flown_s=0.0
