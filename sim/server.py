@@ -23,6 +23,7 @@ has answered at least once) the run stops with ``LockstepTimeout``, logs flushed
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import accumulate
 from pathlib import Path
@@ -228,12 +229,20 @@ class Simulator:
         in (a fleet on one port: one or a few datagrams a tick, not one per vehicle).
         The answers to what a port reads (ACKs, parameters) leave together once that
         read is handled (``poll``, ``drain``); anything else (STATUSTEXT) at once."""
-        if not self.ports:  # in process: the messages go to the station unpacked
-            self.mav.send_due()
+        self._sending(self.mav.send_due)
+
+    def _sending(self, *sends: Callable[[], int]) -> None:
+        """Call ``sends`` in turn; behind ports, what they send leaves together, each
+        port's packets coalesced (``_hold``); in process the messages go to the station
+        unpacked."""
+        if not self.ports:
+            for send in sends:
+                send()
             return
         self._hold()
         try:
-            self.mav.send_due()
+            for send in sends:
+                send()
         finally:
             self._release()
 
@@ -401,15 +410,7 @@ class Simulator:
         late, as one that joins a fleet already streaming never does (a pair started
         closing at the limit a draw allows lost 0.25 m more in that frame)."""
         self.clock.start()
-        self._send_due()
-        if not self.ports:
-            self.mav.send_positions_not_due()
-            return
-        self._hold()
-        try:
-            self.mav.send_positions_not_due()
-        finally:
-            self._release()
+        self._sending(self.mav.send_due, self.mav.send_positions_not_due)
 
     def advance_frame(self, most: int | None = None, drained: bool = False) -> None:
         """Handle what has arrived (unless just ``drained``), then run the ticks of one

@@ -19,6 +19,7 @@ starts no faster than ``fastest_start`` allows: the fastest start from which bra
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -70,25 +71,14 @@ def guarded_speeds(
     room = np.maximum(gaps(gap_m, lead, plain) - floor, 0.0)
     if (np.minimum(lead, v_m) + np.sqrt(2.0 * decel * room) >= v_m).all():
         return plain  # the law asks V_m all along, as the plain speeds do
-    step = a * DT_S
-    out = np.empty_like(lead)
-    v, gap = start_m_s, gap_m
-    lead_l = lead.tolist()
-    for k, t in enumerate(T_S.tolist()):
-        out[k] = v
-        if t >= reaction_s - 1e-9:
-            ref = min(lead_l[k], v_m)
-            if gap >= floor:
-                cmd = min(v_m, ref + math.sqrt(2.0 * decel * (gap - floor)))
-            else:
-                cmd = min(v_m, ref - GUARD_GAIN_1_S * (floor - gap))
-            v_next = min(max(cmd, v - step), v + step)
-        else:
-            v_next = v
-        if k + 1 < len(lead_l):
-            gap -= 0.5 * ((v - lead_l[k]) + (v_next - lead_l[k + 1])) * DT_S
-        v = v_next
-    return out
+
+    def law(lead_m_s: float, gap: float) -> float:
+        ref = min(lead_m_s, v_m)
+        if gap >= floor:
+            return min(v_m, ref + math.sqrt(2.0 * decel * (gap - floor)))
+        return min(v_m, ref - GUARD_GAIN_1_S * (floor - gap))
+
+    return _flown(start_m_s, lead, gap_m, reaction_s, a, law)
 
 
 def slows_under_plain(speeds: np.ndarray, plain: np.ndarray) -> bool:
@@ -101,13 +91,30 @@ def _best_case(
 ) -> np.ndarray:
     """A follower's speeds braking at ``a`` after ``reaction_s`` to its leader's speed
     (at most V_m), then following it: the least a pair can close."""
+    return _flown(start_m_s, lead, 0.0, reaction_s, a, lambda u, _gap: min(u, v_m))
+
+
+def _flown(
+    start_m_s: float,
+    lead: np.ndarray,
+    gap_m: float,
+    reaction_s: float,
+    a: float,
+    law: Callable[[float, float], float],
+) -> np.ndarray:
+    """A follower's speeds on the grid: ``start_m_s`` until ``reaction_s``, then toward
+    ``law(leader's speed, gap)`` at ``a``, the gap worked out as it goes (from
+    ``gap_m`` at t = 0, trapezoids)."""
+    step = a * DT_S
     out = np.empty_like(lead)
-    v, step = start_m_s, a * DT_S
-    for k, (t, u) in enumerate(zip(T_S.tolist(), lead.tolist(), strict=True)):
+    v, gap = start_m_s, gap_m
+    lead_l = lead.tolist()
+    for k, t in enumerate(T_S.tolist()):
         out[k] = v
-        if t >= reaction_s - 1e-9:
-            target = min(u, v_m)
-            v = min(max(target, v - step), v + step)
+        v_next = v if t < reaction_s - 1e-9 else min(max(law(lead_l[k], gap), v - step), v + step)
+        if k + 1 < len(lead_l):
+            gap -= 0.5 * ((v - lead_l[k]) + (v_next - lead_l[k + 1])) * DT_S
+        v = v_next
     return out
 
 
