@@ -11,11 +11,12 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from bridge.cli import main
-from bridge.scenario import parse_scenario
+from bridge.scenario import load_scenario, parse_scenario
 from bridge.sweep.families import (
     RECOVERY_MARGIN_M,
     SweepSpec,
@@ -517,3 +518,31 @@ def test_a_draw_whose_leaver_plans_its_merge_after_the_end_is_flown_on_to_it() -
     row = run_draw(spec, 46, paper=False)
     assert row["never_merged"] == 0 and row["ok"], row["never_merged_reasons"]
     assert drawn < row["duration_s"] <= drawn + 200 + MERGE_GRACE_S
+
+
+def test_a_merge_planned_within_the_grace_of_the_end_extends_the_flight() -> None:
+    """A leaver that has not merged extends the flight when its last decision planned
+    the merge after the end, or less than ``MERGE_GRACE_S`` before it (behind a lossy
+    link a merge runs seconds late: faults2 spec draw 30, 35 % loss each way, planned at
+    90.1 s in a 92 s draw, merged at 96.9 s); a leaver that merged, or one planned well
+    before the end, does not."""
+    import dataclasses
+
+    from bridge.sweep.campaign import MERGE_GRACE_S, _late_merge_s
+
+    sc = dataclasses.replace(
+        load_scenario(ROOT / "scenarios" / "paper_case1.yaml"), duration_s=92.0
+    )
+
+    def res(merge_t_s: float, merged: bool) -> dict[str, Any]:
+        events = [{"vehicle": 7, "event": "merged", "t_s": merge_t_s}] if merged else []
+        decisions = [
+            {"vehicle": 7, "kind": "defer", "t_s": 12.0, "merge_t_s": None},
+            {"vehicle": 7, "kind": "front", "t_s": 80.6, "merge_t_s": merge_t_s},
+        ]
+        return {"events": events, "decisions": decisions}
+
+    assert _late_merge_s(sc, res(90.124, merged=False)) == 90.124
+    assert _late_merge_s(sc, res(150.0, merged=False)) == 150.0
+    assert _late_merge_s(sc, res(92.0 - MERGE_GRACE_S - 0.5, merged=False)) is None
+    assert _late_merge_s(sc, res(90.124, merged=True)) is None

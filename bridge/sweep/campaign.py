@@ -32,15 +32,16 @@ LOSS_ALLOWANCE_M = 0.5
 SETTLED_STOP_S = 5.0
 """A campaign's in-process flight ends after this long settled (``early``)."""
 MERGE_GRACE_S = 15.0
-"""A draw whose flight ended before a leaver's planned merge (a leaver that decided
-late, after long deferrals) is flown again to this long past the latest such merge."""
+"""A draw whose flight ended before a leaver that had not merged was this long past its
+planned merge (a leaver that decided late, after long deferrals, or whose merge runs
+late behind a lossy link) is flown again to this long past the latest such merge."""
 EXTENSIONS = 3
 """... at most this many times (each flight may bring a later decision of its own)."""
 
 
 def _late_merge_s(sc: Scenario, res: dict[str, Any]) -> float | None:
-    """The latest merge a leaver's last decision planned after the flight's end, for a
-    leaver that has not merged; None if there is none."""
+    """The latest merge a leaver's last decision planned later than ``MERGE_GRACE_S``
+    before the flight's end, for a leaver that has not merged; None if there is none."""
     merged = {e["vehicle"] for e in res["events"] if e["event"] == "merged"}
     last: dict[int, dict[str, Any]] = {}
     for dec in res["decisions"]:
@@ -49,7 +50,7 @@ def _late_merge_s(sc: Scenario, res: dict[str, Any]) -> float | None:
         float(dec["merge_t_s"])
         for v, dec in last.items()
         if v not in merged and dec.get("merge_t_s") is not None
-        and float(dec["merge_t_s"]) > sc.duration_s
+        and float(dec["merge_t_s"]) + MERGE_GRACE_S > sc.duration_s + 1e-9
     ]  # fmt: skip
     return max(late) if late else None
 
