@@ -46,13 +46,6 @@ from units.compiled import closest_pair
 
 DRAIN_ROUNDS = 4
 """Reads of every port per drain (each read at most the transport's READ_LIMIT)."""
-BATCH_LAYOUTS = 256
-"""At most this many batch layouts are kept (``Simulator._layout``): one a frame of the
-telemetry schedule's cycle."""
-
-
-_Layout = tuple[list[np.ndarray], np.ndarray, np.ndarray]
-"""A batch's row arrays (kept alive), their vehicles joined, and each tick's start."""
 
 
 class LockstepTimeout(RuntimeError):
@@ -134,10 +127,6 @@ class Simulator:
         """The vehicles due a fix at each of the ticks ``_plain_ticks`` found plain."""
         self._plain_heartbeats: list[np.ndarray] = []
         """And those due a HEARTBEAT."""
-        self._batch_layout: dict[tuple[int, ...], _Layout] = {}
-        """``_ticks_batched``'s vehicle rows joined, and each tick's first row, by the
-        identities of the ticks' row arrays (the telemetry schedule's, which repeat
-        with its cycle; kept alive here, so an identity cannot be reused while cached)."""
         self.tlog: TLog | None = None
         self.packets_out = 0
         self.packets_in = 0
@@ -462,7 +451,8 @@ class Simulator:
         rows = self._plain_rows[:k]
         clock = self.clock
         ticks = clock.ticks
-        idx, starts = self._layout(rows)
+        idx = np.concatenate(rows)
+        starts = np.array([0, *accumulate(r.size for r in rows)], dtype=np.int64)
         # The stamps of each tick's fixes, once the clock has advanced to it.
         boot = np.array(
             [clock.boot_ms_at(ticks + s + 1) & 0xFFFFFFFF for s in range(k)], dtype=np.int64
@@ -531,19 +521,6 @@ class Simulator:
                 for i, packet in zip(vehicles[a:b], packets[a:b], strict=True):
                     self._send(i, [packet], stamp)
                 self._release()
-
-    def _layout(self, rows: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """``rows`` (each tick's vehicles) joined, and where each tick's start in it
-        (one more: the end), cached (``_batch_layout``)."""
-        key = tuple(map(id, rows))
-        hit = self._batch_layout.get(key)
-        if hit is None:
-            if len(self._batch_layout) >= BATCH_LAYOUTS:
-                self._batch_layout.clear()
-            idx = np.concatenate(rows)
-            starts = np.array([0, *accumulate(r.size for r in rows)], dtype=np.int64)
-            hit = self._batch_layout[key] = (list(rows), idx, starts)
-        return hit[1], hit[2]
 
     def _write_truth(
         self,
