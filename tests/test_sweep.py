@@ -305,8 +305,9 @@ def test_a_train_whose_middle_uav_is_slowed_under_v_m_starts_its_follower_slower
 
     v_m, d_s, a = 36.46, 48.862, 3.0
     slow = trains.plain_speeds(33.536, v_m, 0.1, a)
-    middle = trains.guarded_speeds(v_m, slow, 50.48, d_s, v_m, 0.1, a)
-    assert trains.slows_under_plain(middle, trains.plain_speeds(v_m, v_m, 0.1, a))
+    plain = trains.plain_speeds(v_m, v_m, 0.1, a)
+    middle = trains.guarded_speeds(v_m, plain, slow, 50.48, d_s, v_m, 0.1, a)
+    assert trains.slows_under_plain(middle, plain)
     assert 34.5 < middle.min() < 36.0  # the guard took it 0.84 m/s under V_m in flight
     start = trains.fastest_start(middle, 49.403, d_s, v_m, 0.1, a, RECOVERY_MARGIN_M, 38.359, 24.0)
     assert 36.46 < start < 38.2  # the closed form allowed 38.359

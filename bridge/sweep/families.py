@@ -416,7 +416,7 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
             ahead_speeds, ahead_slowed = plain, False
         else:
             ahead_speeds = trains.guarded_speeds(
-                speed, ahead_speeds, ahead_x - x, d_s, v_m, fam.reaction_s, a
+                speed, plain, ahead_speeds, ahead_x - x, d_s, v_m, fam.reaction_s, a
             )
             ahead_slowed = trains.slows_under_plain(ahead_speeds, plain)
         ahead_v, ahead_x = speed, x

@@ -53,6 +53,7 @@ def gaps(gap_m: float, lead: np.ndarray, follow: np.ndarray) -> np.ndarray:
 
 def guarded_speeds(
     start_m_s: float,
+    plain: np.ndarray,
     lead: np.ndarray,
     gap_m: float,
     d_s: float,
@@ -61,11 +62,11 @@ def guarded_speeds(
     a: float,
 ) -> np.ndarray:
     """A follower's speeds on the grid behind a leader flying ``lead``, ``gap_m`` apart
-    at t = 0: told V_m after ``reaction_s``, capped as the spacing guard caps it (the
+    at t = 0 (``plain``: its ``plain_speeds`` from ``start_m_s``, which the caller has
+    too): told V_m after ``reaction_s``, capped as the spacing guard caps it (the
     speed from which braking at its share of ``a`` stops the closing at the floor,
     d_s + ``GUARD_FLOOR_M``, above its leader's present speed; under the floor, its
     leader's speed less ``GUARD_GAIN_1_S`` per metre), changing speed at ``a``."""
-    plain = plain_speeds(start_m_s, v_m, reaction_s, a)
     floor = d_s + GUARD_FLOOR_M
     decel = GUARD_DECEL_SHARE * a
     room = np.maximum(gaps(gap_m, lead, plain) - floor, 0.0)
