@@ -31,6 +31,9 @@ _NUMPY_OF = {
     "d": "<f8",
 }
 _HEADER = struct.Struct("<BBBBBBBHB")
+FRAME_COMPILED_MIN = 6
+"""Rows framed in one compiled call from this many on (``mavcodec.batch``); fewer
+are framed here, as the call costs about what framing three rows in Python does."""
 _CRC = struct.Struct("<H")
 
 
@@ -77,10 +80,18 @@ class Framer:
     def frame(
         self, payloads: NDArray[np.void], sysids: NDArray[np.int64], seqs: NDArray[np.int64]
     ) -> list[bytes]:
-        """One MAVLink 2 packet per row."""
+        """One MAVLink 2 packet per row (``FRAME_COMPILED_MIN`` rows or more in one
+        compiled call, ``mavcodec.batch``: the same bytes)."""
         raw = payloads.tobytes()
         size = self.dtype.itemsize
         msgid, crc_extra, compid = self.msgid, self.crc_extra, self.component
+        if seqs.size >= FRAME_COMPILED_MIN:
+            from mavcodec.batch import frame_all
+
+            return frame_all(
+                raw, size, sysids.astype(np.int64, copy=False),
+                seqs.astype(np.int64, copy=False), msgid, crc_extra[0], compid,
+            )  # fmt: skip
         return [
             frame_v2(msgid, crc_extra, raw[k * size : (k + 1) * size], seq, sysid, compid)
             for k, (seq, sysid) in enumerate(zip(seqs.tolist(), sysids.tolist(), strict=True))

@@ -290,6 +290,10 @@ def warm_up() -> None:
         p, idx, one, one, one, one, one, one, frame.ecef_rotation, frame.ecef_origin, 0
     )
     closest_pair(np.zeros(2), np.ones(2))
+    from mavcodec.batch import frame_all
+
+    rows = np.zeros(1, dtype=np.int64)
+    frame_all(p.tobytes(), p.dtype.itemsize, rows, rows, 33, 104, 1)
     from sim.autopilot import Fleet, VehicleInit
 
     fleet = Fleet([VehicleInit(1, 0.0, 0.0, 0.0, 20.0, 90.0)])

@@ -88,24 +88,24 @@ class Snapshot:
 
 @dataclass
 class VehicleMav:
-    """One vehicle's MAVLink codec (its sequence numbers)."""
+    """One vehicle's MAVLink codec. Its sequence number is row ``index`` of the
+    fleet's ``seqs`` (``FleetMavlink.seqs``), so that a fleet's fast streams take
+    theirs in one array operation."""
 
     index: int
     sysid: int
     codec: mavlink.MAVLink
+    seqs: np.ndarray
 
     def pack(self, msg: Any) -> bytes:
         codec = self.codec
-        buf = plain.pack(msg, codec.seq, codec.srcSystem, codec.srcComponent)
+        seq = int(self.seqs[self.index])
+        buf = plain.pack(msg, seq, codec.srcSystem, codec.srcComponent)
         if buf is None:
+            codec.seq = seq
             buf = msg.pack(codec)
-        codec.seq = (codec.seq + 1) % 256
+        self.seqs[self.index] = (seq + 1) % 256
         return buf
-
-    def next_seq(self) -> int:
-        seq = int(self.codec.seq)
-        self.codec.seq = (seq + 1) % 256
-        return seq
 
 
 STREAMS: tuple[int, ...] = tuple(DEFAULT_RATES_HZ)
@@ -159,8 +159,10 @@ class FleetMavlink:
         self.origin = origin
         self.clock = clock
         self.send = send
+        self.seqs = np.zeros(fleet.count, dtype=np.int64)
+        """Each vehicle's next MAVLink sequence number."""
         self.vehicles = [
-            VehicleMav(index=i, sysid=sid, codec=mavlink.MAVLink(None, sid, COMPID))
+            VehicleMav(i, sid, mavlink.MAVLink(None, sid, COMPID), self.seqs)
             for i, sid in enumerate(fleet.sysids)
         ]
         n = fleet.count
@@ -329,7 +331,8 @@ class FleetMavlink:
     def _framed(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> list[bytes]:
         """A fast stream's payloads for vehicles ``idx`` framed, with each vehicle's next
         sequence numbers in row order."""
-        seqs = np.array([self.vehicles[i].next_seq() for i in idx.tolist()], dtype=np.int64)
+        seqs = self.seqs[idx]  # distinct vehicles: each takes its next number once
+        self.seqs[idx] = (seqs + 1) % 256
         return self.framers[msg_id].frame(payload, self.sysids[idx], seqs)
 
     def _direct(self, msg_id: int, idx: np.ndarray) -> int:

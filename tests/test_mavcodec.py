@@ -38,6 +38,36 @@ def test_global_position_int_matches_pymavlink_byte_for_byte() -> None:
         assert decoded is not None and decoded[0].get_type() == "GLOBAL_POSITION_INT"
 
 
+@pytest.mark.parametrize("rows", [1, 5, 6, 7, 64, 251])
+def test_a_batch_is_framed_as_pymavlink_packs_each_row(rows: int) -> None:
+    """Under ``FRAME_COMPILED_MIN`` rows in Python, from it on in one compiled call
+    (``mavcodec.batch``): every row pymavlink's bytes, trailing zeros cut as it cuts
+    them (none, some, all), any sequence number and system id."""
+    import mavcodec.framer as framer_module
+
+    rng = np.random.default_rng(rows)
+    framer = Framer(M.MAVLink_global_position_int_message)
+    payload = framer.empty(rows)
+    for name in payload.dtype.names or ():
+        info = np.iinfo(payload.dtype[name])
+        payload[name] = rng.integers(info.min, info.max, rows, endpoint=True)
+    payload["hdg"][::2] = 0  # the last field zero: cut
+    payload["vz"][::4] = 0
+    payload["vy"][::4] = 0
+    payload[::7] = np.zeros(1, dtype=payload.dtype)  # every byte zero: one kept
+    sysids = rng.integers(1, 256, rows)
+    seqs = rng.integers(0, 256, rows)
+    got = framer.frame(payload, sysids, seqs)
+    assert (rows >= framer_module.FRAME_COMPILED_MIN) == (rows >= 6)
+    assert len(got) == rows
+    for k in range(rows):
+        mav = M.MAVLink(None, srcSystem=int(sysids[k]), srcComponent=1)
+        mav.seq = int(seqs[k])
+        cls = M.MAVLink_global_position_int_message
+        values = [int(payload[name][k]) for name in cls.fieldnames]
+        assert got[k] == cls(*values).pack(mav), k
+
+
 def test_float_messages_match_pymavlink() -> None:
     for cls, values in [
         (M.MAVLink_attitude_message, (10, 0.1, -0.2, 3.0, 0.0, 0.0, -0.25)),
