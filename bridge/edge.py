@@ -74,6 +74,8 @@ FIX_MSG_ID = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 """The message a position fix comes in (``Decoder.fix_frames`` reads runs of it)."""
 _GPI = M.MAVLink_global_position_int_message.unpacker
 _GPI_ROWS = payload_dtype(M.MAVLink_global_position_int_message)
+FIX_ROWS = _GPI_ROWS
+"""The row layout of GLOBAL_POSITION_INT payloads at full length."""
 _TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
 _TIMESYNC = struct.Struct("<qq")  # tc1, ts1 (then the target extensions)
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
@@ -235,7 +237,11 @@ class Decoder:
     def fix_frames(self, payloads: list[bytes]) -> list[Fix | None]:
         """``fix`` for the payloads of many GLOBAL_POSITION_INT frames at once (full
         length, as ``Frame.payload`` has them): the same values as one at a time."""
-        rows = np.frombuffer(b"".join(payloads), dtype=_GPI_ROWS)
+        return self.fix_payloads(b"".join(payloads))
+
+    def fix_payloads(self, rows_bytes: bytes) -> list[Fix | None]:
+        """``fix_frames`` for the payloads already one after another (``Rows``)."""
+        rows = np.frombuffer(rows_bytes, dtype=_GPI_ROWS)
         return self.fixes(
             rows["time_boot_ms"].tolist(),
             rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"],
@@ -243,7 +249,11 @@ class Decoder:
 
     def fix_frame(self, frame: Frame) -> Fix | None:
         """``fix`` for one GLOBAL_POSITION_INT frame, unpacked with one ``struct`` call."""
-        t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(frame.payload)
+        return self.fix_payload(frame.payload)
+
+    def fix_payload(self, payload: bytes) -> Fix | None:
+        """``fix_frame`` for a frame's payload (full length)."""
+        t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(payload)
         return self.fix(t_ms, lat, lon, alt, vx, vy)
 
     def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:

@@ -9,7 +9,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge.edge import GCS_COMPID, GCS_SYSID
-from mavcodec import Frame, FrameReader, plain
+from mavcodec import Frame, FrameReader, Rows, plain
 from mavcodec.signing import Signer, SigningKey, Verifier
 from transport import (
     DATAGRAM_BYTES,
@@ -112,6 +112,18 @@ class Link:
             if verifier is not None:
                 frames = [f for f in frames if verifier.check(f)]
             out.extend(frames)
+        return out
+
+    def receive_items(self, rows_of: int) -> list[Frame | Rows]:
+        """``receive_frames``, with each datagram's runs of message ``rows_of`` as
+        ``Rows`` (``FrameReader.items``); a signed link checks every frame, so it
+        gives frames only."""
+        if self.verifier is not None:
+            return list(self.receive_frames())
+        out: list[Frame | Rows] = []
+        items = self.reader.items
+        for dg in self.transport.receive():
+            out.extend(items(dg.data, dg.stream, rows_of))
         return out
 
     def close(self) -> None:

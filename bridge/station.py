@@ -31,6 +31,7 @@ from bridge.edge import (
     CMD_HEADING,
     CMD_SET_MESSAGE_INTERVAL,
     FIX_MSG_ID,
+    FIX_ROWS,
     MODE_GUIDED,
     UNREAD_STREAMS,
     Ack,
@@ -57,7 +58,7 @@ from bridge.guidance.planner import Decision, warm_up
 from bridge.links import Link, LinkError
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation, SeparationMonitor
-from mavcodec import Frame, scan
+from mavcodec import Frame, Rows, scan
 from mavcodec.signing import SigningKey
 from sim.profiles import ARDUPLANE_PROFILE
 from transport import LOCKSTEP_SPIN_S, Poller, Transport
@@ -79,6 +80,8 @@ FIX_AHEAD_S = 1.0
 DRAIN_ROUNDS = 8
 """Reads of every link per lockstep frame before the frame is stepped regardless (a
 flood cannot stall the loop; what is left is read in the next frame)."""
+FIX_PAYLOAD_BYTES = FIX_ROWS.itemsize
+"""A GLOBAL_POSITION_INT payload at full length."""
 FIX_BATCH_MIN = 4
 """The shortest run of position fixes converted in one batch (``Decoder.fix_frames``):
 below it the batch's numpy set-up costs more than it saves (one vehicle a port, as in
@@ -686,13 +689,15 @@ class MavlinkUplink:
                 last.release()
 
     def receive(
-        self, deadline_s: float, on_error: Callable[[str], None]
-    ) -> list[tuple[Link, Frame]]:
-        out: list[tuple[Link, Frame]] = []
+        self, deadline_s: float, on_error: Callable[[str], None], rows_of: int | None = None
+    ) -> list[tuple[Link, Frame | Rows]]:
+        """What has arrived by ``deadline_s``, link by link: checked frames, and with
+        ``rows_of`` a datagram's runs of that message as ``Rows`` (``Link.receive_items``)."""
+        out: list[tuple[Link, Frame | Rows]] = []
         for transport in self.poller.wait(deadline_s):
             link = self._link_of[id(transport)]
             try:
-                msgs = link.receive_frames()
+                msgs = link.receive_frames() if rows_of is None else link.receive_items(rows_of)
             except LinkError as exc:
                 # A TCP vehicle hung up: stop reading it; its silence is reported as a
                 # lost link by the guidance step.
@@ -762,6 +767,7 @@ class MavlinkStation:
         self.net = MavlinkUplink(transports, self.clock, signing)
         scan.load_kernels()  # a fleet's datagram of fixes is scanned compiled
         self.forward = tuple(forward)
+        self._link_vehicles: dict[int, frozenset[int]] = {}
         if not lockstep and warm:
             # Free-running, a first decision must not stall the loop for the seconds a
             # cold numba compile takes: the kernels are ready before the first frame.
@@ -830,21 +836,42 @@ class MavlinkStation:
         by_vehicle = self.net.by_vehicle
         decode = st.decoder.decode_frame
         deliver = st.deliver
-        fix_frames: list[Frame] = []
+        # The fixes kept for one batch: their vehicles and their payloads, in order.
+        fix_sids: list[int] = []
+        fix_payloads: list[bytes] = []
         fixed: set[int] = set()
-        for link, frame in self.net.receive(deadline_s, st.say):
+        # Without frames to forward, a fleet's datagram of fixes is read as rows.
+        rows_of = None if self.forward else FIX_MSG_ID
+        for link, item in self.net.receive(deadline_s, st.say, rows_of):
+            if type(item) is Rows:
+                sids = item.sysids
+                if self._vehicles_of(link).issuperset(sids):
+                    fix_sids.extend(sids)
+                    fix_payloads.append(item.payloads)
+                    fixed.update(sids)
+                    continue
+                size = len(item.payloads) // len(sids)
+                for k, sid in enumerate(sids):  # a sender the link does not carry:
+                    if by_vehicle.get(sid) is link:  # its fixes dropped, as its frames
+                        fix_sids.append(sid)
+                        fix_payloads.append(item.payloads[k * size : (k + 1) * size])
+                        fixed.add(sid)
+                continue
+            assert isinstance(item, Frame)
+            frame = item
             sid = frame.sysid
             if by_vehicle.get(sid) is not link:
                 continue
             for out in self.forward:
                 out.send(frame.raw)
             if frame.msg_id == FIX_MSG_ID:
-                fix_frames.append(frame)
+                fix_sids.append(sid)
+                fix_payloads.append(frame.payload)
                 fixed.add(sid)
                 continue
             if sid in fixed:
-                self._deliver_fixes(fix_frames)
-                fix_frames = []
+                self._deliver_fixes(fix_sids, fix_payloads)
+                fix_sids, fix_payloads = [], []
                 fixed.clear()
             value = decode(frame, link.reader)
             if value is None:
@@ -852,17 +879,31 @@ class MavlinkStation:
             if isinstance(value, FrameMarker):
                 self._marker_link = link
             deliver(sid, value)
-        if fix_frames:
-            self._deliver_fixes(fix_frames)
+        if fix_sids:
+            self._deliver_fixes(fix_sids, fix_payloads)
 
-    def _deliver_fixes(self, frames: list[Frame]) -> None:
-        """The fixes of ``frames`` (each from the vehicle its frame names), in order."""
+    def _vehicles_of(self, link: Link) -> frozenset[int]:
+        """The system ids ``link`` carries (``MavlinkUplink.by_vehicle``), worked out once."""
+        got = self._link_vehicles.get(id(link))
+        if got is None:
+            got = frozenset(s for s, lk in self.net.by_vehicle.items() if lk is link)
+            self._link_vehicles[id(link)] = got
+        return got
+
+    def _deliver_fixes(self, sysids: list[int], payloads: list[bytes]) -> None:
+        """The fixes in ``payloads`` (full-length GLOBAL_POSITION_INT payloads, one or
+        more rows each, ``sysids`` their vehicles in order), in order."""
         decoder = self.station.decoder
-        if len(frames) >= FIX_BATCH_MIN:
-            fixes = decoder.fix_frames([f.payload for f in frames])
-        else:
-            fixes = [decoder.fix_frame(f) for f in frames]
-        self.station.deliver_fixes([f.sysid for f in frames], fixes)
+        if len(sysids) >= FIX_BATCH_MIN:
+            fixes = decoder.fix_payloads(b"".join(payloads))
+        else:  # one at a time (a run of rows cut short by other messages among them)
+            size = FIX_PAYLOAD_BYTES
+            fixes = [
+                decoder.fix_payload(p[k : k + size])
+                for p in payloads
+                for k in range(0, len(p), size)
+            ]
+        self.station.deliver_fixes(sysids, fixes)
 
     def drain(self) -> None:
         """Read what has arrived, at most ``DRAIN_ROUNDS`` reads of each link."""

@@ -5,7 +5,8 @@
   unpacking of hot messages) and decodes any frame with pymavlink's generated codec.
   A datagram is parsed on its own (a stray byte in one datagram, or from one sender,
   never swallows the next); a stream (TCP) keeps a buffer per connection. Bad
-  frames are counted, never raised.
+  frames are counted, never raised. ``FrameReader.items`` keeps a datagram's runs of
+  one message (a fleet's position fixes) as ``Rows``: system ids and payloads.
 - ``Framer``: vectorised framing of one fixed-layout message for many systems at once,
   byte for byte what pymavlink's ``pack`` gives; ``payload_dtype`` is its row layout,
   for reading many payloads of one message at once.
@@ -15,6 +16,6 @@
 """
 
 from mavcodec.framer import Framer, crc_x25, payload_dtype
-from mavcodec.reader import Frame, FrameReader
+from mavcodec.reader import Frame, FrameReader, Rows
 
-__all__ = ["Frame", "FrameReader", "Framer", "crc_x25", "payload_dtype"]
+__all__ = ["Frame", "FrameReader", "Framer", "Rows", "crc_x25", "payload_dtype"]

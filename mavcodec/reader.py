@@ -11,7 +11,7 @@ plain ones, every field a scalar, unpacked here: ``mavcodec.plain``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 from fastcrc.crc16 import mcrf4xx
@@ -55,6 +55,23 @@ class Frame:
     signed: bool
 
 
+@dataclass(slots=True)
+class Rows:
+    """A run of checked frames of one message, in the order they came, kept as rows
+    rather than ``Frame`` values: their senders' system ids and their payloads at full
+    length one after another (a fleet's datagram of position fixes, read without a
+    ``Frame`` made for each: ``FrameReader.items``)."""
+
+    msg_id: int
+    sysids: list[int]
+    payloads: bytes
+
+
+ROWS_MIN = 4
+"""Frames of the rows' message in a datagram from which ``FrameReader.items`` keeps them
+as ``Rows``; fewer come as ``Frame`` values."""
+
+
 class FrameReader:
     """Frames of MAVLink 1 and 2; one reader per peer link. Bad frames (short, wrong
     CRC, unknown message) are counted, never raised."""
@@ -77,6 +94,16 @@ class FrameReader:
         del buf[:used]
         if len(buf) > 1 << 20:  # a stream that never frames: drop what cannot be a frame
             buf.clear()
+        return out
+
+    def items(self, data: bytes, stream: int, rows_of: int) -> list[Frame | Rows]:
+        """``frames``, but for a datagram long enough to be scanned compiled with
+        ``ROWS_MIN`` or more frames of message ``rows_of``: each run of those one
+        ``Rows`` value, the other frames ``Frame`` values, all in the order they came.
+        The same frames pass and the same are counted bad."""
+        if stream != 0 or len(data) < SCAN_MIN_BYTES:
+            return list(self.frames(data, stream))
+        out, _ = self._split_compiled(bytes(data), True, rows_of)
         return out
 
     def decode(self, frame: Frame) -> Any | None:
@@ -146,7 +173,19 @@ class FrameReader:
             out.append(frame)
         return out, i
 
-    def _split_compiled(self, buf: bytes, whole: bool) -> tuple[list[Frame], int]:
+    @overload
+    def _split_compiled(
+        self, buf: bytes, whole: bool, rows_of: None = None
+    ) -> tuple[list[Frame], int]: ...
+
+    @overload
+    def _split_compiled(
+        self, buf: bytes, whole: bool, rows_of: int
+    ) -> tuple[list[Frame | Rows], int]: ...
+
+    def _split_compiled(
+        self, buf: bytes, whole: bool, rows_of: int | None = None
+    ) -> tuple[list[Frame], int] | tuple[list[Frame | Rows], int]:
         from mavcodec import scan as compiled
 
         cap = len(buf) // 8 + 1
@@ -154,12 +193,15 @@ class FrameReader:
         sizes = np.empty(cap, dtype=np.int64)
         ids = np.empty(cap, dtype=np.int64)
         extra, full = compiled.TABLES
-        count, bad, used = compiled.scan(
-            np.frombuffer(buf, dtype=np.uint8), whole, extra, full, starts, sizes, ids
-        )
+        data = np.frombuffer(buf, dtype=np.uint8)
+        count, bad, used = compiled.scan(data, whole, extra, full, starts, sizes, ids)
         self.bad_frames += bad
         self.frames_read += count
         cut = self._cut
+        if rows_of is not None:
+            picks = np.flatnonzero(ids[:count] == rows_of)
+            if picks.size >= ROWS_MIN:
+                return self._rows(buf, data, starts, sizes, ids, count, picks, rows_of), used
         out = [
             cut(buf, i, size, msg_id, _LAYOUT[msg_id][1])
             for i, size, msg_id in zip(
@@ -167,6 +209,43 @@ class FrameReader:
             )
         ]
         return out, used
+
+    def _rows(
+        self,
+        buf: bytes,
+        data: np.ndarray,
+        starts: np.ndarray,
+        sizes: np.ndarray,
+        ids: np.ndarray,
+        count: int,
+        picks: np.ndarray,
+        rows_of: int,
+    ) -> list[Frame | Rows]:
+        """The scanned frames, each run of ``rows_of`` (at ``picks``) as one ``Rows``."""
+        from mavcodec import scan as compiled
+
+        full = _LAYOUT[rows_of][1]
+        payloads = np.empty((picks.size, full), dtype=np.uint8)
+        sysids = np.empty(picks.size, dtype=np.int64)
+        compiled.gather(data, starts, picks, payloads, sysids)
+        raw, sids = payloads.tobytes(), sysids.tolist()
+        if picks.size == count:  # a datagram of nothing else (a fleet's tick of fixes)
+            return [Rows(rows_of, sids, raw)]
+        out: list[Frame | Rows] = []
+        cut, r0, r = self._cut, 0, 0
+        msg_ids = ids[:count].tolist()
+        nexts = [*msg_ids[1:], -1]
+        for i, size, msg_id, after in zip(
+            starts[:count].tolist(), sizes[:count].tolist(), msg_ids, nexts, strict=True
+        ):
+            if msg_id != rows_of:
+                out.append(cut(buf, i, size, msg_id, _LAYOUT[msg_id][1]))
+                continue
+            r += 1
+            if after != rows_of:  # the run ends here
+                out.append(Rows(rows_of, sids[r0:r], raw[r0 * full : r * full]))
+                r0 = r
+        return out
 
     @staticmethod
     def _check(buf: bytes, i: int, size: int, magic: int, signed: bool) -> Frame | None:

@@ -124,9 +124,33 @@ def scan(
     return count, bad, i
 
 
+@jit
+def gather(
+    buf: np.ndarray, starts: np.ndarray, picks: np.ndarray, payloads: np.ndarray, sysids: np.ndarray
+) -> None:
+    """The frames at ``starts[picks]`` (checked by ``scan``, one message): row ``r`` of
+    ``payloads`` the payload of the ``r``-th, zero-extended to the row's length, as
+    ``FrameReader._cut`` extends it; ``sysids[r]`` its sender."""
+    full = payloads.shape[1]
+    for r in range(picks.size):
+        i = starts[picks[r]]
+        length = int(buf[i + 1])
+        if buf[i] == V2:
+            start = i + V2_HEADER
+            sysids[r] = buf[i + 5]
+        else:
+            start = i + V1_HEADER
+            sysids[r] = buf[i + 3]
+        for j in range(length):
+            payloads[r, j] = buf[start + j]
+        for j in range(length, full):
+            payloads[r, j] = 0
+
+
 def load_kernels() -> None:
     """Load (or, the first time, compile) ``scan`` before a run's first long datagram."""
     n = 64
     out = np.empty(n // 8 + 1, dtype=np.int64)
     for buf in (np.zeros(n, dtype=np.uint8), np.frombuffer(bytes(n), dtype=np.uint8)):
         scan(buf, True, *TABLES, out, out.copy(), out.copy())
+        gather(buf, out, out[:0], np.empty((0, 4), dtype=np.uint8), out[:0].copy())

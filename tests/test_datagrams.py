@@ -259,3 +259,105 @@ print(loaded, [len(k.signatures) for k in kernels])
         [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
     ).stdout.split("\n")[0]
     assert out == "[3, 1, 1] [3, 1, 1]", out  # fixes: read-only rows, writable, one row
+
+
+def _fleet_on_two_links(forward: bool) -> dict[int, tuple[float, float] | None]:
+    """Vehicles 1-8 on one loopback link, 9 on another; a datagram of all nine's
+    position fixes arrives on the first (9's a spoof there). What the station takes:
+    each vehicle's fix position, None for none."""
+    from bridge.scenario import parse_scenario
+    from bridge.station import MavlinkStation
+
+    lines = [
+        "name: two-links",
+        "duration_s: 10",
+        "corridor:",
+        "  origin: {lat_deg: 21.25, lon_deg: 81.63, alt_m: 100}",
+        "  main_lane_bearing_deg: 90",
+        "  slots: 6",
+        "vehicles:",
+    ]
+    lines += [f"  - {{id: {k}, lane: main, x_m: {400.0 - 55.0 * k:.1f}}}" for k in range(1, 10)]
+    sc = parse_scenario("\n".join(lines) + "\n", "two-links")
+    fleet_end, fleet_peer = loopback_pair("loopback:fleet")
+    lone_end, _lone_peer = loopback_pair("loopback:lone")
+    transports = {k: fleet_end for k in range(1, 9)} | {9: lone_end}
+    gcs = MavlinkStation(sc, transports, clock=SteppedClock(), log=io.StringIO())
+    if forward:  # frames forwarded elsewhere: read one frame at a time, not as rows
+        sink_end, _sink_peer = loopback_pair("loopback:sink")
+        gcs.forward = (sink_end,)
+    packets = []
+    for sid in range(1, 10):
+        mav = M.MAVLink(None, srcSystem=sid, srcComponent=1)
+        msg = M.MAVLink_global_position_int_message(
+            0, 212_500_000 + 100 * sid, 816_300_000 + 37 * sid, 100_000, 0, 0, 2500, 0, 9000
+        )
+        packets.append(bytes(msg.pack(mav)))
+    fleet_peer.send(b"".join(packets))
+    gcs.poll(-1.0)
+    links = gcs.station.links
+    out = {sid: None if ls.fix is None else (ls.fix.x_m, ls.fix.y_m) for sid, ls in links.items()}
+    gcs.close()
+    return out
+
+
+def test_a_datagram_of_fixes_is_taken_as_rows_and_a_spoofed_sender_dropped() -> None:
+    """A fleet's datagram of fixes (read as ``Rows``, the frames never made one by one)
+    gives each vehicle on the link its fix, the same values as read frame by frame; a
+    fix naming a vehicle of another link is dropped either way."""
+    rows = _fleet_on_two_links(forward=False)
+    frames = _fleet_on_two_links(forward=True)
+    assert rows == frames
+    assert all(rows[sid] is not None for sid in range(1, 9))
+    assert rows[9] is None
+
+
+def test_the_framing_and_row_kernels_are_loaded_before_the_flight() -> None:
+    """A new process: the simulator's warm-up loads the compiled framer
+    (``mavcodec.batch``) and building a MAVLink station the compiled scan and row
+    gather, for the argument types a fleet's datagrams bring, so neither side compiles
+    or loads anything in a frame."""
+    import subprocess
+    import sys
+
+    code = """
+import io
+from bridge.scenario import parse_scenario
+from bridge.station import MavlinkStation
+from mavcodec import batch, scan
+from sim import kernels
+from sim.autopilot import VehicleInit
+from sim.clock import ClockMode
+from sim.geo import Origin
+from sim.network import Port
+from sim.server import SimConfig, Simulator
+from transport import SteppedClock, loopback_pair
+kernels.warm_up()
+lines = ["name: k", "duration_s: 10", "corridor:",
+         "  origin: {lat_deg: 21.25, lon_deg: 81.63, alt_m: 100}",
+         "  main_lane_bearing_deg: 90", "  slots: 6", "vehicles:"]
+lines += [f"  - {{id: {k}, lane: main, x_m: {400.0 - 55.0 * k:.1f}}}" for k in range(1, 9)]
+sc = parse_scenario("\\n".join(lines) + "\\n", "k")
+end, peer = loopback_pair("loopback:fleet")
+gcs = MavlinkStation(sc, {k: end for k in range(1, 9)}, clock=SteppedClock(), log=io.StringIO())
+ks = (scan.scan, scan.gather, batch.frame_rows)
+before = [len(k.signatures) for k in ks]
+vehicles = [VehicleInit(k + 1, 60.0 * k, 0.0, 100.0, 25.0, 90.0) for k in range(40)]
+cfg = SimConfig(vehicles=vehicles, origin=Origin(21.25, 81.63, 100.0),
+                mode=ClockMode.LOCKSTEP, single_port=True)
+s_end, v_end = loopback_pair("loopback:sim")
+with Simulator(cfg, [Port(v_end, list(range(40)))], wall=SteppedClock()) as sim:
+    sim.begin()
+    sim.advance_frame()
+    data = [d.data for d in s_end.receive()]
+for d in data:
+    peer.send(d)
+gcs.poll(-1.0)
+assert sum(ls.fix is not None for ls in gcs.station.links.values()) == 8
+print(before, [len(k.signatures) for k in ks])
+"""
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+    ).stdout.split("\n")[0]
+    assert out == "[2, 2, 1] [2, 2, 1]", out  # scans: writable and read-only buffers

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 from typing import Any
 
@@ -10,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 import mavcodec.reader as reader_module
-from mavcodec import Framer, FrameReader
+from mavcodec import Framer, FrameReader, Rows
 from mavcodec.signing import Signer, SigningKey
 from tests import fuzzframes
 from tests.fuzzframes import RandomChooser
@@ -297,3 +298,67 @@ def test_a_fleets_datagram_is_scanned_compiled() -> None:
     got = reader.datagram(data)
     assert [m.time_boot_ms for m in got] == list(range(36))
     assert reader.frames_read == 36 and reader.bad_frames == 0
+
+
+def _flattened(items: list[Any]) -> list[tuple[int, int, bytes]]:
+    """``FrameReader.items``' output as (message, sender, payload) per frame: each
+    ``Rows`` value taken apart into its frames."""
+    out = []
+    for item in items:
+        if isinstance(item, Rows):
+            size = len(item.payloads) // len(item.sysids)
+            assert size * len(item.sysids) == len(item.payloads)
+            for k, sid in enumerate(item.sysids):
+                out.append((item.msg_id, sid, item.payloads[k * size : (k + 1) * size]))
+        else:
+            out.append((item.msg_id, item.sysid, item.payload))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rows_hold_the_frames_that_frames_gives(seed: int) -> None:
+    """``FrameReader.items`` (a fleet's datagram of fixes kept as ``Rows``) against
+    ``frames``, on datagrams of position fixes mixed with other valid, corrupt,
+    truncated, MAVLink 1, signed and random frames: the same frames in the same order
+    (sender and zero-extended payload), each run of fixes one ``Rows`` value, and the
+    same frames read and bad frames counted."""
+    rng = random.Random(seed)
+    chooser = RandomChooser(rng)
+    key = SigningKey.from_passphrase("rows")
+    signer = Signer(key, lambda: 1_800_000_000.0)
+    classes = fuzzframes.FROM_VEHICLE + fuzzframes.TO_VEHICLE
+    fix_id = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    rows_seen = 0
+    for _ in range(150):
+        parts = []
+        for _ in range(rng.randint(1, 60)):
+            if rng.random() < 0.6:
+                fields = [rng.choice([0, rng.randint(-1000, 1000)]) for _ in range(9)]
+                fields[0] = abs(fields[0])
+                fields[8] = abs(fields[8])
+                msg = M.MAVLink_global_position_int_message(*fields)
+                part = _packed(msg, rng.randint(1, 254), v1=rng.random() < 0.1)
+            else:
+                part = fuzzframes.frame(chooser, classes, [1, 2, 250])
+            if rng.random() < 0.05 and part[:1] == b"\xfd":
+                part = signer.sign(part)
+            parts.append(bytes(part))
+        buf = b"".join(parts)
+        plain_reader, rows_reader = FrameReader(), FrameReader()
+        want = _flattened(plain_reader.frames(buf))
+        items = rows_reader.items(buf, 0, fix_id)
+        assert _flattened(items) == want
+        assert (rows_reader.frames_read, rows_reader.bad_frames) == (
+            plain_reader.frames_read,
+            plain_reader.bad_frames,
+        )
+        fixes = sum(1 for m, _, _ in want if m == fix_id)
+        kept = [i for i in items if isinstance(i, Rows)]
+        if len(buf) >= reader_module.SCAN_MIN_BYTES and fixes >= reader_module.ROWS_MIN:
+            assert kept and all(len(i.sysids) >= 1 for i in kept)
+        else:
+            assert not kept
+        for a, b in itertools.pairwise(items):
+            assert not (isinstance(a, Rows) and isinstance(b, Rows))  # runs are whole
+        rows_seen += len(kept)
+    assert rows_seen > 50
