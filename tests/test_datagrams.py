@@ -261,10 +261,13 @@ print(loaded, [len(k.signatures) for k in kernels])
     assert out == "[3, 1, 1] [3, 1, 1]", out  # fixes: read-only rows, writable, one row
 
 
-def _fleet_on_two_links(forward: bool) -> dict[int, tuple[float, float] | None]:
+def _fleet_on_two_links(
+    forward: bool, heartbeat_after: int = 0
+) -> dict[int, tuple[float, float] | None]:
     """Vehicles 1-8 on one loopback link, 9 on another; a datagram of all nine's
-    position fixes arrives on the first (9's a spoof there). What the station takes:
-    each vehicle's fix position, None for none."""
+    position fixes arrives on the first (9's a spoof there), with vehicle 1's HEARTBEAT
+    after the first ``heartbeat_after`` fixes (0: none). What the station takes: each
+    vehicle's fix position, None for none."""
     from bridge.scenario import parse_scenario
     from bridge.station import MavlinkStation
 
@@ -293,6 +296,9 @@ def _fleet_on_two_links(forward: bool) -> dict[int, tuple[float, float] | None]:
             0, 212_500_000 + 100 * sid, 816_300_000 + 37 * sid, 100_000, 0, 0, 2500, 0, 9000
         )
         packets.append(bytes(msg.pack(mav)))
+    if heartbeat_after:
+        beat = M.MAVLink_heartbeat_message(1, 3, 0, 15, 4, 3).pack(M.MAVLink(None, 1, 1))
+        packets.insert(heartbeat_after, bytes(beat))
     fleet_peer.send(b"".join(packets))
     gcs.poll(-1.0)
     links = gcs.station.links
@@ -310,6 +316,10 @@ def test_a_datagram_of_fixes_is_taken_as_rows_and_a_spoofed_sender_dropped() -> 
     assert rows == frames
     assert all(rows[sid] is not None for sid in range(1, 9))
     assert rows[9] is None
+    # Vehicle 1's HEARTBEAT after its fix and 2's: those two fixes are delivered
+    # before it, a run of rows cut short to two (taken one at a time), then the rest.
+    cut = _fleet_on_two_links(forward=False, heartbeat_after=2)
+    assert cut == _fleet_on_two_links(forward=True, heartbeat_after=2) == rows
 
 
 def test_the_framing_and_row_kernels_are_loaded_before_the_flight() -> None:
