@@ -42,8 +42,8 @@ def test_single_port_serves_every_vehicle_and_filters_by_sysid() -> None:
         for _ in range(300):
             m = g.wait("VFR_HUD")
             speeds[m.get_srcSystem()] = m.groundspeed
-            if speeds.get(3, 0) > 30.9 and len(speeds) == 3:
-                break
+            if abs(speeds.get(3, 0) - 31.0) < 0.05 and len(speeds) == 3:
+                break  # settled at its new speed (a sample on the way up may be 30.94)
         assert speeds[3] == pytest.approx(31.0, abs=0.05)
         assert speeds[1] == pytest.approx(25.0) and speeds[2] == pytest.approx(25.0)
 

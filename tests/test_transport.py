@@ -119,10 +119,17 @@ def test_loopback_close_is_reported_and_poller_waits_on_a_stepped_clock() -> Non
         b.receive()
 
 
+WAIT_S = 0.02
+"""A spin test's wait deadline: twenty of its spins."""
+
+
 def test_a_spinning_wait_catches_what_is_there_and_gives_up_a_spin_that_does_not_pay() -> None:
     """``Poller(spin_s=...)``: data already queued is caught by the spin (no sleep); a
     wait whose data does not come during the spin halves the next one, down to none,
-    and then only every ``SPIN_PROBE_EVERY``-th wait spins (a probe)."""
+    and then only every ``SPIN_PROBE_EVERY``-th wait spins (a probe). Each wait's
+    deadline is ``WAIT_S``, far past the 1 ms spin: a wait whose deadline had already
+    passed when it began (the process held up that long on a busy host) would not
+    spin at all, and the count of missed spins would be off."""
     from transport.poller import LOCKSTEP_SPIN_S, SPIN_MIN_S, SPIN_PROBE_EVERY
 
     server, client = _udp_pair()
@@ -139,20 +146,20 @@ def test_a_spinning_wait_catches_what_is_there_and_gives_up_a_spin_that_does_not
         halvings += 1
         spin_s *= 0.5
     for _ in range(halvings):  # nothing comes: each wait spins half as long as before
-        assert poller.wait(clock.monotonic_s() + 0.002) == []
+        assert poller.wait(clock.monotonic_s() + WAIT_S) == []
     assert poller.spins_missed == halvings
     for _ in range(SPIN_PROBE_EVERY - 1):  # no spin now
-        assert poller.wait(clock.monotonic_s() + 0.001) == []
+        assert poller.wait(clock.monotonic_s() + WAIT_S) == []
     assert poller.spins_missed == halvings
-    assert poller.wait(clock.monotonic_s() + 0.002) == []  # the probe
+    assert poller.wait(clock.monotonic_s() + WAIT_S) == []  # the probe
     assert poller.spins_missed == halvings + 1
     server.send(b"y")
     for _ in range(SPIN_PROBE_EVERY):  # the next probe catches it: the whole spin back
-        if poller.wait(clock.monotonic_s() + 0.002):
+        if poller.wait(clock.monotonic_s() + WAIT_S):
             break
     assert poller.spins_caught == 2
     client.receive()
-    assert poller.wait(clock.monotonic_s() + 0.002) == []
+    assert poller.wait(clock.monotonic_s() + WAIT_S) == []
     assert poller.spins_missed == halvings + 2  # it spun again
     poller.close()
     client.close()
