@@ -83,7 +83,7 @@ flood cannot stall the loop; what is left is read in the next frame)."""
 FIX_PAYLOAD_BYTES = FIX_ROWS.itemsize
 """A GLOBAL_POSITION_INT payload at full length."""
 FIX_BATCH_MIN = 4
-"""The shortest run of position fixes converted in one batch (``Decoder.fix_frames``):
+"""The shortest run of position fixes converted in one batch (``Decoder.fix_payloads``):
 below it the batch's numpy set-up costs more than it saves (one vehicle a port, as in
 the paper's cases, brings its fixes one at a time); the values are the same either way."""
 PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
@@ -647,6 +647,11 @@ class MavlinkUplink:
                 )
             self.by_vehicle[sid] = link
         self._link_of = {id(link.transport): link for link in self.links}
+        carried: dict[int, set[int]] = {}
+        for sid, link in self.by_vehicle.items():
+            carried.setdefault(id(link), set()).add(sid)
+        self.vehicles_of = {key: frozenset(sids) for key, sids in carried.items()}
+        """The system ids each link carries, by ``id(link)``."""
         self.clock = clock
         self.poller = Poller(clock)
         for link in self.links:
@@ -767,7 +772,6 @@ class MavlinkStation:
         self.net = MavlinkUplink(transports, self.clock, signing)
         scan.load_kernels()  # a fleet's datagram of fixes is scanned compiled
         self.forward = tuple(forward)
-        self._link_vehicles: dict[int, frozenset[int]] = {}
         if not lockstep and warm:
             # Free-running, a first decision must not stall the loop for the seconds a
             # cold numba compile takes: the kernels are ready before the first frame.
@@ -833,7 +837,7 @@ class MavlinkStation:
         from the others'; a fleet's heartbeats, between its fixes, do not break the
         batch up)."""
         st = self.station
-        by_vehicle = self.net.by_vehicle
+        by_vehicle, vehicles_of = self.net.by_vehicle, self.net.vehicles_of
         decode = st.decoder.decode_frame
         deliver = st.deliver
         # The fixes kept for one batch: their vehicles and their payloads, in order.
@@ -845,7 +849,7 @@ class MavlinkStation:
         for link, item in self.net.receive(deadline_s, st.say, rows_of):
             if type(item) is Rows:
                 sids = item.sysids
-                if self._vehicles_of(link).issuperset(sids):
+                if vehicles_of[id(link)].issuperset(sids):
                     fix_sids.extend(sids)
                     fix_payloads.append(item.payloads)
                     fixed.update(sids)
@@ -881,14 +885,6 @@ class MavlinkStation:
             deliver(sid, value)
         if fix_sids:
             self._deliver_fixes(fix_sids, fix_payloads)
-
-    def _vehicles_of(self, link: Link) -> frozenset[int]:
-        """The system ids ``link`` carries (``MavlinkUplink.by_vehicle``), worked out once."""
-        got = self._link_vehicles.get(id(link))
-        if got is None:
-            got = frozenset(s for s, lk in self.net.by_vehicle.items() if lk is link)
-            self._link_vehicles[id(link)] = got
-        return got
 
     def _deliver_fixes(self, sysids: list[int], payloads: list[bytes]) -> None:
         """The fixes in ``payloads`` (full-length GLOBAL_POSITION_INT payloads, one or

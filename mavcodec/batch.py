@@ -4,16 +4,18 @@ A fleet on one link frames some fifty GLOBAL_POSITION_INTs a tick at 251 vehicle
 ``frame_v2`` in Python costs a few microseconds each (the trailing zeros cut, the
 header packed, the CRC), about half of the simulator's share of a lockstep frame.
 ``frame_rows`` does the same for every row in one call: the same truncation (one
-byte kept), the same header, the same X.25 CRC with the message's CRC_EXTRA, so the
-same bytes (``tests/test_mavcodec.py`` checks it against ``frame_v2``). Imported by
-the framer only for batches long enough to gain by it (numba is loaded then, not
-with ``mavcodec``).
+byte kept), the same header, the same X.25 CRC with the message's CRC_EXTRA (the
+compiled reader's own, ``mavcodec.scan.x25``), so the same bytes
+(``tests/test_mavcodec.py`` checks it against ``frame_v2``). Imported by the framer
+only for batches long enough to gain by it (numba is loaded then, not with
+``mavcodec``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from mavcodec.scan import x25
 from units.compiled import jit
 
 V2_OVERHEAD = 12
@@ -55,12 +57,7 @@ def frame_rows(
         for j in range(n):
             out[pos + 10 + j] = raw[base + j]
         end = pos + 10 + n
-        crc = 0xFFFF
-        for j in range(pos + 1, end + 1):
-            b = out[j] if j < end else crc_extra
-            tmp = (b ^ (crc & 0xFF)) & 0xFF
-            tmp = (tmp ^ (tmp << 4)) & 0xFF
-            crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        crc = x25(out, pos + 1, end, crc_extra)
         out[end] = crc & 0xFF
         out[end + 1] = crc >> 8
         pos = end + 2

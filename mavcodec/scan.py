@@ -49,16 +49,22 @@ TABLES = tables()
 
 
 @jit
-def _crc_ok(buf: np.ndarray, a: int, end: int, extra: int) -> bool:
-    """MAVLink's X.25 CRC (CRC-16/MCRF4XX) of ``buf[a:end]`` and then ``extra``,
-    against the two bytes at ``end``."""
+def x25(buf: np.ndarray, a: int, end: int, extra: int) -> int:
+    """MAVLink's X.25 CRC (CRC-16/MCRF4XX) of ``buf[a:end]`` and then ``extra`` (the
+    message's CRC_EXTRA): what ``scan`` checks and ``mavcodec.batch`` writes."""
     crc = 0xFFFF
     for k in range(a, end + 1):
         b = buf[k] if k < end else extra
         tmp = (b ^ (crc & 0xFF)) & 0xFF
         tmp = (tmp ^ (tmp << 4)) & 0xFF
         crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return bool(crc == (buf[end] | (buf[end + 1] << 8)))
+    return crc
+
+
+@jit
+def _crc_ok(buf: np.ndarray, a: int, end: int, extra: int) -> bool:
+    """``x25`` of ``buf[a:end]`` and ``extra`` against the two bytes at ``end``."""
+    return bool(x25(buf, a, end, extra) == (buf[end] | (buf[end + 1] << 8)))
 
 
 @jit

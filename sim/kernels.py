@@ -285,7 +285,8 @@ def warm_up() -> None:
     idx = np.zeros(1, dtype=np.int64)
     frame = LocalFrame(0.0, 0.0, 0.0)
     frame.to_geodetic_array(one, one, one)
-    p = Framer(mavlink.MAVLink_global_position_int_message).empty(1)
+    framer = Framer(mavlink.MAVLink_global_position_int_message)
+    p = framer.empty(1)
     fill_global_position_int(
         p, idx, one, one, one, one, one, one, frame.ecef_rotation, frame.ecef_origin, 0
     )
@@ -293,7 +294,10 @@ def warm_up() -> None:
     from mavcodec.batch import frame_all
 
     rows = np.zeros(1, dtype=np.int64)
-    frame_all(p.tobytes(), p.dtype.itemsize, rows, rows, 33, 104, 1)
+    frame_all(
+        p.tobytes(), p.dtype.itemsize, rows, rows,
+        framer.msgid, framer.crc_extra[0], framer.component,
+    )  # fmt: skip
     from sim.autopilot import Fleet, VehicleInit
 
     fleet = Fleet([VehicleInit(1, 0.0, 0.0, 0.0, 20.0, 90.0)])
