@@ -51,7 +51,7 @@ from bridge.edge import (
     release_heading,
     set_mode_guided,
 )
-from bridge.guidance import spacing
+from bridge.guidance import main_lane, spacing
 from bridge.guidance.fleet import Estimate, Event, FleetGuidance, Phase, VehiclePlan
 from bridge.guidance.path_following import FollowerGains
 from bridge.guidance.planner import Decision, warm_up
@@ -184,6 +184,7 @@ class Station:
         self.decoder.load_kernels()
         SeparationMonitor.load_kernels()
         spacing.load_kernels()
+        main_lane.load_kernels()
         self.report = Report()
         self.keep_history = True
         """Record the external vehicles' estimated tracks (``Report.history``); a service

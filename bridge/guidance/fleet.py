@@ -32,6 +32,7 @@ from bridge.guidance.fleet_plan import (
 )
 from bridge.guidance.insertion import Kind
 from bridge.guidance.limits import PLAN_HEADROOM_M_S, command_limits
+from bridge.guidance.main_lane import main_pass
 from bridge.guidance.making_room import RoomPlan, making_room_speeds
 from bridge.guidance.path_following import (
     CourseCommand,
@@ -155,6 +156,9 @@ finite difference of ``s_at_s``; not the frame, which may be longer)."""
 GUARD_COMPILED_MIN = 12
 """Main lanes of this many vehicles and more take the compiled pass of the guard;
 shorter ones the same pass in Python (making its arrays would cost more)."""
+MAIN_COMPILED_MIN = 24
+"""Main lanes of this many vehicles on their lane take their laws in one compiled pass
+(``bridge.guidance.main_lane``); shorter ones the methods, vehicle by vehicle."""
 TRIM_GAIN_1_S = 0.1
 TRIM_STEADY_S = 3.0
 TRIM_MAX_M_S = 2.0
@@ -536,6 +540,21 @@ class FleetGuidance:
             gains.line_accel_m_s2,
         )
         """What ``_follow_main`` reads of the main lane and the gains, read once."""
+        self._main_pass_line = np.array([*self._main_line[1:], frame_s, CROSS_INT_BAND_M])
+        self._main_pass_rates = np.array(
+            [
+                self.planner.accel_m_s2,
+                ACCEL_GAIN,
+                TOP_SPEED_RATE_M_S2,
+                LAT_RATIO_GAIN,
+                LAT_RATIO_MIN,
+                math.radians(LAT_RATIO_MIN_ERROR_DEG),
+                LAT_RATIO_DEADBAND,
+                LAT_RATIO_COURSE_TAU_S,
+                gains.accel_max_m_s2,
+            ]
+        )
+        """The same, with the frame and the rates, as ``main_lane.main_pass`` reads them."""
         self.ring = self._ring()
         """The holding ring of joining vehicles (``_ring``), fixed by the corridor."""
 
@@ -562,8 +581,14 @@ class FleetGuidance:
         setpoints: dict[int, Setpoint] = {}
         v_m = self.design.params.main_lane_speed_m_s
         plans = self.plans
+        batch = None
+        if len(fleet) >= MAIN_COMPILED_MIN:
+            batch = self._main_batch(t_s, fleet, main_speeds)
         for sid, raw in fleet.items():
             if raw.lost or not raw.commandable:
+                continue
+            if batch is not None and sid in batch:
+                setpoints[sid] = batch[sid]
                 continue
             plan = plans[sid]
             est = raw.advanced(t_s)
@@ -595,6 +620,77 @@ class FleetGuidance:
         self._join_guard(t_s, fleet, setpoints)
         self._last_setpoint.update(setpoints)
         return StepResult(setpoints, self._events, self._decisions)
+
+    def _main_batch(
+        self, t_s: float, fleet: dict[int, Estimate], main_speeds: dict[int, float]
+    ) -> dict[int, Setpoint] | None:
+        """The setpoints of the main-lane vehicles on their lane (commandable, heard,
+        their merge checked), ``_follow_main``, ``_longitudinal_accel`` and
+        ``_lateral_ratio`` for all of them in one compiled pass (``main_lane``), their
+        state written back as the methods write it; None for fewer than
+        ``MAIN_COMPILED_MIN`` of them (the methods are cheaper)."""
+        plans = self.plans
+        ids = [
+            sid
+            for sid, raw in fleet.items()
+            if not raw.lost
+            and raw.commandable
+            and (plan := plans[sid]).phase is MAIN
+            and not plan.merge_pending
+        ]
+        n = len(ids)
+        if n < MAIN_COMPILED_MIN:
+            return None
+        nan = math.nan
+        ests = [fleet[sid] for sid in ids]
+        est = np.array([(e.t_s, e.speed_m_s, e.course_rad, e.turn_rate_rad_s) for e in ests])
+        pos = np.array([e.at(t_s) for e in ests])
+        told = [self._last_setpoint.get(sid) for sid in ids]
+        prev = np.array(
+            [
+                (nan, nan, nan) if sp is None else (sp.course_rad, sp.lat_accel_m_s2, sp.speed_m_s)
+                for sp in told
+            ]
+        )
+        samples = self._last_speed
+        last = np.array([samples.get(sid, (nan, nan)) for sid in ids])
+        line = self._main_line[0]
+        held = self._cross_int
+        integral = np.array(
+            [h[1] if (h := held.get(sid)) is not None and h[0] is line else 0.0 for sid in ids]
+        )
+        ratios = self._lat_ratio
+        ratio = np.array([ratios.get(sid, 1.0) for sid in ids])
+        plan_accel = self.planner.accel_m_s2
+        accels = self._accel
+        accel = np.array([accels.get(sid, plan_accel) for sid in ids])
+        course, lat = np.empty(n), np.empty(n)
+        flags = np.empty(n, dtype=np.int64)
+        main_pass(
+            t_s, est, pos, prev, last, integral, ratio, accel, self._main_pass_line,
+            self._main_pass_rates, course, lat, flags,
+        )  # fmt: skip
+        for sid, value in zip(ids, integral.tolist(), strict=True):
+            held[sid] = (line, value)
+        for sid, e, flag in zip(ids, ests, flags.tolist(), strict=True):
+            if flag & 1:
+                samples[sid] = (e.t_s, e.speed_m_s)
+        for k in np.flatnonzero(flags & 14).tolist():
+            sid, flag = ids[k], int(flags[k])
+            if flag & 2:
+                ratios[sid] = float(ratio[k])
+            if flag & 4:
+                accels[sid] = float(accel[k])
+            if flag & 8:
+                top = self._top_speed.get(sid)
+                speed = ests[k].speed_m_s
+                if top is None or speed > top:
+                    self._top_speed[sid] = speed
+        v_m = self.design.params.main_lane_speed_m_s
+        return {
+            sid: Setpoint(c, a, main_speeds.get(sid, v_m), 0.0)
+            for sid, c, a in zip(ids, course.tolist(), lat.tolist(), strict=True)
+        }
 
     def _path(
         self, sid: int, est: Estimate, t_s: float, speed_cmd: float
