@@ -59,12 +59,15 @@ class Frame:
 class Rows:
     """A run of checked frames of one message, in the order they came, kept as rows
     rather than ``Frame`` values: their senders' system ids and their payloads at full
-    length one after another (a fleet's datagram of position fixes, read without a
-    ``Frame`` made for each: ``FrameReader.items``)."""
+    length one after another (a fleet's datagram of position fixes, or of commands,
+    read without a ``Frame`` made for each: ``FrameReader.items``), and their senders'
+    component ids and their sequence numbers."""
 
     msg_id: int
     sysids: list[int]
     payloads: bytes
+    compids: list[int]
+    seqs: list[int]
 
 
 ROWS_MIN = 4
@@ -226,11 +229,12 @@ class FrameReader:
 
         full = _LAYOUT[rows_of][1]
         payloads = np.empty((picks.size, full), dtype=np.uint8)
-        sysids = np.empty(picks.size, dtype=np.int64)
-        compiled.gather(data, starts, picks, payloads, sysids)
-        raw, sids = payloads.tobytes(), sysids.tolist()
+        heads = np.empty((picks.size, 3), dtype=np.int64)
+        compiled.gather(data, starts, picks, payloads, heads)
+        raw = payloads.tobytes()
+        sids, cids, seqs = heads[:, 0].tolist(), heads[:, 1].tolist(), heads[:, 2].tolist()
         if picks.size == count:  # a datagram of nothing else (a fleet's tick of fixes)
-            return [Rows(rows_of, sids, raw)]
+            return [Rows(rows_of, sids, raw, cids, seqs)]
         out: list[Frame | Rows] = []
         cut, r0, r = self._cut, 0, 0
         msg_ids = ids[:count].tolist()
@@ -243,7 +247,9 @@ class FrameReader:
                 continue
             r += 1
             if after != rows_of:  # the run ends here
-                out.append(Rows(rows_of, sids[r0:r], raw[r0 * full : r * full]))
+                out.append(
+                    Rows(rows_of, sids[r0:r], raw[r0 * full : r * full], cids[r0:r], seqs[r0:r])
+                )
                 r0 = r
         return out
 

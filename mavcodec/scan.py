@@ -132,21 +132,22 @@ def scan(
 
 @jit
 def gather(
-    buf: np.ndarray, starts: np.ndarray, picks: np.ndarray, payloads: np.ndarray, sysids: np.ndarray
+    buf: np.ndarray, starts: np.ndarray, picks: np.ndarray, payloads: np.ndarray, heads: np.ndarray
 ) -> None:
     """The frames at ``starts[picks]`` (checked by ``scan``, one message): row ``r`` of
     ``payloads`` the payload of the ``r``-th, zero-extended to the row's length, as
-    ``FrameReader._cut`` extends it; ``sysids[r]`` its sender."""
+    ``FrameReader._cut`` extends it; ``heads[r]`` its sender's system and component
+    ids and its sequence number."""
     full = payloads.shape[1]
     for r in range(picks.size):
         i = starts[picks[r]]
         length = int(buf[i + 1])
         if buf[i] == V2:
             start = i + V2_HEADER
-            sysids[r] = buf[i + 5]
+            heads[r, 0], heads[r, 1], heads[r, 2] = buf[i + 5], buf[i + 6], buf[i + 4]
         else:
             start = i + V1_HEADER
-            sysids[r] = buf[i + 3]
+            heads[r, 0], heads[r, 1], heads[r, 2] = buf[i + 3], buf[i + 4], buf[i + 2]
         for j in range(length):
             payloads[r, j] = buf[start + j]
         for j in range(length, full):
@@ -159,4 +160,4 @@ def load_kernels() -> None:
     out = np.empty(n // 8 + 1, dtype=np.int64)
     for buf in (np.zeros(n, dtype=np.uint8), np.frombuffer(bytes(n), dtype=np.uint8)):
         scan(buf, True, *TABLES, out, out.copy(), out.copy())
-        gather(buf, out, out[:0], np.empty((0, 4), dtype=np.uint8), out[:0].copy())
+        gather(buf, out, out[:0], np.empty((0, 4), dtype=np.uint8), np.empty((0, 3), np.int64))

@@ -8,6 +8,7 @@ only here.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -15,7 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavcodec import Framer, plain
+from mavcodec import Framer, Rows, plain
+from mavcodec.framer import frame_v2, payload_dtype
 from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
@@ -106,6 +108,29 @@ class VehicleMav:
             buf = msg.pack(codec)
         self.seqs[self.index] = (seq + 1) % 256
         return buf
+
+
+_ACK = struct.Struct("<HBBiBB")
+"""COMMAND_ACK's payload in wire order (command, result, progress, result_param2,
+target system and component)."""
+_ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
+_ACK_CRC_EXTRA = bytes([M.MAVLink_command_ack_message.crc_extra])
+_COMMAND_LONG_ROWS = payload_dtype(M.MAVLink_command_long_message)
+_COMMAND_LONG_FIELDS = (
+    "target_system", "target_component", "command", "confirmation",
+    "param1", "param2", "param3", "param4", "param5", "param6", "param7",
+)  # fmt: skip
+_SETPOINT_COMMANDS = frozenset({M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_CMD_GUIDED_CHANGE_HEADING})
+COMMAND_LONG_ID = M.MAVLINK_MSG_ID_COMMAND_LONG
+
+
+def _command_long(fields: tuple[Any, ...], sysid: int, compid: int, seq: int) -> Any:
+    """The pymavlink COMMAND_LONG of ``command_rows``' fields, with the header its
+    decode sets (what ``handle`` reads of it)."""
+    ts, tc, command, confirmation, *params = fields
+    msg = M.MAVLink_command_long_message(ts, tc, command, confirmation, *params)
+    msg._header = M.MAVLink_header(COMMAND_LONG_ID, 0, 0, 33, seq, sysid, compid)
+    return msg
 
 
 STREAMS: tuple[int, ...] = tuple(DEFAULT_RATES_HZ)
@@ -514,15 +539,60 @@ class FleetMavlink:
 
     # -- commands -------------------------------------------------------------
     def ack(self, i: int, command: int, result: Result, requester: Any) -> None:
+        self.ack_to(i, command, result, requester.get_srcSystem(), requester.get_srcComponent())
+
+    def ack_to(self, i: int, command: int, result: Result, sysid: int, compid: int) -> None:
+        """Vehicle ``i``'s COMMAND_ACK to system ``sysid``, component ``compid``: packed
+        here (one ``struct`` call, ``frame_v2``), the bytes ``VehicleMav.pack`` gives
+        for pymavlink's message (``tests/test_sim_commands.py``), without making it."""
         if self.direct is not None:
             self.direct.ack(i, command, int(result))
             return
-        self.send_msg(
-            i,
-            M.MAVLink_command_ack_message(
-                command, int(result), 0, 0, requester.get_srcSystem(), requester.get_srcComponent()
-            ),
-        )
+        v = self.vehicles[i]
+        seqs, k = v.seqs, v.index
+        seq = int(seqs[k])
+        seqs[k] = (seq + 1) % 256
+        body = _ACK.pack(command, int(result), 0, 0, sysid, compid)
+        codec = v.codec
+        packet = frame_v2(_ACK_ID, _ACK_CRC_EXTRA, body, seq, codec.srcSystem, codec.srcComponent)
+        self.send(i, [packet])
+
+    def command_rows(self, rows: Rows) -> list[tuple[Any, ...]]:
+        """A run of COMMAND_LONGs (``mavcodec.Rows``) as each one's fields, in the order
+        ``handle_command_row`` takes them: target system and component, command,
+        confirmation, param1 to param7 (float32 as pymavlink unpacks them)."""
+        cmd = np.frombuffer(rows.payloads, dtype=_COMMAND_LONG_ROWS)
+        return list(zip(*(cmd[name].tolist() for name in _COMMAND_LONG_FIELDS), strict=True))
+
+    def handle_command_row(
+        self,
+        fields: tuple[Any, ...],
+        sysid: int,
+        compid: int,
+        seq: int,
+        served: dict[int, list[int]],
+    ) -> None:
+        """``handle`` for one COMMAND_LONG of ``command_rows`` from ``sysid``/``compid``:
+        a guided speed or heading setpoint (what a guidance step sends each vehicle)
+        taken without a message object, anything else as ``handle`` takes it."""
+        ts, tc, command = fields[0], fields[1], fields[2]
+        if command not in _SETPOINT_COMMANDS:
+            self.handle(_command_long(fields, sysid, compid, seq), served)
+            return
+        self._served = served
+        if tc not in (0, COMPID):
+            return
+        p1, p2, p3 = fields[4], fields[5], fields[6]
+        t = self.clock.t_s
+        f = self.fleet
+        for i in [i for ids in served.values() for i in ids] if ts == 0 else served.get(ts, []):
+            if not (math.isfinite(p1) and math.isfinite(p2) and math.isfinite(p3)):
+                result = Result.DENIED
+            elif command == M.MAV_CMD_GUIDED_CHANGE_SPEED:
+                result = f.guided_change_speed(i, t, p1, p2, p3)
+            else:
+                result = f.guided_change_heading(i, t, p1, p2, p3)
+            self.ack_to(i, command, result, sysid, compid)
 
     def handle(self, msg: Any, served: dict[int, list[int]]) -> None:
         """Dispatch one decoded message to the vehicles it is addressed to among those

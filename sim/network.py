@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from mavcodec import FrameReader
+from mavcodec import FrameReader, Rows
 from mavcodec.signing import Signer, Verifier
 from transport import Address, TcpServer, Transport, UdpServer, parse_address
 
@@ -23,6 +23,16 @@ class Received:
     peer: Address | None
     datagram: int = 0
     """Which datagram of the read it came in (its answers leave together)."""
+
+
+@dataclass
+class ReceivedRows:
+    """A datagram's run of frames of one message as rows (``mavcodec.Rows``): a
+    station's commands to a fleet on one port, read without a message made for each."""
+
+    rows: Rows
+    peer: Address | None
+    datagram: int = 0
 
 
 @dataclass
@@ -64,6 +74,26 @@ class Port:
                 m = reader.decode(frame)
                 if m is not None:
                     out.append(Received(m, frame.raw, dg.source, k))
+        return out
+
+    def receive_items(self, rows_of: int) -> list[Received | ReceivedRows]:
+        """``receive``, but each long datagram's run of ``ROWS_MIN`` or more frames of
+        message ``rows_of`` as one ``ReceivedRows`` (``FrameReader.items``), without a
+        frame's raw bytes (the telemetry log wants them: read with ``receive`` then);
+        a signed port checks every frame, so it reads frames."""
+        if self.verifier is not None:
+            return list(self.receive())
+        out: list[Received | ReceivedRows] = []
+        reader = self.reader
+        for k, dg in enumerate(self.transport.receive()):
+            for item in reader.items(dg.data, dg.stream, rows_of):
+                if type(item) is Rows:
+                    out.append(ReceivedRows(item, dg.source, k))
+                    continue
+                assert not isinstance(item, Rows)
+                m = reader.decode(item)
+                if m is not None:
+                    out.append(Received(m, item.raw, dg.source, k))
         return out
 
     def send(self, packet: bytes) -> None:

@@ -32,15 +32,15 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavcodec import scan
+from mavcodec import Rows, scan
 from mavcodec.signing import Signer, SigningKey, Verifier
 from sim.autopilot import Fleet, VehicleInit
 from sim.clock import ClockMode, SimClock, WallClock, WallSource, cpu_process_s
 from sim.geo import Origin
 from sim.kernels import frame_ticks, warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
-from sim.mavlink_vehicle import DirectSink, FleetMavlink
-from sim.network import Port, Received
+from sim.mavlink_vehicle import COMMAND_LONG_ID, DirectSink, FleetMavlink
+from sim.network import Port, Received, ReceivedRows
 from transport import LOCKSTEP_SPIN_S, Address, Poller, coalesce
 from units.compiled import closest_pair
 
@@ -243,15 +243,22 @@ class Simulator:
         got = False
         datagram = -1
         held = False
+        # A station's commands to a fleet on one port come as rows (not with a telemetry
+        # log, which keeps each frame's bytes).
+        items = port.receive() if self.tlog is not None else port.receive_items(COMMAND_LONG_ID)
         try:
-            for rx in port.receive():
+            for rx in items:
                 got = True
                 if rx.datagram != datagram:
                     if held:
                         self._release()
                     self._hold()
                     held, datagram = True, rx.datagram
-                self._handle(port, rx)
+                if type(rx) is ReceivedRows:
+                    self._handle_rows(port, rx.rows)
+                else:
+                    assert isinstance(rx, Received)
+                    self._handle(port, rx)
         finally:
             if held:
                 self._release()
@@ -289,18 +296,34 @@ class Simulator:
                 return
             self.mav.handle(msg, self._served_by[id(port)])
         except Exception as exc:  # one bad message never stops the simulator
-            self.bad_messages += 1
-            kind = (msg.get_type(), type(exc).__name__)
-            if kind not in self._bad_kinds:  # logged once per kind, all counted
-                self._bad_kinds.add(kind)
-                print(
-                    f"[sim t={self.clock.t_s:8.2f}s] dropped {msg.get_type()} from system "
-                    f"{msg.get_srcSystem()} on {port.transport.name}: "
-                    f"{type(exc).__name__}: {exc} ({self.bad_messages} dropped so far; "
-                    "said once per message and error)",
-                    file=self.log,
-                    flush=True,
-                )
+            self._bad_message(msg.get_type(), msg.get_srcSystem(), port, exc)
+
+    def _bad_message(self, kind_name: str, sysid: int, port: Port, exc: Exception) -> None:
+        self.bad_messages += 1
+        kind = (kind_name, type(exc).__name__)
+        if kind not in self._bad_kinds:  # logged once per kind, all counted
+            self._bad_kinds.add(kind)
+            print(
+                f"[sim t={self.clock.t_s:8.2f}s] dropped {kind_name} from system "
+                f"{sysid} on {port.transport.name}: "
+                f"{type(exc).__name__}: {exc} ({self.bad_messages} dropped so far; "
+                "said once per message and error)",
+                file=self.log,
+                flush=True,
+            )
+
+    def _handle_rows(self, port: Port, rows: Rows) -> None:
+        """``_handle`` for each command of a run of COMMAND_LONGs, in order."""
+        served = self._served_by[id(port)]
+        mav = self.mav
+        for fields, sysid, compid, seq in zip(
+            mav.command_rows(rows), rows.sysids, rows.compids, rows.seqs, strict=True
+        ):
+            self.packets_in += 1
+            try:
+                mav.handle_command_row(fields, sysid, compid, seq, served)
+            except Exception as exc:  # one bad message never stops the simulator
+                self._bad_message("COMMAND_LONG", sysid, port, exc)
 
     def _timesync(self, port: Port, msg: Any) -> None:
         if msg.tc1 == 0:

@@ -300,18 +300,20 @@ def test_a_fleets_datagram_is_scanned_compiled() -> None:
     assert reader.frames_read == 36 and reader.bad_frames == 0
 
 
-def _flattened(items: list[Any]) -> list[tuple[int, int, bytes]]:
-    """``FrameReader.items``' output as (message, sender, payload) per frame: each
-    ``Rows`` value taken apart into its frames."""
+def _flattened(items: list[Any]) -> list[tuple[int, int, int, int, bytes]]:
+    """``FrameReader.items``' output as (message, sender, its component, sequence,
+    payload) per frame: each ``Rows`` value taken apart into its frames."""
     out = []
     for item in items:
         if isinstance(item, Rows):
             size = len(item.payloads) // len(item.sysids)
             assert size * len(item.sysids) == len(item.payloads)
+            assert len(item.compids) == len(item.seqs) == len(item.sysids)
             for k, sid in enumerate(item.sysids):
-                out.append((item.msg_id, sid, item.payloads[k * size : (k + 1) * size]))
+                payload = item.payloads[k * size : (k + 1) * size]
+                out.append((item.msg_id, sid, item.compids[k], item.seqs[k], payload))
         else:
-            out.append((item.msg_id, item.sysid, item.payload))
+            out.append((item.msg_id, item.sysid, item.compid, item.seq, item.payload))
     return out
 
 
@@ -352,7 +354,7 @@ def test_rows_hold_the_frames_that_frames_gives(seed: int) -> None:
             plain_reader.frames_read,
             plain_reader.bad_frames,
         )
-        fixes = sum(1 for m, _, _ in want if m == fix_id)
+        fixes = sum(1 for m, *_ in want if m == fix_id)
         kept = [i for i in items if isinstance(i, Rows)]
         if len(buf) >= reader_module.SCAN_MIN_BYTES and fixes >= reader_module.ROWS_MIN:
             assert kept and all(len(i.sysids) >= 1 for i in kept)
