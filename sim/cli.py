@@ -367,6 +367,12 @@ def run(ns: argparse.Namespace) -> int:
         except LockstepTimeout as exc:
             print(f"loiter-sitl sim: {exc}", file=sys.stderr)
             return 1
+        finally:
+            # The run is over: a stop that comes now (the runner's, as the flight ends)
+            # must not cut the truth and telemetry logs' flush short (it made the
+            # process die of the signal, exit code -2, mid-teardown).
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return 0
 
 

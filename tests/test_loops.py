@@ -24,6 +24,8 @@ def test_identical_results_over_every_loop(path: Path) -> None:
         results[loop] = {k: v for k, v in res.results.items() if k != "run"}
         d_s = sc.design.params.safety_distance_m
         assert res.results["min_separation"]["m"] >= d_s - 0.5, (loop, res.results["problems"])
+        if loop is Loop.UDP:  # stopped as the flight ends, it exits cleanly: its logs whole
+            assert res.results["run"]["simulator_exit_code"] == 0, res.results["run"]
     assert results[Loop.LOOPBACK] == results[Loop.UDP]
     assert results[Loop.IN_PROCESS] == results[Loop.UDP]
 
