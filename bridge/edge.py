@@ -381,9 +381,21 @@ class Commander:
         # What ``fly`` was given when each command last went out (for its quick check).
         self._course_raw: tuple[float, float] | None = None
         self._speed_raw: tuple[float, float] | None = None
+        self._last_msg: dict[int, tuple[tuple[float, float, float], float, Any]] = {}
+        """Each command's last message: (its parameters, when it went out, the message)."""
 
     def _send(self, t_s: float, command: int, p1: float, p2: float, p3: float) -> None:
-        msg = command_long(self.target, command, p1, p2, p3)
+        # A keep-alive (or a retry) sends what was sent before: the same message object,
+        # not a new one (about 5 us each, half of a 251-vehicle fleet's sends a frame).
+        # Not twice in one frame: a link keeps a second send of one object for a datagram
+        # of its own (it takes it for a copy, ``Link.send``).
+        params = (p1, p2, p3)
+        last = self._last_msg.get(command)
+        if last is not None and last[0] == params and last[1] != t_s:
+            msg = last[2]
+        else:
+            msg = command_long(self.target, command, p1, p2, p3)
+        self._last_msg[command] = (params, t_s, msg)
         for _ in range(self.copies):
             self.send(msg)
         self.unacked[command] = t_s

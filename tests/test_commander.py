@@ -167,3 +167,24 @@ def test_a_wire_float_is_numpys_float32_cast() -> None:
             assert math.copysign(1.0, wire_float(v)) == math.copysign(1.0, want)
             assert wire_float(v) == want, v
     assert math.isnan(wire_float(math.nan))
+
+
+def test_a_keep_alive_resends_the_message_sent_but_never_twice_in_a_frame() -> None:
+    """A keep-alive of an unchanged setpoint sends the same message object again (no
+    new one made); a second send of one command in the same frame is a new object (a
+    link takes a second send of one object for a copy and sends it apart); a changed
+    setpoint is a new message."""
+    sent: list[Any] = []
+    c = _commander(sent, [])
+    c.set_speed(0.0, 25.0)
+    c.set_speed(1.0, 25.0)  # keep-alive: the same message
+    assert sent[1] is sent[0]
+    c._send(1.0, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 25.0, 0.0)  # again at 1.0 s: new
+    assert sent[2] is not sent[1] and sent[2].param2 == sent[1].param2 == 25.0
+    c.set_speed(1.1, 22.0)  # changed
+    assert sent[3] is not sent[2] and sent[3].param2 == 22.0
+    c.set_course(1.1, 90.0, 3.0)  # another command: its own message
+    c.set_course(2.1, 90.0, 3.0)
+    assert sent[5] is sent[4] and sent[4].command == M.MAV_CMD_GUIDED_CHANGE_HEADING
+    c.set_speed(2.2, 22.0)  # 1.1 s on: the speed's keep-alive, the 22 m/s message
+    assert sent[6] is sent[3]
