@@ -204,6 +204,7 @@ def test_traffic_from_another_address_is_dropped_and_reported_once() -> None:
         vehicle.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", [-9, 1])
 def test_a_simulator_that_does_not_stop_cleanly_is_never_reported_ok(
     code: int, monkeypatch: pytest.MonkeyPatch
