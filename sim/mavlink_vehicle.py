@@ -99,15 +99,26 @@ class VehicleMav:
     codec: mavlink.MAVLink
     seqs: np.ndarray
 
+    def take_seq(self) -> int:
+        """The next sequence number, taken."""
+        seq = int(self.seqs[self.index])
+        self.seqs[self.index] = (seq + 1) % 256
+        return seq
+
     def pack(self, msg: Any) -> bytes:
         codec = self.codec
-        seq = int(self.seqs[self.index])
+        seq = self.take_seq()
         buf = plain.pack(msg, seq, codec.srcSystem, codec.srcComponent)
         if buf is None:
             codec.seq = seq
             buf = msg.pack(codec)
-        self.seqs[self.index] = (seq + 1) % 256
         return buf
+
+    def frame(self, msg_id: int, crc_extra: bytes, body: bytes) -> bytes:
+        """A payload packed already (``plain``'s wire order), framed as ``pack`` frames
+        that message."""
+        seq, codec = self.take_seq(), self.codec
+        return frame_v2(msg_id, crc_extra, body, seq, codec.srcSystem, codec.srcComponent)
 
 
 _ACK = struct.Struct("<HBBiBB")
@@ -548,14 +559,8 @@ class FleetMavlink:
         if self.direct is not None:
             self.direct.ack(i, command, int(result))
             return
-        v = self.vehicles[i]
-        seqs, k = v.seqs, v.index
-        seq = int(seqs[k])
-        seqs[k] = (seq + 1) % 256
         body = _ACK.pack(command, int(result), 0, 0, sysid, compid)
-        codec = v.codec
-        packet = frame_v2(_ACK_ID, _ACK_CRC_EXTRA, body, seq, codec.srcSystem, codec.srcComponent)
-        self.send(i, [packet])
+        self.send(i, [self.vehicles[i].frame(_ACK_ID, _ACK_CRC_EXTRA, body)])
 
     def command_rows(self, rows: Rows) -> list[tuple[Any, ...]]:
         """A run of COMMAND_LONGs (``mavcodec.Rows``) as each one's fields, in the order
@@ -580,19 +585,9 @@ class FleetMavlink:
             self.handle(_command_long(fields, sysid, compid, seq), served)
             return
         self._served = served
-        if tc not in (0, COMPID):
-            return
         p1, p2, p3 = fields[4], fields[5], fields[6]
-        t = self.clock.t_s
-        f = self.fleet
-        for i in [i for ids in served.values() for i in ids] if ts == 0 else served.get(ts, []):
-            if not (math.isfinite(p1) and math.isfinite(p2) and math.isfinite(p3)):
-                result = Result.DENIED
-            elif command == M.MAV_CMD_GUIDED_CHANGE_SPEED:
-                result = f.guided_change_speed(i, t, p1, p2, p3)
-            else:
-                result = f.guided_change_heading(i, t, p1, p2, p3)
-            self.ack_to(i, command, result, sysid, compid)
+        for i in self._addressed(ts, tc):
+            self.ack_to(i, command, self._setpoint(i, command, p1, p2, p3), sysid, compid)
 
     def handle(self, msg: Any, served: dict[int, list[int]]) -> None:
         """Dispatch one decoded message to the vehicles it is addressed to among those
@@ -638,6 +633,10 @@ class FleetMavlink:
     def _targets(self, msg: Any, component: bool = True) -> list[int]:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0) if component else 0
+        return self._addressed(ts, tc)
+
+    def _addressed(self, ts: int, tc: int) -> list[int]:
+        """The served vehicles a message to system ``ts``, component ``tc`` is for."""
         if tc not in (0, COMPID):
             return []
         if ts == 0:
@@ -713,18 +712,26 @@ class FleetMavlink:
             ),
         )
 
+    def _setpoint(self, i: int, c: int, p1: float, p2: float, p3: float) -> Result:
+        """MAV_CMD_GUIDED_CHANGE_SPEED or _HEADING (``_SETPOINT_COMMANDS``) for vehicle
+        ``i``, denied for a parameter that is not a number."""
+        if not (math.isfinite(p1) and math.isfinite(p2) and math.isfinite(p3)):
+            return Result.DENIED  # NaN or infinity where every command here wants a number
+        f, t = self.fleet, self.clock.t_s
+        if c == M.MAV_CMD_GUIDED_CHANGE_SPEED:
+            return f.guided_change_speed(i, t, p1, p2, p3)
+        return f.guided_change_heading(i, t, p1, p2, p3)
+
     def _command(self, i: int, msg: Any) -> Result:
         f = self.fleet
         t = self.clock.t_s
         c = msg.command
         p1, p2, p3 = msg.param1, msg.param2, msg.param3
         is_int = msg.get_type() == "COMMAND_INT"
+        if c in _SETPOINT_COMMANDS:
+            return self._setpoint(i, c, p1, p2, p3)
         if not (math.isfinite(p1) and math.isfinite(p2) and math.isfinite(p3)):
             return Result.DENIED  # NaN or infinity where every command here wants a number
-        if c == M.MAV_CMD_GUIDED_CHANGE_SPEED:
-            return f.guided_change_speed(i, t, p1, p2, p3)
-        if c == M.MAV_CMD_GUIDED_CHANGE_HEADING:
-            return f.guided_change_heading(i, t, p1, p2, p3)
         if c == M.MAV_CMD_DO_CHANGE_SPEED:
             return f.do_change_speed(i, t, p1, p2)
         if c == M.MAV_CMD_DO_SET_MODE:
