@@ -9,7 +9,7 @@ ends instead.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from mavcodec import FrameReader, Rows
 from mavcodec.signing import Signer, Verifier
@@ -65,32 +65,31 @@ class Port:
         return True
 
     def receive(self) -> list[Received]:
-        out: list[Received] = []
-        reader, verifier = self.reader, self.verifier
-        for k, dg in enumerate(self.transport.receive()):
-            for frame in reader.frames(dg.data, dg.stream):
-                if verifier is not None and not verifier.check(frame):
-                    continue
-                m = reader.decode(frame)
-                if m is not None:
-                    out.append(Received(m, frame.raw, dg.source, k))
-        return out
+        """The messages that have arrived, each with its frame's bytes."""
+        return cast(list[Received], self.receive_items(None))  # no rows asked for
 
-    def receive_items(self, rows_of: int) -> list[Received | ReceivedRows]:
+    def receive_items(self, rows_of: int | None) -> list[Received | ReceivedRows]:
         """``receive``, but each long datagram's run of ``ROWS_MIN`` or more frames of
         message ``rows_of`` as one ``ReceivedRows`` (``FrameReader.items``), without a
         frame's raw bytes (the telemetry log wants them: read with ``receive`` then);
         a signed port checks every frame, so it reads frames."""
-        if self.verifier is not None:
-            return list(self.receive())
+        reader, verifier = self.reader, self.verifier
+        if verifier is not None:
+            rows_of = None
         out: list[Received | ReceivedRows] = []
-        reader = self.reader
         for k, dg in enumerate(self.transport.receive()):
-            for item in reader.items(dg.data, dg.stream, rows_of):
+            items = (
+                reader.frames(dg.data, dg.stream)
+                if rows_of is None
+                else reader.items(dg.data, dg.stream, rows_of)
+            )
+            for item in items:
                 if type(item) is Rows:
                     out.append(ReceivedRows(item, dg.source, k))
                     continue
                 assert not isinstance(item, Rows)
+                if verifier is not None and not verifier.check(item):
+                    continue
                 m = reader.decode(item)
                 if m is not None:
                     out.append(Received(m, item.raw, dg.source, k))
