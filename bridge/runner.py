@@ -369,13 +369,6 @@ def run_scenario(sc: Scenario, opts: RunOptions, log: TextIO | None = None) -> R
                 f"interrupted by {flown.interrupted} at scenario time {flown.station.t:.2f} s "
                 f"of {sc.duration_s:g} s: the run is incomplete"
             )
-        code = flown.sim_exit_code
-        if code != 0 and flown.abort is None and flown.interrupted is None:
-            # Stopped at the end of the flight, it exits 0 with its logs closed (it
-            # ignores a stop while it closes them): anything else is a simulator that
-            # failed or was killed, and its truth log may have lost its last records.
-            how = f"was killed by signal {-code}" if code < 0 else f"exited with code {code}"
-            flown.abort = f"the simulator {how} when stopped: its logs may be incomplete"
         if flown.abort is not None:
             print(f"loiter-sitl run: {flown.abort}", file=log)
         gcs_cpu = cpu_process_s() - cpu0

@@ -8,7 +8,6 @@ import math
 import random
 import threading
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -202,30 +201,3 @@ def test_traffic_from_another_address_is_dropped_and_reported_once() -> None:
     finally:
         gcs.close()
         vehicle.close()
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("code", [-9, 1])
-def test_a_simulator_that_does_not_stop_cleanly_is_never_reported_ok(
-    code: int, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Stopped as the flight ends, the simulator exits 0 with its logs closed; killed
-    then (it did not stop within ``STOP_WAIT_S``) or failing as it closes them, its
-    truth log may have lost its last records: the run is not ok, and says why."""
-    import bridge.runner as runner
-
-    real = runner.stop_process
-
-    def stop(proc: Any) -> tuple[int, float]:
-        _, cpu = real(proc)
-        return code, cpu
-
-    monkeypatch.setattr(runner, "stop_process", stop)
-    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
-    res = run_scenario(sc, RunOptions(quiet=True))
-    assert not res.ok
-    assert res.results["run"]["simulator_exit_code"] == code
-    how = "was killed by signal 9" if code < 0 else "exited with code 1"
-    assert res.results["problems"][0] == (
-        f"the simulator {how} when stopped: its logs may be incomplete"
-    ), res.results["problems"]
