@@ -149,6 +149,7 @@ STREAM_COLUMN = {msg_id: k for k, msg_id in enumerate(STREAMS)}
 POSITION = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 POSITION_COLUMN = STREAM_COLUMN[POSITION]
 HEARTBEAT_COLUMN = STREAM_COLUMN[M.MAVLINK_MSG_ID_HEARTBEAT]
+assert HEARTBEAT_COLUMN < POSITION_COLUMN, "batch_packets sends a tick's HEARTBEATs first"
 _NO_VEHICLES = np.zeros(0, dtype=np.int64)
 FAST = (
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
@@ -319,6 +320,36 @@ class FleetMavlink:
         built after them (as ``deliver_heartbeats``)."""
         groups = [(HEARTBEAT_COLUMN, heartbeats), (POSITION_COLUMN, positions)]
         return self._outbox(sorted((g for g in groups if g[1].size), key=lambda g: g[0]), rows)
+
+    def batch_packets(
+        self, heartbeats: np.ndarray, positions: np.ndarray, rows: np.ndarray
+    ) -> list[bytes]:
+        """``batch_outbox``'s packets as one list, in the order it has them (each
+        vehicle's together, the vehicles as they first come): what a port that serves
+        every vehicle sends of the tick, without a list for each vehicle. The same
+        packets with the same sequence numbers (the HEARTBEATs are framed first)."""
+        if not heartbeats.size:
+            return self._framed(POSITION, positions, rows)
+        beats = self.packets(STREAMS[HEARTBEAT_COLUMN], heartbeats)
+        if not positions.size:
+            return beats
+        fixes = self._framed(POSITION, positions, rows)
+        # A vehicle with a HEARTBEAT comes first, its fix (if it has one) right after.
+        row_of = np.full(self.sysids.size, -1, dtype=np.int64)
+        row_of[positions] = np.arange(positions.size)
+        rows_of_beats = row_of[heartbeats]
+        out: list[bytes] = []
+        for beat, k in zip(beats, rows_of_beats.tolist(), strict=True):
+            out.append(beat)
+            if k >= 0:
+                out.append(fixes[k])
+        if (rows_of_beats < 0).all():
+            out += fixes
+        else:
+            rest = np.ones(positions.size, dtype=np.bool_)
+            rest[rows_of_beats[rows_of_beats >= 0]] = False
+            out += [fixes[k] for k in np.flatnonzero(rest).tolist()]
+        return out
 
     def batch_due(self, tick: int) -> tuple[np.ndarray, np.ndarray] | None:
         """(vehicles whose GLOBAL_POSITION_INT is due at ``tick``, vehicles whose

@@ -212,6 +212,16 @@ class Simulator:
             for packet in packets:
                 self.tlog.write(stamp, packet)
 
+    def _send_run(self, port: Port, packets: list[bytes]) -> None:
+        """Packets of several vehicles on ``port``, in order, as ``_send`` of each
+        vehicle's in turn between ``_hold`` and ``_release`` sends them (no telemetry
+        log: nothing to stamp)."""
+        assert self._held is None and self.tlog is None
+        self.packets_out += len(packets)
+        for datagram in coalesce(packets):
+            port.send(datagram)
+            self.datagrams_out += 1
+
     def _send_due(self) -> None:
         """The telemetry due at this tick: each port's packets, of every vehicle it
         serves, in order and in as few datagrams as ``transport.coalesce`` fits them
@@ -522,9 +532,16 @@ class Simulator:
                     self.mav.deliver_positions(idx[a:b], payload[a:b])
             return
         if any(b.size for b in beats):
+            # A fleet on one port (and no telemetry log to stamp each packet for): a
+            # tick's packets in one list, in the order the outbox has them.
+            one_port = len(self.ports) == 1 and self.tlog is None
             for s in range(k):  # each tick's packets, as ``_tick`` sends them
                 a, b = int(starts[s]), int(starts[s + 1])
                 if b > a or beats[s].size:
+                    if one_port:
+                        run = self.mav.batch_packets(beats[s], idx[a:b], payload[a:b])
+                        self._send_run(self.ports[0], run)
+                        continue
                     outbox = self.mav.batch_outbox(beats[s], idx[a:b], payload[a:b])
                     stamp = clock.unix_time_us_at(ticks + s + 1)
                     self._hold()

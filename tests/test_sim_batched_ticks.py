@@ -49,10 +49,15 @@ class Recorder:
 
 
 def _fly(
-    seed: int, batched: bool, monkeypatch: pytest.MonkeyPatch, ports_dir: Path | None = None
+    seed: int,
+    batched: bool,
+    monkeypatch: pytest.MonkeyPatch,
+    ports_dir: Path | None = None,
+    tlog: bool = True,
 ) -> dict[str, Any]:
     """One seeded fleet's flight, in process or (``ports_dir``: its logs' folder)
-    behind loopback ports: one for the fleet or one a vehicle, signed or not, by seed."""
+    behind loopback ports: one for the fleet or one a vehicle, signed or not, by seed;
+    ``tlog`` False: without a telemetry log."""
     rng = random.Random(seed)
     n = rng.randint(2, 9)
     if ports_dir is not None and seed % 2:
@@ -80,7 +85,8 @@ def _fly(
     ports: list[Port] = []
     if ports_dir is not None:
         name = "batched" if batched else "one_by_one"
-        cfg.truth_path, cfg.tlog_path = ports_dir / f"{name}.truth", ports_dir / f"{name}.tlog"
+        cfg.truth_path = ports_dir / f"{name}.truth"
+        cfg.tlog_path = ports_dir / f"{name}.tlog" if tlog else None
         if seed % 3 == 0:
             cfg.signing_key = SigningKey.from_passphrase(f"seed {seed}")
         groups = [list(range(n))] if seed % 2 else [[i] for i in range(n)]
@@ -127,8 +133,10 @@ def _fly(
         st = sim.fleet.state
         logs = {}
         if ports_dir is not None:
-            assert cfg.truth_path is not None and cfg.tlog_path is not None
-            logs = {"truth": cfg.truth_path.read_bytes(), "tlog": cfg.tlog_path.read_bytes()}
+            assert cfg.truth_path is not None
+            logs = {"truth": cfg.truth_path.read_bytes()}
+            if cfg.tlog_path is not None:
+                logs["tlog"] = cfg.tlog_path.read_bytes()
         return {
             **logs,
             "datagrams": datagrams,
@@ -176,6 +184,30 @@ def test_batched_ticks_behind_ports_send_the_same_datagrams(
     assert sum(calls) > one_by_one["ticks"] // 10  # the batch path was taken
     assert any(f != 0 for f in one_by_one["failsafe"])
     assert len(one_by_one["datagrams"]) > 1000 and one_by_one["truth"] and one_by_one["tlog"]
+    for key in one_by_one:
+        assert batched[key] == one_by_one[key], key
+
+
+@pytest.mark.parametrize("seed", [1, 3, 5, 9, 11])
+def test_a_fleet_on_one_port_sends_the_same_datagrams_from_one_list(
+    seed: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Without a telemetry log, a batched tick's packets for a fleet on one port are
+    made as one list (``FleetMavlink.batch_packets``): the same datagrams, byte for
+    byte, as the tick-by-tick run's, with the same sequence numbers and signatures."""
+    one_by_one = _fly(seed, batched=False, monkeypatch=monkeypatch, ports_dir=tmp_path, tlog=False)
+    runs: list[tuple[int, int]] = []
+    packets = FleetMavlink.batch_packets
+
+    def counted(self: FleetMavlink, beats: np.ndarray, fixes: np.ndarray, rows: np.ndarray) -> Any:
+        runs.append((beats.size, fixes.size))
+        return packets(self, beats, fixes, rows)
+
+    monkeypatch.setattr(FleetMavlink, "batch_packets", counted)
+    batched = _fly(seed, batched=True, monkeypatch=monkeypatch, ports_dir=tmp_path, tlog=False)
+    # Ticks with HEARTBEATs and fixes, both of some vehicles and of others, were sent so.
+    assert any(b and f for b, f in runs) and len(runs) > 100
+    assert len(one_by_one["datagrams"]) > 1000 and "tlog" not in one_by_one
     for key in one_by_one:
         assert batched[key] == one_by_one[key], key
 
