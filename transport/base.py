@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import socket
+from bisect import bisect_right
 from dataclasses import dataclass
+from itertools import accumulate
 from typing import Protocol
 
 Address = tuple[str, int]
@@ -46,17 +48,18 @@ def coalesce(packets: list[bytes], limit: int = DATAGRAM_BYTES) -> list[bytes]:
     each; a packet is never split (one longer than ``limit`` goes alone). MAVLink
     readers (pymavlink, MAVSDK, MAVProxy, this project's) parse every frame in a
     datagram."""
+    if len(packets) <= 1:
+        return list(packets)
+    # Greedy, as packet-by-packet filling would be, but each datagram's end found by a
+    # search of the running byte count (a simulator's tick at 251 vehicles: 250 packets,
+    # five datagrams): the last packet that still fits, or one alone that does not.
+    ends = [0, *accumulate(map(len, packets))]
     out: list[bytes] = []
-    run: list[bytes] = []
-    size = 0
-    for packet in packets:
-        if run and size + len(packet) > limit:
-            out.append(b"".join(run))
-            run, size = [], 0
-        run.append(packet)
-        size += len(packet)
-    if run:
-        out.append(b"".join(run))
+    start, count = 0, len(packets)
+    while start < count:
+        stop = max(bisect_right(ends, ends[start] + limit) - 1, start + 1)
+        out.append(b"".join(packets[start:stop]))
+        start = stop
     return out
 
 
