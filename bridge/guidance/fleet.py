@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from itertools import chain, repeat
+from operator import attrgetter, methodcaller
 from typing import Any
 
 import numpy as np
@@ -344,6 +346,15 @@ class Setpoint:
     """The acceleration to reach the speed with (0: the vehicle's limit)."""
 
 
+_ESTIMATE_FIELDS = tuple(
+    attrgetter(name) for name in ("t_s", "speed_m_s", "course_rad", "turn_rate_rad_s")
+)
+"""What ``_main_batch`` gathers of each estimate, in ``main_lane.main_pass``'s order."""
+_SETPOINT_FIELDS = tuple(attrgetter(name) for name in ("course_rad", "lat_accel_m_s2", "speed_m_s"))
+_NO_SETPOINT = Setpoint(math.nan, math.nan, math.nan, math.nan)
+"""A vehicle's last setpoint when it has had none, as ``main_pass`` reads it (NaN)."""
+
+
 @dataclass
 class VehiclePlan:
     """The guidance's own state of one vehicle."""
@@ -642,39 +653,45 @@ class FleetGuidance:
         if n < MAIN_COMPILED_MIN:
             return None
         nan = math.nan
-        ests = [fleet[sid] for sid in ids]
-        est = np.array([(e.t_s, e.speed_m_s, e.course_rad, e.turn_rate_rad_s) for e in ests])
-        pos = np.array([e.at(t_s) for e in ests])
-        told = [self._last_setpoint.get(sid) for sid in ids]
-        prev = np.array(
-            [
-                (nan, nan, nan) if sp is None else (sp.course_rad, sp.lat_accel_m_s2, sp.speed_m_s)
-                for sp in told
-            ]
-        )
+        # Gathered and written back through C-level maps over the ids (a Python loop
+        # a vehicle costs as much again as the compiled pass's work).
+        ests = list(map(fleet.__getitem__, ids))
+        est = np.empty((n, 4))
+        for j, field_of in enumerate(_ESTIMATE_FIELDS):
+            est[:, j] = np.fromiter(map(field_of, ests), np.float64, n)
+        at_now = methodcaller("at", t_s)
+        pos = np.fromiter(chain.from_iterable(map(at_now, ests)), np.float64, 2 * n).reshape(n, 2)
+        told = list(map(self._last_setpoint.get, ids, repeat(_NO_SETPOINT)))
+        prev = np.empty((n, 3))
+        for j, field_of in enumerate(_SETPOINT_FIELDS):
+            prev[:, j] = np.fromiter(map(field_of, told), np.float64, n)
         samples = self._last_speed
-        last = np.array([samples.get(sid, (nan, nan)) for sid in ids])
+        last = np.fromiter(
+            chain.from_iterable(map(samples.get, ids, repeat((nan, nan)))), np.float64, 2 * n
+        ).reshape(n, 2)
         line = self._main_line[0]
         held = self._cross_int
         integral = np.array(
             [h[1] if (h := held.get(sid)) is not None and h[0] is line else 0.0 for sid in ids]
         )
         ratios = self._lat_ratio
-        ratio = np.array([ratios.get(sid, 1.0) for sid in ids])
+        ratio = np.fromiter(map(ratios.get, ids, repeat(1.0)), np.float64, n)
         plan_accel = self.planner.accel_m_s2
         accels = self._accel
-        accel = np.array([accels.get(sid, plan_accel) for sid in ids])
+        accel = np.fromiter(map(accels.get, ids, repeat(plan_accel)), np.float64, n)
         course, lat = np.empty(n), np.empty(n)
         flags = np.empty(n, dtype=np.int64)
         main_pass(
             t_s, est, pos, prev, last, integral, ratio, accel, self._main_pass_line,
             self._main_pass_rates, course, lat, flags,
         )  # fmt: skip
-        for sid, value in zip(ids, integral.tolist(), strict=True):
-            held[sid] = (line, value)
-        for sid, e, flag in zip(ids, ests, flags.tolist(), strict=True):
-            if flag & 1:
-                samples[sid] = (e.t_s, e.speed_m_s)
+        held.update(zip(ids, zip(repeat(line), integral.tolist(), strict=False), strict=True))
+        sampled = flags & 1
+        fix_t, fix_v = est[:, 0].tolist(), est[:, 1].tolist()  # the fixes' own floats
+        if sampled.all():
+            samples.update(zip(ids, zip(fix_t, fix_v, strict=True), strict=True))
+        else:
+            samples.update((ids[k], (fix_t[k], fix_v[k])) for k in np.flatnonzero(sampled).tolist())
         for k in np.flatnonzero(flags & 14).tolist():
             sid, flag = ids[k], int(flags[k])
             if flag & 2:
@@ -687,10 +704,9 @@ class FleetGuidance:
                 if top is None or speed > top:
                     self._top_speed[sid] = speed
         v_m = self.design.params.main_lane_speed_m_s
-        return {
-            sid: Setpoint(c, a, main_speeds.get(sid, v_m), 0.0)
-            for sid, c, a in zip(ids, course.tolist(), lat.tolist(), strict=True)
-        }
+        speeds = list(map(main_speeds.get, ids, repeat(v_m)))
+        made = map(Setpoint, course.tolist(), lat.tolist(), speeds, repeat(0.0))
+        return dict(zip(ids, made, strict=True))
 
     def _path(
         self, sid: int, est: Estimate, t_s: float, speed_cmd: float
