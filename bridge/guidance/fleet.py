@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from itertools import chain, repeat
-from operator import attrgetter, methodcaller
 from typing import Any
 
 import numpy as np
@@ -346,11 +345,6 @@ class Setpoint:
     """The acceleration to reach the speed with (0: the vehicle's limit)."""
 
 
-_ESTIMATE_FIELDS = tuple(
-    attrgetter(name) for name in ("t_s", "speed_m_s", "course_rad", "turn_rate_rad_s")
-)
-"""What ``_main_batch`` gathers of each estimate, in ``main_lane.main_pass``'s order."""
-_SETPOINT_FIELDS = tuple(attrgetter(name) for name in ("course_rad", "lat_accel_m_s2", "speed_m_s"))
 _NO_SETPOINT = Setpoint(math.nan, math.nan, math.nan, math.nan)
 """A vehicle's last setpoint when it has had none, as ``main_pass`` reads it (NaN)."""
 
@@ -653,18 +647,21 @@ class FleetGuidance:
         if n < MAIN_COMPILED_MIN:
             return None
         nan = math.nan
-        # Gathered and written back through C-level maps over the ids (a Python loop
-        # a vehicle costs as much again as the compiled pass's work).
-        ests = list(map(fleet.__getitem__, ids))
+        # Gathered into columns by comprehensions (attributes, calls) and C-level maps
+        # (a dict's get with a default, its update): a Python loop a vehicle each.
+        ests = [fleet[sid] for sid in ids]
         est = np.empty((n, 4))
-        for j, field_of in enumerate(_ESTIMATE_FIELDS):
-            est[:, j] = np.fromiter(map(field_of, ests), np.float64, n)
-        at_now = methodcaller("at", t_s)
-        pos = np.fromiter(chain.from_iterable(map(at_now, ests)), np.float64, 2 * n).reshape(n, 2)
+        est[:, 0] = np.fromiter([e.t_s for e in ests], np.float64, n)
+        est[:, 1] = np.fromiter([e.speed_m_s for e in ests], np.float64, n)
+        est[:, 2] = np.fromiter([e.course_rad for e in ests], np.float64, n)
+        est[:, 3] = np.fromiter([e.turn_rate_rad_s for e in ests], np.float64, n)
+        at_now = chain.from_iterable([e.at(t_s) for e in ests])
+        pos = np.fromiter(at_now, np.float64, 2 * n).reshape(n, 2)
         told = list(map(self._last_setpoint.get, ids, repeat(_NO_SETPOINT)))
         prev = np.empty((n, 3))
-        for j, field_of in enumerate(_SETPOINT_FIELDS):
-            prev[:, j] = np.fromiter(map(field_of, told), np.float64, n)
+        prev[:, 0] = np.fromiter([sp.course_rad for sp in told], np.float64, n)
+        prev[:, 1] = np.fromiter([sp.lat_accel_m_s2 for sp in told], np.float64, n)
+        prev[:, 2] = np.fromiter([sp.speed_m_s for sp in told], np.float64, n)
         samples = self._last_speed
         last = np.fromiter(
             chain.from_iterable(map(samples.get, ids, repeat((nan, nan)))), np.float64, 2 * n
@@ -1695,18 +1692,18 @@ class FleetGuidance:
         rows = len(ahead)
         if rows >= 2:
             lane = [ests[sid] for sid in ahead]
-            told = [self._last_setpoint.get(sid) for sid in ahead]
-            accel = self._accel
+            # (A dict's get with a default is quicker mapped than in a comprehension.)
+            told = list(map(self._last_setpoint.get, ahead, repeat(_NO_SETPOINT)))
             columns = (
                 [x[sid] for sid in ahead],
                 [est.t_s for est in lane],
                 [est.speed_m_s for est in lane],
                 [est.lost for est in lane],
                 [cmds[sid] for sid in ahead],
-                [out.get(sid, math.nan) for sid in ahead],
+                list(map(out.get, ahead, repeat(math.nan))),
                 [sid in out for sid in ahead],
-                [math.nan if sp is None else sp.speed_m_s for sp in told],
-                [accel.get(sid, 1e9) for sid in ahead],
+                [sp.speed_m_s for sp in told],  # NaN: no setpoint yet
+                list(map(self._accel.get, ahead, repeat(1e9))),
                 [sid in room_led for sid in ahead],
             )
             scalars = (
