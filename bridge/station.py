@@ -22,6 +22,7 @@ import math
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from itertools import chain
 from typing import Any, Protocol, TextIO
 
 import numpy as np
@@ -440,7 +441,15 @@ class Station:
                 ls.lost = False
                 self._event(Event(t, sid, "link_recovered", {"lost_s": round(t - ls.lost_t_s, 2)}))
                 self.commanders[sid].forget()
-            commandable = not ls.lost and self._commandable(ls, t)
+            # (GUIDED, not paused and checked, the common case, without the call.)
+            commandable = not ls.lost and (
+                (
+                    ls.mode == MODE_GUIDED
+                    and not ls.paused
+                    and (ls.params_checked or ls.profile != "arduplane")
+                )
+                or self._commandable(ls, t)
+            )
             fleet[sid] = Estimate(
                 fix.t_s,
                 fix.x_m,
@@ -458,8 +467,9 @@ class Station:
             self.report.decisions.append(decision)
         for event in result.events:
             self._event(event)
+        commanders = self.commanders
         for sid, sp in result.setpoints.items():
-            commander = self.commanders[sid]
+            commander = commanders[sid]
             commander.fly(t, sp)
             commander.retry(t)
         for sid, est in fleet.items():
@@ -471,11 +481,13 @@ class Station:
     def _command_latency_s(self, fleet: dict[int, Estimate]) -> float:
         """The median of the commandable vehicles' peak change-to-ACK times
         (``FleetGuidance.command_latency_s``)."""
-        peaks = sorted(
-            self.commanders[sid].ack_peak_s
+        commanders = self.commanders
+        peaks = [
+            commanders[sid].ack_peak_s
             for sid, est in fleet.items()
             if est.commandable and not est.lost
-        )
+        ]
+        peaks.sort()
         return peaks[len(peaks) // 2] if peaks else 0.0
 
     def record(self, t: float) -> None:
@@ -484,7 +496,8 @@ class Station:
         fleet = self.fleet
         # Silent vehicles stay in the estimate, dead-reckoned from their last fix.
         if len(fleet) >= 2:
-            pts = np.array([est.at(t) for est in fleet.values()])
+            at = chain.from_iterable([est.at(t) for est in fleet.values()])
+            pts = np.fromiter(at, np.float64, 2 * len(fleet)).reshape(-1, 2)
             self.report.separation_estimate.update(t, list(fleet), pts[:, 0], pts[:, 1])
         if self.keep_history:
             for sid in self._external_ids:
