@@ -223,15 +223,17 @@ class Decoder:
         out: list[Fix | None] = []
         hypot = math.hypot
         columns = (lat_e7.tolist(), lon_e7.tolist(), vx_cm_s.tolist(), vy_cm_s.tolist())
+        top = MAX_FIX_SPEED_CM_S
         for t_ms, lat, lon, vx, vy, (x, y, up, course) in zip(
             time_boot_ms, *columns, rows, strict=True
         ):
             speed = hypot(vx, vy)
-            if not _plausible(lat, lon, speed):
-                self.bad_fixes += 1
-                out.append(None)
+            # ``_plausible``, inline: a frame of fixes is the station's busiest loop.
+            if abs(lat) <= 900_000_000 and abs(lon) <= 1_800_000_000 and speed <= top:
+                out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
                 continue
-            out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
+            self.bad_fixes += 1
+            out.append(None)
         return out
 
     def fix_frames(self, payloads: list[bytes]) -> list[Fix | None]:

@@ -290,11 +290,36 @@ class Station:
         """A run of position fixes (``deliver`` of each, in order; None: a fix the edge
         refused)."""
         links = self.links
-        take = self._take_fix
+        if not self.lockstep:
+            for sid, fix in zip(sysids, fixes, strict=True):
+                ls = links.get(sid)
+                if fix is not None and ls is not None:
+                    self._take_fix(ls, fix)
+            return
+        # Lockstep (the fix already in scenario time): ``_take_fix`` inline, the
+        # station's busiest loop at 251 vehicles.
+        ahead_s = self.t + FIX_AHEAD_S
         for sid, fix in zip(sysids, fixes, strict=True):
             ls = links.get(sid)
-            if fix is not None and ls is not None:
-                take(ls, fix)
+            if fix is None or ls is None:
+                continue
+            t_s = fix.t_s
+            if t_s > ahead_s:
+                ls.future_fixes += 1
+                continue
+            prev = ls.fix
+            if prev is None:
+                ls.turn_rate_rad_s = 0.0
+            else:
+                dt = t_s - prev.t_s
+                if dt <= 0.0:
+                    ls.stale_fixes += 1
+                    continue
+                ls.turn_rate_rad_s = (
+                    wrap_pi(fix.course_rad - prev.course_rad) / dt if dt <= 1.0 else 0.0
+                )
+            ls.fix = fix
+            ls.last_heard_t_s = t_s
 
     def _take_fix(self, ls: LinkState, value: Fix) -> None:
         fix = value if self.lockstep else self._restamp(ls, value)

@@ -76,3 +76,59 @@ def test_a_fleets_heartbeats_between_its_fixes_do_not_break_the_batch(
         want = ["Heartbeat", "Fix"] * (2 if sid == ids[0] else 1)
         assert kinds == want, (sid, kinds)
     assert all(isinstance(v, (Heartbeat, Fix)) for _, _, v in seen)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_batch_of_fixes_is_taken_as_each_fix_alone(seed: int) -> None:
+    """Lockstep, ``deliver_fixes`` takes a run of fixes as ``deliver`` takes each: the
+    same fix kept, turn rate, time heard and counts of stale and future fixes, for runs
+    with repeated and older stamps, stamps from the future, gaps over a second, NaN
+    courses and unknown vehicles."""
+    import math
+    import random
+
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    rng = random.Random(seed)
+    ids = [v.id for v in sc.vehicles]
+    pair = [
+        MavlinkStation(
+            sc,
+            dict.fromkeys(ids, loopback_pair(f"fixes:{k}")[0]),
+            clock=SteppedClock(),
+            log=io.StringIO(),
+            warm=False,
+        )
+        for k in range(2)
+    ]
+    batched, alone = (g.station for g in pair)
+    try:
+        t = 0.0
+        for _ in range(60):
+            t += rng.choice([0.0, 0.1, 0.1, 0.1, 0.7, 1.3])
+            for st in (batched, alone):
+                st.t = t
+            sids, fixes = [], []
+            for _ in range(rng.randint(1, 3 * len(ids))):
+                sid = rng.choice([*ids, 99])
+                stamp = t + rng.choice([0.0, -0.05, -0.1, -1.5, 0.05, 0.3, 5.0])
+                course = rng.choice([rng.uniform(-math.pi, math.pi), math.nan, 3.1, -3.1])
+                fix = Fix(round(stamp, 3), rng.uniform(-500, 500), 10.0, 100.0, 25.0, course)
+                sids.append(sid)
+                fixes.append(None if rng.random() < 0.05 else fix)
+            batched.deliver_fixes(sids, fixes)
+            for sid, fix in zip(sids, fixes, strict=True):
+                if fix is not None:
+                    alone.deliver(sid, fix)
+            for sid in ids:
+                a, b = batched.links[sid], alone.links[sid]
+                got = (a.fix, a.last_heard_t_s, a.future_fixes, a.stale_fixes)
+                assert got == (b.fix, b.last_heard_t_s, b.future_fixes, b.stale_fixes)
+                assert repr(a.turn_rate_rad_s) == repr(b.turn_rate_rad_s)
+        counts = [
+            sum(getattr(ls, k) for ls in alone.links.values())
+            for k in ("future_fixes", "stale_fixes")
+        ]
+        assert all(counts), counts  # both kinds came
+    finally:
+        for g in pair:
+            g.close()
