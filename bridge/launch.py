@@ -44,6 +44,11 @@ def sim_args(sc: Scenario, fleet_file: Path) -> list[str]:
     return args
 
 
+SIM_LOG = "simulator.log"
+"""The simulator's diagnostics, in the run's work folder (``start_process``)."""
+LOG_TAIL_LINES = 20
+"""How much of them a failed run shows."""
+
 FREE_RUN_SLACK_S = 60.0
 """How long a free-running simulator may outlive its scenario (the runner stops it)."""
 
@@ -65,9 +70,11 @@ def start_process(
     """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports (or
     all on one, ``single_port``). A scenario without an end (a service configuration)
     runs the simulator until it is stopped; ``truth`` None keeps no truth log;
-    ``stderr_path`` takes its diagnostics (a long-running simulator must not fill a
-    pipe that nobody reads); ``spin`` False: its lockstep wait sleeps at once
-    (``SimConfig.spin``)."""
+    ``stderr_path`` (default ``work / SIM_LOG``) takes its diagnostics: a file, never a
+    pipe, which a simulator fills in a run nobody reads it during (a write to a full
+    pipe blocks it, and a lockstep run with it: 251 vehicles through three short
+    blackouts write 97 kB, the pipe holds 64); ``spin`` False: its lockstep wait
+    sleeps at once (``SimConfig.spin``)."""
     fleet = work / "fleet.yaml"
     fleet.write_text(sc.fleet_yaml())
     args = [sys.executable, "-m", "sim", *sim_args(sc, fleet), "--base-port", "0"]
@@ -91,12 +98,12 @@ def start_process(
         args.append("--single-port")
     if signing_key is not None:
         args += ["--signing-key", str(signing_key)]
-    err = stderr_path.open("w") if stderr_path is not None else None
+    err = (stderr_path or work / SIM_LOG).open("w")
     try:
         return subprocess.Popen(
             args,
             stdout=subprocess.PIPE,
-            stderr=err if err is not None else subprocess.PIPE,
+            stderr=err,
             text=True,
             env=dict(os.environ, PYTHONUNBUFFERED="1"),
             # Linux sends the signal when the starting *thread* ends: main thread only.
@@ -106,8 +113,7 @@ def start_process(
             else None,
         )
     finally:
-        if err is not None:
-            err.close()  # the child has its own copy
+        err.close()  # the child has its own copy
 
 
 def _die_with_parent() -> None:
@@ -120,15 +126,28 @@ def _die_with_parent() -> None:
     libc.prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
-def read_connections(proc: subprocess.Popen[str], count: int) -> dict[int, str]:
-    """The ``vehicle N: CONNECTION`` lines a simulator process prints at start."""
+def log_tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:
+    """The last ``lines`` lines of a simulator's diagnostics (``start_process``), one
+    string; empty when there are none (or no file)."""
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:
+        return ""
+    return "\n".join(text.strip().splitlines()[-lines:])
+
+
+def read_connections(
+    proc: subprocess.Popen[str], count: int, stderr_path: Path | None = None
+) -> dict[int, str]:
+    """The ``vehicle N: CONNECTION`` lines a simulator process prints at start; one
+    that exits first raises, with the end of its diagnostics (``stderr_path``)."""
     conns: dict[int, str] = {}
     assert proc.stdout is not None
     while len(conns) < count:
         line = proc.stdout.readline()
         if not line:
-            err = (proc.stderr.read() if proc.stderr else "").strip()
             code = proc.wait()
+            err = log_tail(stderr_path) if stderr_path is not None else ""
             how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
             raise RuntimeError(f"the simulator did not start ({how})" + (f": {err}" if err else ""))
         m = re.match(r"vehicle (\d+): (\S+)", line)

@@ -25,7 +25,7 @@ import numpy as np
 from bridge.clock import cpu_process_s, wall_monotonic_s
 from bridge.guidance.planner import warm_up
 from bridge.in_process import fly_in_process, sim_config
-from bridge.launch import read_connections, start_process, stop_process
+from bridge.launch import SIM_LOG, log_tail, read_connections, start_process, stop_process
 from bridge.report import build_results, failure_results, truth_separation
 from bridge.scenario import Scenario
 from bridge.separation import MinSeparation
@@ -172,8 +172,9 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
     )
     gcs: MavlinkStation | None = None
     flown: _Flown | None = None
+    sim_log = work / SIM_LOG  # its diagnostics (a file: a pipe nobody reads fills up)
     try:
-        conns = read_connections(proc, len(sc.simulated)) if proc is not None else {}
+        conns = read_connections(proc, len(sc.simulated), sim_log) if proc is not None else {}
         conns.update({v.id: v.connection for v in sc.external if v.connection})
         transports = open_transports(conns)
         gcs = MavlinkStation(
@@ -220,9 +221,11 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
         if not running and flown.abort is None and flown.interrupted is None:
             end = sc.duration_s - opts.frame_s - 1e-6
             if gcs.station.t < end:
+                tail = log_tail(sim_log)
                 flown.abort = (
                     f"the simulator process exited (code {code}) at scenario time "
                     f"{gcs.station.t:.2f} s of {sc.duration_s:g} s: the run is incomplete"
+                    + (f"; its log ends:\n{tail}" if tail else "")
                 )
     finally:
         if gcs is not None:

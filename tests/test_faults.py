@@ -4,12 +4,15 @@ simulator's truth."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import command_long
+from bridge.launch import SIM_LOG, read_connections
 from bridge.runner import Loop, RunOptions, run_scenario
 from bridge.scenario import load_scenario
 from mavcodec import FrameReader
@@ -273,3 +276,47 @@ def test_faults_sweep_draws_that_lost_separation_keep_it(case: str) -> None:
     r = res.results
     assert r["min_separation"]["m"] >= sc.design.params.safety_distance_m - 0.5, r["min_separation"]
     assert r["ok"], r["problems"]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_a_fleet_blacked_out_again_and_again_is_not_held_up_by_the_simulators_log() -> None:
+    """101 vehicles each blacked out six times over UDP: each time every vehicle's
+    autopilot says it has lost its setpoints and then that they resumed, about 77 kB
+    of the simulator's diagnostics in all. Written to a pipe nobody read, they stopped
+    the simulator at 64 kB (its write blocked), and the lockstep run with it, for good
+    (so it was before 2026-12-21); to a file, the run flies to its end."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from fleet_scale import scenario
+
+    n, windows = 101, [(5 + 12 * k, 12 + 12 * k) for k in range(6)]
+    blackouts = ";".join(f"{v}:{a}-{b}" for v in range(1, n + 1) for a, b in windows)
+    spec = parse_faults(f"blackout={blackouts},seed=1")
+    res = run_scenario(scenario(n, 76.0), RunOptions(quiet=True, single_port=True, faults=spec))
+    r = res.results
+    assert r["ok"], r["problems"]
+    assert r["run"]["simulator_exit_code"] == 0
+    lost = [e for e in r["events"] if e["event"] == "link_lost"]
+    assert len(lost) >= 5 * n  # every vehicle, window after window
+    assert r["min_separation"]["m"] >= 50.0 - 0.5  # the truth's, against d_s (50 m here)
+
+
+def test_a_simulator_that_dies_at_start_is_reported_with_its_last_words(tmp_path: Path) -> None:
+    """``read_connections`` on a process that exits before its connection lines: its
+    exit code and the end of its diagnostics (a file, ``start_process``) in the error."""
+    log = tmp_path / SIM_LOG
+    with log.open("w") as err:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                "import sys; print('port 14550 in use', file=sys.stderr); sys.exit(3)",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+        )
+    with pytest.raises(RuntimeError, match=r"exit code 3\): port 14550 in use"):
+        read_connections(proc, 1, log)
+    assert proc.stdout is not None
+    proc.stdout.close()

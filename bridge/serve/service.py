@@ -91,11 +91,7 @@ class Service:
                 truth=opts.truth_path,
                 stderr_path=work / "sim.log",
             )
-            try:
-                conns = read_connections(self.proc, len(sc.simulated))
-            except RuntimeError as exc:
-                detail = (work / "sim.log").read_text().strip()
-                raise RuntimeError(f"{exc}: {detail}" if detail else str(exc)) from None
+            conns = read_connections(self.proc, len(sc.simulated), work / "sim.log")
         conns.update({v.id: v.connection for v in sc.external if v.connection})
         # An external TCP vehicle may come up later, or restart: wait for it.
         transports = open_transports(conns, frozenset(v.id for v in sc.external))
