@@ -88,6 +88,10 @@ FIX_BATCH_MIN = 4
 below it the batch's numpy set-up costs more than it saves (one vehicle a port, as in
 the paper's cases, brings its fixes one at a time); the values are the same either way."""
 PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
+STALL_ABORT_S = 120.0
+"""Lockstep: wall seconds without a frame marker after which the station gives up (a
+simulator stuck, or cut off from the station: every datagram to it lost). Its first
+frame's compile takes seconds; a marker is asked for again every 0.5 s."""
 STALL_WARN_S = 5.0
 """Lockstep: wall seconds without a frame marker before the station says what it is
 waiting for (then every ``STALL_WARN_S`` more); a simulator waiting for its ground
@@ -1014,10 +1018,10 @@ class MavlinkStation:
         else:
             heard = "every vehicle heard"
         when = f"after frame t = {st.t:.2f} s" if st.steps else "before the first frame"
-        st.say(
-            f"lockstep: no frame marker from the simulator for {waited:.1f} s {when} "
-            f"({heard}); waiting"
-        )
+        said = f"lockstep: no frame marker from the simulator for {waited:.1f} s {when} ({heard})"
+        if waited >= STALL_ABORT_S:
+            raise ServiceAbort(f"{said}; stopping (a run that cannot go on must not hang)")
+        st.say(f"{said}; waiting")
 
     def step_frame(self, marker_ns: int) -> None:
         """Lockstep: the frame whose marker ``marker_ns`` arrived. Read what is left of

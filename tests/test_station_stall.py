@@ -7,10 +7,11 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.scenario import load_scenario
-from bridge.station import STALL_WARN_S, MavlinkStation
+from bridge.station import STALL_ABORT_S, STALL_WARN_S, MavlinkStation, ServiceAbort
 from transport import SteppedClock, loopback_pair
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,3 +51,25 @@ def test_a_station_waiting_for_frames_says_what_it_has_heard() -> None:
     rest = ", ".join(str(sid) for sid in sorted(pairs) if sid not in heard)
     assert f"no heartbeat yet from vehicle(s) {rest}" in said[-1]
     assert gcs.station.steps == 0
+
+
+def test_a_station_that_never_gets_a_frame_gives_up_with_what_it_has_heard() -> None:
+    """Without a frame marker for ``STALL_ABORT_S`` of wall time (a simulator stuck, or
+    cut off: every datagram to it lost) the station stops with an error that says so,
+    instead of waiting for ever."""
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    clock = SteppedClock()
+    pairs = {v.id: loopback_pair(f"abort:{v.id}") for v in sc.vehicles}
+    log = io.StringIO()
+    gcs = MavlinkStation(
+        sc, {sid: ends[0] for sid, ends in pairs.items()}, clock=clock, log=log, warm=False
+    )
+    start = clock.monotonic_s()
+    try:
+        with pytest.raises(ServiceAbort, match=r"no frame marker .* before the first frame") as exc:
+            gcs.run(sc.duration_s, alive=lambda: clock.monotonic_s() - start < 2 * STALL_ABORT_S)
+    finally:
+        gcs.close()
+    waited = clock.monotonic_s() - start
+    assert STALL_ABORT_S <= waited < STALL_ABORT_S + 2 * STALL_WARN_S, waited
+    assert "stopping" in str(exc.value) and gcs.station.steps == 0
