@@ -218,22 +218,31 @@ class Decoder:
         vx_cm_s: np.ndarray,
         vy_cm_s: np.ndarray,
     ) -> list[Fix | None]:
-        """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values."""
-        rows = self.anchor.fixes_to_corridor(lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s).tolist()
-        out: list[Fix | None] = []
-        hypot = math.hypot
-        columns = (lat_e7.tolist(), lon_e7.tolist(), vx_cm_s.tolist(), vy_cm_s.tolist())
-        top = MAX_FIX_SPEED_CM_S
-        for t_ms, lat, lon, vx, vy, (x, y, up, course) in zip(
-            time_boot_ms, *columns, rows, strict=True
-        ):
-            speed = hypot(vx, vy)
-            # ``_plausible``, inline: a frame of fixes is the station's busiest loop.
-            if abs(lat) <= 900_000_000 and abs(lon) <= 1_800_000_000 and speed <= top:
-                out.append(Fix(t_ms / 1000.0, x, y, up, speed / 100.0, course))
-                continue
-            self.bad_fixes += 1
-            out.append(None)
+        """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values.
+
+        The speed is the square root of the exact integer sum of squares: for integers
+        that is ``math.hypot``'s value to the bit (every pair up to 20,001 cm/s each way,
+        the plausibility bound and past it, and 5 million random int16 pairs, checked on
+        2026-12-21), so the check and the speed come out of numpy, and the fixes are
+        made by one ``map`` rather than a Python loop."""
+        n = len(time_boot_ms)
+        rows = self.anchor.fixes_to_corridor(lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s)
+        vx, vy = vx_cm_s.astype(np.int64), vy_cm_s.astype(np.int64)
+        speed = np.sqrt((vx * vx + vy * vy).astype(np.float64))
+        good = (
+            (np.abs(lat_e7.astype(np.int64)) <= 900_000_000)
+            & (np.abs(lon_e7.astype(np.int64)) <= 1_800_000_000)
+            & (speed <= MAX_FIX_SPEED_CM_S)
+        )
+        t_s = np.fromiter(time_boot_ms, np.float64, n) / 1000.0
+        x, y, up, course = (rows[:, k].tolist() for k in range(4))
+        out: list[Fix | None] = list(
+            map(Fix, t_s.tolist(), x, y, up, (speed / 100.0).tolist(), course)
+        )
+        if not good.all():
+            for k in np.flatnonzero(~good).tolist():
+                out[k] = None
+                self.bad_fixes += 1
         return out
 
     def fix_frames(self, payloads: list[bytes]) -> list[Fix | None]:

@@ -215,11 +215,18 @@ def test_a_frame_of_fixes_converts_to_the_same_bits_as_one_at_a_time() -> None:
         lat[5::89] = -(2**31)
         lon[3::83] = 1_800_000_001
         lon[7::79] = -(2**31)
+        # Speeds at the plausibility bound (20,000 cm/s) and just past it, each way.
+        for k, (n_cm, e_cm) in enumerate(
+            [(20000, 0), (16000, 12000), (-12000, 16000), (16000, 12001), (0, -20001)]
+        ):
+            vx[11 + 7 * k], vy[11 + 7 * k] = n_cm, e_cm
         t_ms = rng.integers(0, 2**32, n).tolist()
         one, batch = Decoder(a), Decoder(a)
         singles = [
             one.fix(int(t), int(la), int(lo), int(al), int(x), int(y))
             for t, la, lo, al, x, y in zip(t_ms, lat, lon, alt, vx, vy, strict=True)
         ]
-        assert batch.fixes(t_ms, lat, lon, alt, vx, vy) == singles
+        batched = batch.fixes(t_ms, lat, lon, alt, vx, vy)
+        assert [repr(f) for f in batched] == [repr(f) for f in singles]
         assert batch.bad_fixes == one.bad_fixes > 0
+        assert singles[11] is not None and singles[11 + 7 * 3] is None  # at, past the bound
