@@ -150,7 +150,8 @@ def test_a_signed_simulator_takes_only_signed_fresh_commands(
             unsigned.close()
             signed.close()
         sim.proc.send_signal(2)
-        _, err = sim.proc.communicate(timeout=30)
+        sim.proc.wait(timeout=30)
+        err = sim.stderr()
     assert "signing: refused" in err and "1 replayed" in err, err
 
 

@@ -106,7 +106,7 @@ def test_a_silent_lockstep_peer_gets_a_warning_not_a_hang(tmp_path: Path) -> Non
         assert answered >= 20
         # Now fall silent: the simulator warns, then stops with exit code 1.
         code = sim.proc.wait(timeout=20)
-        err = sim.proc.stderr.read() if sim.proc.stderr else ""
+        err = sim.stderr()
     assert code == 1
     assert "lockstep: waiting" in err and "sysid 255" in err
     assert "silent for" in err
