@@ -80,7 +80,7 @@ _TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
 _TIMESYNC = struct.Struct("<qq")  # tc1, ts1 (then the target extensions)
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
 _HEARTBEAT = struct.Struct("<IBB")  # custom_mode, type, autopilot (then the rest)
-_ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
+ACK_MSG_ID = _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK = struct.Struct("<HB")  # command, result (then the extensions)
 
 
@@ -266,6 +266,14 @@ class Decoder:
         """``fix_frame`` for a frame's payload (full length)."""
         t_ms, lat, lon, alt, _rel, vx, vy, _vz, _hdg = _GPI.unpack(payload)
         return self.fix(t_ms, lat, lon, alt, vx, vy)
+
+    @staticmethod
+    def acks(payloads: bytes, count: int) -> list[Ack]:
+        """The COMMAND_ACKs of ``count`` payloads one after another at one length (a
+        datagram of them as ``Rows``), as ``decode_frame`` decodes each."""
+        size = len(payloads) // count
+        rows = struct.iter_unpack(f"<HB{size - _ACK.size}x", payloads)
+        return [Ack(command, result) for command, result in rows]
 
     def decode_frame(self, frame: Frame, reader: FrameReader) -> Inbound | None:
         """A checked frame -> a typed value: the messages every frame brings unpacked

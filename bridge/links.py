@@ -114,7 +114,7 @@ class Link:
             out.extend(frames)
         return out
 
-    def receive_items(self, rows_of: int) -> list[Frame | Rows]:
+    def receive_items(self, rows_of: int | tuple[int, ...]) -> list[Frame | Rows]:
         """``receive_frames``, with each datagram's runs of message ``rows_of`` as
         ``Rows`` (``FrameReader.items``); a signed link checks every frame, so it
         gives frames only."""

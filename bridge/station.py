@@ -29,6 +29,7 @@ import numpy as np
 
 from bridge.clock import Clock, Pacer, WallClock
 from bridge.edge import (
+    ACK_MSG_ID,
     CMD_HEADING,
     CMD_SET_MESSAGE_INTERVAL,
     FIX_MSG_ID,
@@ -737,10 +738,14 @@ class MavlinkUplink:
                 last.release()
 
     def receive(
-        self, deadline_s: float, on_error: Callable[[str], None], rows_of: int | None = None
+        self,
+        deadline_s: float,
+        on_error: Callable[[str], None],
+        rows_of: int | tuple[int, ...] | None = None,
     ) -> list[tuple[Link, Frame | Rows]]:
         """What has arrived by ``deadline_s``, link by link: checked frames, and with
-        ``rows_of`` a datagram's runs of that message as ``Rows`` (``Link.receive_items``)."""
+        ``rows_of`` a datagram's runs of that message (or of the first of those
+        messages it has enough of) as ``Rows`` (``Link.receive_items``)."""
         out: list[tuple[Link, Frame | Rows]] = []
         for transport in self.poller.wait(deadline_s):
             link = self._link_of[id(transport)]
@@ -887,11 +892,22 @@ class MavlinkStation:
         fix_sids: list[int] = []
         fix_payloads: list[bytes] = []
         fixed: set[int] = set()
-        # Without frames to forward, a fleet's datagram of fixes is read as rows.
-        rows_of = None if self.forward else FIX_MSG_ID
+        # Without frames to forward, a fleet's datagram of fixes, or of ACKs (the
+        # simulator's answer to a datagram of commands), is read as rows.
+        rows_of = None if self.forward else (FIX_MSG_ID, ACK_MSG_ID)
         for link, item in self.net.receive(deadline_s, st.say, rows_of):
             if type(item) is Rows:
                 sids = item.sysids
+                if item.msg_id == ACK_MSG_ID:
+                    if fixed and not fixed.isdisjoint(sids):  # each vehicle's in order
+                        self._deliver_fixes(fix_sids, fix_payloads)
+                        fix_sids, fix_payloads = [], []
+                        fixed.clear()
+                    carried = vehicles_of[id(link)].issuperset(sids)
+                    for sid, ack in zip(sids, Decoder.acks(item.payloads, len(sids)), strict=True):
+                        if carried or by_vehicle.get(sid) is link:  # else dropped, as a frame
+                            deliver(sid, ack)
+                    continue
                 if vehicles_of[id(link)].issuperset(sids):
                     fix_sids.extend(sids)
                     fix_payloads.append(item.payloads)

@@ -99,11 +99,13 @@ class FrameReader:
             buf.clear()
         return out
 
-    def items(self, data: bytes, stream: int, rows_of: int) -> list[Frame | Rows]:
+    def items(self, data: bytes, stream: int, rows_of: int | tuple[int, ...]) -> list[Frame | Rows]:
         """``frames``, but for a datagram long enough to be scanned compiled with
         ``ROWS_MIN`` or more frames of message ``rows_of``: each run of those one
         ``Rows`` value, the other frames ``Frame`` values, all in the order they came.
-        The same frames pass and the same are counted bad."""
+        Several messages in ``rows_of``: the first of them the datagram has that many
+        of (a station's datagram of fixes, or of ACKs). The same frames pass and the
+        same are counted bad."""
         if stream != 0 or len(data) < SCAN_MIN_BYTES:
             return list(self.frames(data, stream))
         out, _ = self._split_compiled(bytes(data), True, rows_of)
@@ -183,11 +185,11 @@ class FrameReader:
 
     @overload
     def _split_compiled(
-        self, buf: bytes, whole: bool, rows_of: int
+        self, buf: bytes, whole: bool, rows_of: int | tuple[int, ...]
     ) -> tuple[list[Frame | Rows], int]: ...
 
     def _split_compiled(
-        self, buf: bytes, whole: bool, rows_of: int | None = None
+        self, buf: bytes, whole: bool, rows_of: int | tuple[int, ...] | None = None
     ) -> tuple[list[Frame], int] | tuple[list[Frame | Rows], int]:
         from mavcodec import scan as compiled
 
@@ -202,9 +204,10 @@ class FrameReader:
         self.frames_read += count
         cut = self._cut
         if rows_of is not None:
-            picks = np.flatnonzero(ids[:count] == rows_of)
-            if picks.size >= ROWS_MIN:
-                return self._rows(buf, data, starts, sizes, ids, count, picks, rows_of), used
+            for rows_id in (rows_of,) if isinstance(rows_of, int) else rows_of:
+                picks = np.flatnonzero(ids[:count] == rows_id)
+                if picks.size >= ROWS_MIN:
+                    return self._rows(buf, data, starts, sizes, ids, count, picks, rows_id), used
         out = [
             cut(buf, i, size, msg_id, _LAYOUT[msg_id][1])
             for i, size, msg_id in zip(

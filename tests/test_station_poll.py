@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.edge import Fix, Heartbeat
+from bridge.edge import Ack, Decoder, Fix, Heartbeat
 from bridge.scenario import load_scenario
 from bridge.station import MavlinkStation, Station
 from transport import SteppedClock, loopback_pair
@@ -132,3 +132,95 @@ def test_a_batch_of_fixes_is_taken_as_each_fix_alone(seed: int) -> None:
     finally:
         for g in pair:
             g.close()
+
+
+def _ack(sysid: int, command: int, result: int, seq: int) -> bytes:
+    mav = M.MAVLink(None, sysid, 1)
+    mav.seq = seq
+    return bytes(M.MAVLink_command_ack_message(command, result, 0, 0, 255, 0).pack(mav))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_datagram_of_acks_reaches_each_vehicle_as_its_frames_would(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The simulator answers a datagram of commands with one of ACKs; read as rows
+    (``Decoder.acks``), each vehicle gets the same ACKs in the same order as from the
+    frames one by one, its fixes in the same datagrams before and after them; an ACK
+    from a sender the link does not carry is dropped either way."""
+    import random
+
+    rng = random.Random(seed)
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    ids = [v.id for v in sc.vehicles]
+    datagrams: list[bytes] = []
+    seq = 0
+    for t_ms in range(100, 1100, 100):
+        packets = []
+        for _ in range(rng.randint(0, 20)):
+            seq += 1
+            sid = rng.choice([*ids, 77])  # 77: no vehicle of this link
+            if rng.random() < 0.7:
+                command = rng.choice([43000, 43002, 511])
+                packets.append(_ack(sid, command, rng.choice([0, 0, 0, 4]), seq % 256))
+            else:
+                packets.append(_packets(sid, t_ms + rng.randint(0, 50), heartbeat=False))
+        if packets:
+            datagrams.append(b"".join(packets))
+    # A vehicle's fix, then a run of ACKs with its own among them (long enough to be
+    # scanned compiled): the fix reaches it first.
+    run = [_ack(ids[k % 4], 43000, 0, k) for k in range(1, 14)]
+    datagrams.append(_packets(ids[0], 1200, heartbeat=False) + b"".join(run))
+    seen: dict[str, list[tuple[int, Any]]] = {}
+    deliver, acks = Station.deliver, Decoder.acks
+    rows_read: list[int] = []
+    current = [""]
+
+    def spy_deliver(self: Station, sysid: int, value: Any) -> None:
+        seen[current[0]].append((sysid, value))
+        deliver(self, sysid, value)
+
+    def spy_acks(payloads: bytes, count: int) -> list[Ack]:
+        rows_read.append(count)
+        return acks(payloads, count)
+
+    deliver_fixes = Station.deliver_fixes
+
+    def spy_fixes(self: Station, sysids: list[int], fixes: list[Fix | None]) -> None:
+        seen[current[0]].extend(zip(sysids, fixes, strict=True))
+        deliver_fixes(self, sysids, fixes)
+
+    monkeypatch.setattr(Station, "deliver", spy_deliver)
+    monkeypatch.setattr(Station, "deliver_fixes", spy_fixes)
+    monkeypatch.setattr(Decoder, "acks", staticmethod(spy_acks))
+    for name, split in (("rows", False), ("frames", True)):
+        station_end, sim_end = loopback_pair(f"acks:{name}")
+        gcs = MavlinkStation(
+            sc,
+            dict.fromkeys(ids, station_end),
+            clock=SteppedClock(),
+            log=io.StringIO(),
+            warm=False,
+        )
+        seen[name], current[0] = [], name
+        try:
+            for data in datagrams:
+                if split:  # every frame in a datagram of its own: no rows
+                    for frame in gcs.net.links[0].reader.frames(data, 0):
+                        sim_end.send(frame.raw)
+                else:
+                    sim_end.send(data)
+                gcs.poll(-1.0)
+        finally:
+            gcs.close()
+        if name == "rows":
+            assert rows_read, "no datagram of ACKs was read as rows"
+            rows_read.clear()
+    assert not rows_read  # frames alone never come as rows
+    for sid in [*ids, 77]:
+        mine = [(type(v).__name__, repr(v)) for s, v in seen["rows"] if s == sid]
+        theirs = [(type(v).__name__, repr(v)) for s, v in seen["frames"] if s == sid]
+        assert mine == theirs, sid
+    assert any(isinstance(v, Ack) for _, v in seen["rows"])
+    assert any(isinstance(v, Fix) for _, v in seen["rows"])
+    assert not [v for s, v in seen["rows"] if s == 77]
