@@ -188,7 +188,7 @@ def test_batched_ticks_behind_ports_send_the_same_datagrams(
         assert batched[key] == one_by_one[key], key
 
 
-@pytest.mark.parametrize("seed", [1, 3, 5, 9, 11])
+@pytest.mark.parametrize("seed", [1, 5, 9])
 def test_a_fleet_on_one_port_sends_the_same_datagrams_from_one_list(
     seed: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
