@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.scenario import load_scenario
+from bridge.scenario import Scenario, load_scenario
 from bridge.station import STALL_ABORT_S, STALL_WARN_S, MavlinkStation, ServiceAbort
-from transport import SteppedClock, loopback_pair
+from transport import LoopbackEnd, SteppedClock, loopback_pair
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -25,14 +25,24 @@ def _heartbeat(sysid: int) -> bytes:
     return bytes(msg.pack(mav))
 
 
-def test_a_station_waiting_for_frames_says_what_it_has_heard() -> None:
+def _waiting_station(
+    name: str,
+) -> tuple[
+    Scenario, SteppedClock, dict[int, tuple[LoopbackEnd, LoopbackEnd]], io.StringIO, MavlinkStation
+]:
+    """A lockstep station for Case 1 on loopback links to which nothing is sent yet."""
     sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
     clock = SteppedClock()
-    pairs = {v.id: loopback_pair(f"stall:{v.id}") for v in sc.vehicles}
+    pairs = {v.id: loopback_pair(f"{name}:{v.id}") for v in sc.vehicles}
     log = io.StringIO()
     gcs = MavlinkStation(
         sc, {sid: ends[0] for sid, ends in pairs.items()}, clock=clock, log=log, warm=False
     )
+    return sc, clock, pairs, log, gcs
+
+
+def test_a_station_waiting_for_frames_says_what_it_has_heard() -> None:
+    sc, clock, pairs, log, gcs = _waiting_station("stall")
     heard = sorted(pairs)[:3]
     try:
         start = clock.monotonic_s()
@@ -57,13 +67,7 @@ def test_a_station_that_never_gets_a_frame_gives_up_with_what_it_has_heard() -> 
     """Without a frame marker for ``STALL_ABORT_S`` of wall time (a simulator stuck, or
     cut off: every datagram to it lost) the station stops with an error that says so,
     instead of waiting for ever."""
-    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
-    clock = SteppedClock()
-    pairs = {v.id: loopback_pair(f"abort:{v.id}") for v in sc.vehicles}
-    log = io.StringIO()
-    gcs = MavlinkStation(
-        sc, {sid: ends[0] for sid, ends in pairs.items()}, clock=clock, log=log, warm=False
-    )
+    sc, clock, _, _, gcs = _waiting_station("abort")
     start = clock.monotonic_s()
     try:
         with pytest.raises(ServiceAbort, match=r"no frame marker .* before the first frame") as exc:
