@@ -159,11 +159,16 @@ class Refusal:
         )
 
 
+_LAT_E7_MAX, _LON_E7_MAX = 900_000_000, 1_800_000_000
+"""The globe, in GLOBAL_POSITION_INT's degE7."""
+
+
 def _plausible(lat_e7: int, lon_e7: int, speed_cm_s: float) -> bool:
-    """A fix on the globe, at a speed a fixed wing flies."""
+    """A fix on the globe, at a speed a fixed wing flies (``Decoder.fixes`` makes the
+    same check on a frame's arrays)."""
     return (
-        abs(lat_e7) <= 900_000_000
-        and abs(lon_e7) <= 1_800_000_000
+        abs(lat_e7) <= _LAT_E7_MAX
+        and abs(lon_e7) <= _LON_E7_MAX
         and speed_cm_s <= MAX_FIX_SPEED_CM_S
     )
 
@@ -230,8 +235,8 @@ class Decoder:
         vx, vy = vx_cm_s.astype(np.int64), vy_cm_s.astype(np.int64)
         speed = np.sqrt((vx * vx + vy * vy).astype(np.float64))
         good = (
-            (np.abs(lat_e7.astype(np.int64)) <= 900_000_000)
-            & (np.abs(lon_e7.astype(np.int64)) <= 1_800_000_000)
+            (np.abs(lat_e7.astype(np.int64)) <= _LAT_E7_MAX)
+            & (np.abs(lon_e7.astype(np.int64)) <= _LON_E7_MAX)
             & (speed <= MAX_FIX_SPEED_CM_S)
         )
         t_s = np.fromiter(time_boot_ms, np.float64, n) / 1000.0
