@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from units.compiled import closest_pair
+from units.compiled import closest_over_rows, closest_pair
 
 
 @dataclass(frozen=True)
@@ -26,10 +26,31 @@ def min_separation(
     east_m: NDArray[np.float64],
     north_m: NDArray[np.float64],
 ) -> MinSeparation | None:
-    """Closest approach of any two of n vehicles over T samples ((T, n) positions)."""
+    """Closest approach of any two of n vehicles over T samples ((T, n) positions).
+
+    Each sample's closest pair by the compiled sorted scan (``closest_over_rows``),
+    about n log n a sample: a truth log of 251 vehicles over 60 s took 2.3 s as every
+    pair in numpy. The same distance, time and pair, to the bit; positions that are not
+    all finite take the scan of every pair (its answer for them, a NaN among them)."""
     n = len(ids)
     if n < 2 or t_s.size == 0:
         return None
+    east = np.ascontiguousarray(east_m, dtype=np.float64)
+    north = np.ascontiguousarray(north_m, dtype=np.float64)
+    if np.isfinite(east).all() and np.isfinite(north).all():
+        m, k, i, j = closest_over_rows(east, north)
+        return MinSeparation(float(m), float(t_s[k]), (ids[i], ids[j]))
+    return _every_pair(t_s, ids, east_m, north_m)
+
+
+def _every_pair(
+    t_s: NDArray[np.float64],
+    ids: list[int],
+    east_m: NDArray[np.float64],
+    north_m: NDArray[np.float64],
+) -> MinSeparation | None:
+    """``min_separation`` by every pair at every sample, in numpy."""
+    n = len(ids)
     iu, ju = np.triu_indices(n, k=1)
     best: MinSeparation | None = None
     chunk = max(1, 2_000_000 // max(iu.size, 1))

@@ -55,3 +55,40 @@ def test_the_running_minimum_is_the_trajectorys() -> None:
     for k, t_s in enumerate(t.tolist()):
         monitor.update(t_s, ids, east[k], north[k])
     assert monitor.minimum == min_separation(t, ids, east, north)
+
+
+def _every_pair_over_time(
+    t: np.ndarray, ids: list[int], east: np.ndarray, north: np.ndarray
+) -> tuple[float, float, tuple[int, int]]:
+    iu, ju = np.triu_indices(len(ids), k=1)
+    d = np.hypot(east[:, iu] - east[:, ju], north[:, iu] - north[:, ju])
+    k, p = np.unravel_index(int(np.argmin(d)), d.shape)  # the first row, the lowest pair
+    return float(d[k, p]), float(t[k]), (ids[int(iu[p])], ids[int(ju[p])])
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_a_trajectorys_minimum_is_every_pairs_at_every_sample(seed: int) -> None:
+    """``min_separation`` scans each sample compiled (``closest_over_rows``): the same
+    distance, time and pair as every pair at every sample, ties across samples (the
+    first) and within one (the lowest pair) included."""
+    rng = np.random.default_rng(seed)
+    steps, n = int(rng.integers(1, 50)), int(rng.integers(2, 40))
+    east = rng.uniform(-800.0, 800.0, (steps, n))
+    north = rng.normal(0.0, rng.choice([1.0, 60.0, 400.0]), (steps, n))
+    if seed % 2:
+        east[steps // 2], north[steps // 2] = east[0], north[0]  # the same sample again
+        k = rng.integers(0, n, 2)
+        east[:, k[0]], north[:, k[0]] = east[:, k[1]], north[:, k[1]] + 1e-9
+    ids = [int(v) for v in rng.permutation(250)[:n] + 1]
+    t = np.arange(steps) * 0.02
+    got = min_separation(t, ids, east, north)
+    assert got is not None and (got.m, got.t_s, got.pair) == _every_pair_over_time(
+        t, ids, east, north
+    )
+
+
+def test_positions_not_all_finite_are_scanned_every_pair() -> None:
+    east = np.array([[0.0, 10.0, np.nan], [0.0, 5.0, 20.0]])
+    north = np.zeros((2, 3))
+    got = min_separation(np.array([0.0, 0.1]), [1, 2, 3], east, north)
+    assert got is not None and np.isnan(got.m) and got.t_s == 0.0  # numpy's argmin takes NaN

@@ -121,3 +121,17 @@ def closest_pair(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int]:
             if dist < best or (dist == best and (lo < bi or (lo == bi and hi < bj))):
                 best, bi, bj = dist, lo, hi
     return best, bi, bj
+
+
+@jit
+def closest_over_rows(east: np.ndarray, north: np.ndarray) -> tuple[float, int, int, int]:
+    """``closest_pair`` of every row of (T, n) positions: the least distance, the first
+    row it comes at and its pair (i < j, the lowest on a tie); the same as one scan of
+    every pair at every row with ``np.hypot`` and the first ``argmin``. Row -1: no
+    finite distance."""
+    best, bk, bi, bj = np.inf, -1, -1, -1
+    for k in range(east.shape[0]):
+        m, i, j = closest_pair(east[k], north[k])
+        if m < best:
+            best, bk, bi, bj = m, k, i, j
+    return best, bk, bi, bj
