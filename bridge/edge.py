@@ -80,7 +80,7 @@ _TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
 _TIMESYNC = struct.Struct("<qq")  # tc1, ts1 (then the target extensions)
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
 _HEARTBEAT = struct.Struct("<IBB")  # custom_mode, type, autopilot (then the rest)
-ACK_MSG_ID = _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
+ACK_MSG_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK = struct.Struct("<HB")  # command, result (then the extensions)
 
 
@@ -292,7 +292,7 @@ class Decoder:
         if mid == _HEARTBEAT_ID:
             custom_mode, mav_type, autopilot = _HEARTBEAT.unpack_from(frame.payload)
             return Heartbeat(custom_mode, autopilot, mav_type)
-        if mid == _ACK_ID:
+        if mid == ACK_MSG_ID:
             command, result = _ACK.unpack_from(frame.payload)
             return Ack(command, result)
         msg = reader.decode(frame)
