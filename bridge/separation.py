@@ -31,7 +31,8 @@ def min_separation(
     Each sample's closest pair by the compiled sorted scan (``closest_over_rows``),
     about n log n a sample: a truth log of 251 vehicles over 60 s took 2.3 s as every
     pair in numpy. The same distance, time and pair, to the bit; positions that are not
-    all finite take the scan of every pair (its answer for them, a NaN among them)."""
+    all finite, or no pair of them at a finite distance (the scan's row -1), take the
+    scan of every pair (its answer for them: a NaN, or the first infinite pair)."""
     n = len(ids)
     if n < 2 or t_s.size == 0:
         return None
@@ -39,7 +40,8 @@ def min_separation(
     north = np.ascontiguousarray(north_m, dtype=np.float64)
     if np.isfinite(east).all() and np.isfinite(north).all():
         m, k, i, j = closest_over_rows(east, north)
-        return MinSeparation(float(m), float(t_s[k]), (ids[i], ids[j]))
+        if k >= 0:
+            return MinSeparation(float(m), float(t_s[k]), (ids[i], ids[j]))
     return _every_pair(t_s, ids, east_m, north_m)
 
 

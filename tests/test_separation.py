@@ -92,3 +92,12 @@ def test_positions_not_all_finite_are_scanned_every_pair() -> None:
     north = np.zeros((2, 3))
     got = min_separation(np.array([0.0, 0.1]), [1, 2, 3], east, north)
     assert got is not None and np.isnan(got.m) and got.t_s == 0.0  # numpy's argmin takes NaN
+
+
+def test_finite_positions_at_no_finite_distance_are_scanned_every_pair() -> None:
+    """Two points at opposite ends of the float range: the distance overflows, the
+    sorted scan finds no pair (row -1), and the answer is every pair's (inf, 1 and 2)."""
+    east, north = np.array([[1e308, -1e308]]), np.zeros((1, 2))
+    with np.errstate(over="ignore"):
+        got = min_separation(np.array([0.0]), [1, 2], east, north)
+    assert got is not None and got.m == np.inf and got.t_s == 0.0 and got.pair == (1, 2)
