@@ -216,11 +216,12 @@ class Simulator:
         """Packets of several vehicles on ``port``, in order, as ``_send`` of each
         vehicle's in turn between ``_hold`` and ``_release`` sends them (no telemetry
         log: nothing to stamp)."""
-        assert self._held is None and self.tlog is None
+        assert self.tlog is None
+        self._hold()
+        assert self._held is not None
+        self._held[id(port)] = (port, packets)
         self.packets_out += len(packets)
-        for datagram in coalesce(packets):
-            port.send(datagram)
-            self.datagrams_out += 1
+        self._release()
 
     def _send_due(self) -> None:
         """The telemetry due at this tick: each port's packets, of every vehicle it
