@@ -293,21 +293,23 @@ class Station:
     # -- inbound ---------------------------------------------------------------------
     def deliver_fixes(self, sysids: list[int], fixes: list[Fix | None]) -> None:
         """A run of position fixes (``deliver`` of each, in order; None: a fix the edge
-        refused)."""
+        refused). One loop for a frame's run and for a fix alone: at 251 vehicles it is
+        the station's busiest. A fix from the future (a corrupt or forged stamp: taking
+        it would make every true fix after it look stale) is counted and dropped, in
+        lockstep past ``FIX_AHEAD_S`` ahead of the step, free-running when its clock
+        cannot be mapped (``_restamp``); so is one no newer than the last."""
         links = self.links
-        if not self.lockstep:
-            for sid, fix in zip(sysids, fixes, strict=True):
-                ls = links.get(sid)
-                if fix is not None and ls is not None:
-                    self._take_fix(ls, fix)
-            return
-        # Lockstep (the fix already in scenario time): ``_take_fix`` inline, the
-        # station's busiest loop at 251 vehicles.
-        ahead_s = self.t + FIX_AHEAD_S
+        lockstep = self.lockstep
+        ahead_s = self.t + FIX_AHEAD_S if lockstep else math.inf
         for sid, fix in zip(sysids, fixes, strict=True):
             ls = links.get(sid)
             if fix is None or ls is None:
                 continue
+            if not lockstep:  # in lockstep the fix is in scenario time already
+                fix = self._restamp(ls, fix)
+                if fix is None:
+                    ls.future_fixes += 1
+                    continue
             t_s = fix.t_s
             if t_s > ahead_s:
                 ls.future_fixes += 1
@@ -326,26 +328,6 @@ class Station:
             ls.fix = fix
             ls.last_heard_t_s = t_s
 
-    def _take_fix(self, ls: LinkState, value: Fix) -> None:
-        fix = value if self.lockstep else self._restamp(ls, value)
-        if fix is None or (self.lockstep and fix.t_s > self.t + FIX_AHEAD_S):
-            # From the future (a corrupt or forged stamp): taking it would make every
-            # true fix after it look stale.
-            ls.future_fixes += 1
-            return
-        prev = ls.fix
-        if prev is not None and fix.t_s <= prev.t_s:
-            ls.stale_fixes += 1
-            return
-        dt = fix.t_s - prev.t_s if prev is not None else 0.0
-        ls.turn_rate_rad_s = (
-            wrap_pi(fix.course_rad - prev.course_rad) / dt
-            if prev is not None and 0.0 < dt <= 1.0
-            else 0.0
-        )
-        ls.fix = fix
-        ls.last_heard_t_s = fix.t_s
-
     def deliver(self, sysid: int, value: Inbound) -> None:
         """One typed message from vehicle ``sysid``."""
         if isinstance(value, FrameMarker):
@@ -355,7 +337,7 @@ class Station:
         if ls is None:
             return
         if isinstance(value, Fix):
-            self._take_fix(ls, value)
+            self.deliver_fixes([sysid], [value])
         elif isinstance(value, Heartbeat):
             if value.is_gcs:
                 return
