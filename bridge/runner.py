@@ -154,6 +154,7 @@ def _keys(sc: Scenario, opts: RunOptions) -> dict[int, SigningKey]:
 def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: TextIO) -> _Flown:
     if not opts.lockstep:
         warm_up()  # before the vehicles start flying: compiled kernels, no stall later
+    sim_log = work / SIM_LOG  # its diagnostics (a file: a pipe nobody reads fills up)
     proc = (
         start_process(
             sc,
@@ -165,6 +166,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             tlog=opts.tlog_path,
             single_port=opts.single_port,
             signing_key=opts.signing_key,
+            stderr_path=sim_log,
             spin=opts.spin,
         )
         if sc.simulated
@@ -172,7 +174,6 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
     )
     gcs: MavlinkStation | None = None
     flown: _Flown | None = None
-    sim_log = work / SIM_LOG  # its diagnostics (a file: a pipe nobody reads fills up)
     try:
         conns = read_connections(proc, len(sc.simulated), sim_log) if proc is not None else {}
         conns.update({v.id: v.connection for v in sc.external if v.connection})

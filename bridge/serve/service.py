@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from bridge.launch import read_connections, start_process, stop_process
+from bridge.launch import SIM_LOG, read_connections, start_process, stop_process
 from bridge.runner import open_forwards, open_transports
 from bridge.scenario import Scenario
 from bridge.serve.audit import AuditLog
@@ -89,9 +89,9 @@ class Service:
                 lockstep=False,
                 speedup=opts.speedup,
                 truth=opts.truth_path,
-                stderr_path=work / "sim.log",
+                stderr_path=work / SIM_LOG,
             )
-            conns = read_connections(self.proc, len(sc.simulated), work / "sim.log")
+            conns = read_connections(self.proc, len(sc.simulated), work / SIM_LOG)
         conns.update({v.id: v.connection for v in sc.external if v.connection})
         # An external TCP vehicle may come up later, or restart: wait for it.
         transports = open_transports(conns, frozenset(v.id for v in sc.external))
