@@ -161,6 +161,8 @@ class Refusal:
 
 _LAT_E7_MAX, _LON_E7_MAX = 900_000_000, 1_800_000_000
 """The globe, in GLOBAL_POSITION_INT's degE7."""
+_FIX_BOUNDS = (_LAT_E7_MAX, _LON_E7_MAX, float(MAX_FIX_SPEED_CM_S))
+"""A plausible fix's bounds, as ``Decoder.fixes`` checks a frame of them."""
 
 
 def _plausible(lat_e7: int, lon_e7: int, speed_cm_s: float) -> bool:
@@ -196,8 +198,8 @@ class Decoder:
             np.zeros(2, _GPI_ROWS),
             np.zeros(1, _GPI_ROWS),
         ):
-            self.anchor.fixes_to_corridor(
-                rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"]
+            self.fixes(
+                rows["time_boot_ms"], rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"]
             )
 
     def fix(
@@ -216,34 +218,20 @@ class Decoder:
 
     def fixes(
         self,
-        time_boot_ms: list[int],
+        time_boot_ms: np.ndarray,
         lat_e7: np.ndarray,
         lon_e7: np.ndarray,
         alt_mm: np.ndarray,
         vx_cm_s: np.ndarray,
         vy_cm_s: np.ndarray,
     ) -> list[Fix | None]:
-        """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values.
-
-        The speed is the square root of the exact integer sum of squares: for integers
-        that is ``math.hypot``'s value to the bit (every pair up to 20,001 cm/s each way,
-        the plausibility bound and past it, and 5 million random int16 pairs, checked on
-        2026-12-21), so the check and the speed come out of numpy, and the fixes are
-        made by one ``map`` rather than a Python loop."""
-        n = len(time_boot_ms)
-        rows = self.anchor.fixes_to_corridor(lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s)
-        vx, vy = vx_cm_s.astype(np.int64), vy_cm_s.astype(np.int64)
-        speed = np.sqrt((vx * vx + vy * vy).astype(np.float64))
-        good = (
-            (np.abs(lat_e7.astype(np.int64)) <= _LAT_E7_MAX)
-            & (np.abs(lon_e7.astype(np.int64)) <= _LON_E7_MAX)
-            & (speed <= MAX_FIX_SPEED_CM_S)
+        """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values: the
+        conversion and the plausibility check in one compiled loop
+        (``GeoAnchor.fixes_to_corridor``), the fixes made by one ``map``."""
+        columns, good = self.anchor.fixes_to_corridor(
+            time_boot_ms, lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s, _FIX_BOUNDS
         )
-        t_s = np.fromiter(time_boot_ms, np.float64, n) / 1000.0
-        x, y, up, course = (rows[:, k].tolist() for k in range(4))
-        out: list[Fix | None] = list(
-            map(Fix, t_s.tolist(), x, y, up, (speed / 100.0).tolist(), course)
-        )
+        out: list[Fix | None] = list(map(Fix, *columns.tolist()))
         if not good.all():
             for k in np.flatnonzero(~good).tolist():
                 out[k] = None
@@ -259,9 +247,8 @@ class Decoder:
         """``fix_frames`` for the payloads already one after another (``Rows``)."""
         rows = np.frombuffer(rows_bytes, dtype=_GPI_ROWS)
         return self.fixes(
-            rows["time_boot_ms"].tolist(),
-            rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"],
-        )  # fmt: skip
+            rows["time_boot_ms"], rows["lat"], rows["lon"], rows["alt"], rows["vx"], rows["vy"]
+        )
 
     def fix_frame(self, frame: Frame) -> Fix | None:
         """``fix`` for one GLOBAL_POSITION_INT frame, unpacked with one ``struct`` call."""

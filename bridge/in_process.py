@@ -99,7 +99,7 @@ class _ToStation:
             idx = np.concatenate([k[0] for k in kept])
             payload = np.frombuffer(b"".join(k[1].tobytes() for k in kept), kept[0][1].dtype)
         values = self.decoder.fixes(
-            payload["time_boot_ms"].tolist(),
+            payload["time_boot_ms"],
             payload["lat"], payload["lon"], payload["alt"], payload["vx"], payload["vy"],
         )  # fmt: skip
         self.station.deliver_fixes(self.sysids[idx].tolist(), values)

@@ -220,7 +220,7 @@ def test_a_frame_of_fixes_converts_to_the_same_bits_as_one_at_a_time() -> None:
             [(20000, 0), (16000, 12000), (-12000, 16000), (16000, 12001), (0, -20001)]
         ):
             vx[11 + 7 * k], vy[11 + 7 * k] = n_cm, e_cm
-        t_ms = rng.integers(0, 2**32, n).tolist()
+        t_ms = rng.integers(0, 2**32, n).astype(np.uint32)
         one, batch = Decoder(a), Decoder(a)
         singles = [
             one.fix(int(t), int(la), int(lo), int(al), int(x), int(y))

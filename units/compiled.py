@@ -64,20 +64,30 @@ def fixes_to_corridor(
     sin_bearing: float,
     cos_bearing: float,
     bearing_deg: float,
+    time_boot_ms: np.ndarray,
     lat_e7: np.ndarray,
     lon_e7: np.ndarray,
     alt_mm: np.ndarray,
     vn_cm_s: np.ndarray,
     ve_cm_s: np.ndarray,
+    bounds: tuple[int, int, float],
     out: np.ndarray,
+    good: np.ndarray,
 ) -> None:
-    """GLOBAL_POSITION_INT rows -> corridor (x, y, up, course) into ``out`` (n by 4):
-    ``GeoAnchor.fix_to_corridor`` for a whole frame of fixes, the same operations in
-    the same order, so the same bits (a test checks). The speed is left to the caller:
-    CPython's ``math.hypot`` is its own algorithm, not C's."""
+    """GLOBAL_POSITION_INT rows -> corridor fixes, as columns into ``out`` (6 by n):
+    time (s), x, y, up, speed (m/s), course. ``GeoAnchor.fix_to_corridor`` for a whole
+    frame of fixes, the same operations in the same order, so the same bits (a test
+    checks). ``good[i]``: row i within ``bounds`` (|lat|, |lon| in degE7, the speed in
+    cm/s at most).
+
+    The speed is the square root of the exact integer sum of squares: for integers that
+    is CPython's ``math.hypot`` to the bit (its own algorithm, not C's hypot), checked
+    for every pair up to 20,001 cm/s each way and on 5 million random int16 pairs
+    (2026-12-21)."""
     deg = math.pi / 180.0
     to_deg = 180.0 / math.pi
     two_pi = 2.0 * math.pi
+    lat_max, lon_max, speed_max = bounds
     for i in range(lat_e7.size):
         lat = (lat_e7[i] / 1e7) * deg
         lon = (lon_e7[i] / 1e7) * deg
@@ -90,12 +100,21 @@ def fixes_to_corridor(
         east = rot[0, 0] * dx + rot[0, 1] * dy
         north = rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz
         up = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
-        heading = (math.atan2(float(ve_cm_s[i]), float(vn_cm_s[i])) * to_deg) % 360.0
+        vn, ve = np.int64(vn_cm_s[i]), np.int64(ve_cm_s[i])
+        heading = (math.atan2(float(ve), float(vn)) * to_deg) % 360.0
         course = ((bearing_deg - heading) * deg + math.pi) % two_pi - math.pi
-        out[i, 0] = east * sin_bearing + north * cos_bearing
-        out[i, 1] = -east * cos_bearing + north * sin_bearing
-        out[i, 2] = up
-        out[i, 3] = course
+        speed_cm_s = math.sqrt(float(vn * vn + ve * ve))
+        out[0, i] = time_boot_ms[i] / 1000.0
+        out[1, i] = east * sin_bearing + north * cos_bearing
+        out[2, i] = -east * cos_bearing + north * sin_bearing
+        out[3, i] = up
+        out[4, i] = speed_cm_s / 100.0
+        out[5, i] = course
+        good[i] = (
+            abs(np.int64(lat_e7[i])) <= lat_max
+            and abs(np.int64(lon_e7[i])) <= lon_max
+            and speed_cm_s <= speed_max
+        )
 
 
 @jit

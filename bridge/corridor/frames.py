@@ -108,23 +108,27 @@ class GeoAnchor:
 
     def fixes_to_corridor(
         self,
+        time_boot_ms: np.ndarray,
         lat_e7: np.ndarray,
         lon_e7: np.ndarray,
         alt_mm: np.ndarray,
         vn_cm_s: np.ndarray,
         ve_cm_s: np.ndarray,
-    ) -> np.ndarray:
+        bounds: tuple[int, int, float],
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``fix_to_corridor`` for a frame of fixes at once (one compiled loop, the
-        same bits): rows of corridor (x, y, up, course); the speed is not in it."""
+        same bits): (columns of time in s, x, y, up, speed in m/s and course; whether
+        each row is within ``bounds``: |lat|, |lon| in degE7, speed in cm/s)."""
         from units.compiled import fixes_to_corridor
 
-        out = np.empty((lat_e7.size, 4))
+        n = lat_e7.size
+        out, good = np.empty((6, n)), np.empty(n, dtype=np.bool_)
         frame = self._frame
         fixes_to_corridor(
             frame.ecef_rotation, frame.ecef_origin, self._sb, self._cb, self.bearing_deg,
-            lat_e7, lon_e7, alt_mm, vn_cm_s, ve_cm_s, out,
+            time_boot_ms, lat_e7, lon_e7, alt_mm, vn_cm_s, ve_cm_s, bounds, out, good,
         )  # fmt: skip
-        return out
+        return out, good
 
     def course_to_heading_deg(self, course_rad: float) -> float:
         return course_to_heading_deg(course_rad, self.bearing_deg)
