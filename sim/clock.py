@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
 
+import numpy as np
+
 from transport.clock import SteppedClock, WallClock, cpu_process_s
 
 
@@ -69,6 +71,18 @@ class SimClock:
     def t_at(self, ticks: int) -> float:
         """Simulated time at tick ``ticks``."""
         return ticks * self.tick_s
+
+    def t_at_ticks(self, first: int, count: int) -> np.ndarray:
+        """``t_at`` of ticks ``first`` to ``first + count - 1``, as an array (the same
+        floats: the tick count times the tick, in float64)."""
+        return np.arange(first, first + count) * self.tick_s
+
+    def boot_ms_at_ticks(self, first: int, count: int) -> np.ndarray:
+        """``boot_ms_at`` of the same ticks, wrapped to 32 bits as MAVLink carries it
+        (the same integers: ``np.rint`` rounds half to even, as ``round`` does)."""
+        ms: np.ndarray = np.rint(self.t_at_ticks(first, count) * 1000.0).astype(np.int64)
+        ms &= 0xFFFFFFFF
+        return ms
 
     def ticks_for(self, period_s: float) -> int:
         """A period as a whole number of ticks (at least one)."""

@@ -334,21 +334,18 @@ class FleetMavlink:
         if not positions.size:
             return beats
         fixes = self._framed(POSITION, positions, rows)
-        # A vehicle with a HEARTBEAT comes first, its fix (if it has one) right after.
-        row_of = np.full(self.sysids.size, -1, dtype=np.int64)
-        row_of[positions] = np.arange(positions.size)
-        rows_of_beats = row_of[heartbeats]
+        # A vehicle with a HEARTBEAT comes first, its fix (if it has one) right after;
+        # then the other fixes in row order. (In Python: a tick has a few of each.)
+        row_of = {v: k for k, v in enumerate(positions.tolist())}
         out: list[bytes] = []
-        for beat, k in zip(beats, rows_of_beats.tolist(), strict=True):
+        taken: set[int] = set()
+        for beat, v in zip(beats, heartbeats.tolist(), strict=True):
             out.append(beat)
-            if k >= 0:
+            k = row_of.get(v)
+            if k is not None:
                 out.append(fixes[k])
-        if (rows_of_beats < 0).all():
-            out += fixes
-        else:
-            rest = np.ones(positions.size, dtype=np.bool_)
-            rest[rows_of_beats[rows_of_beats >= 0]] = False
-            out += [fixes[k] for k in np.flatnonzero(rest).tolist()]
+                taken.add(k)
+        out += fixes if not taken else [f for k, f in enumerate(fixes) if k not in taken]
         return out
 
     def batch_due(self, tick: int) -> tuple[np.ndarray, np.ndarray] | None:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from itertools import accumulate
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -486,11 +485,10 @@ class Simulator:
         clock = self.clock
         ticks = clock.ticks
         idx = np.concatenate(rows)
-        starts = np.array([0, *accumulate(r.size for r in rows)], dtype=np.int64)
+        starts = np.zeros(k + 1, dtype=np.int64)
+        np.cumsum([r.size for r in rows], out=starts[1:])
         # The stamps of each tick's fixes, once the clock has advanced to it.
-        boot = np.array(
-            [clock.boot_ms_at(ticks + s + 1) & 0xFFFFFFFF for s in range(k)], dtype=np.int64
-        )
+        boot = clock.boot_ms_at_ticks(ticks + 1, k)
         payload = self.mav.position_rows(idx.size)
         until = self.cfg.closest_until_s
         near_m = np.empty(k)
@@ -507,7 +505,7 @@ class Simulator:
         if self.truth is not None:
             truth = np.empty((k, self.fleet.count), dtype=TRUTH_DTYPE)
             truth["sysid"] = self._truth_rows["sysid"]
-            times = np.array([clock.t_at(ticks + s + 1) for s in range(k)])[:, None]
+            times = clock.t_at_ticks(ticks + 1, k)[:, None]
             self._write_truth(truth, times, *states.swapaxes(0, 1))
         if until is not None:
             # The ticks up to ``until`` (a first run of the batch); of them, the first at

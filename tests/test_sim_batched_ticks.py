@@ -253,3 +253,22 @@ def test_ticks_with_heartbeats_due_run_batched(loop: str, monkeypatch: pytest.Mo
     assert run_scenario(sc, RunOptions(loop=Loop(loop), quiet=True)).ok
     assert sum(beats) >= 7 * 50  # each vehicle's 1 Hz heartbeat, nearly all batched
     assert len(single) < 60  # of 3,000 ticks
+
+
+@pytest.mark.parametrize("tick_s", [0.02, 0.01, 1 / 60, 0.0123, 0.1])
+def test_the_clock_gives_a_runs_times_and_stamps_as_tick_by_tick(tick_s: float) -> None:
+    """A batched run takes its ticks' times and ``time_boot_ms`` stamps from the clock
+    as arrays (``SimClock.t_at_ticks``, ``boot_ms_at_ticks``); they are the floats and
+    integers the tick-by-tick methods give, halves rounded to even as ``round`` does and
+    the stamps wrapped to 32 bits as MAVLink carries them (49.7 days at 50 Hz)."""
+    from sim.clock import SimClock
+
+    clock = SimClock(tick_s, ClockMode.LOCKSTEP)
+    wrap = round(2**32 / 1000.0 / tick_s)
+    for first in (0, 1, 98_765, 3_000_001, wrap - 20_000):
+        count = 40_000
+        ticks = range(first, first + count)
+        stamps = clock.boot_ms_at_ticks(first, count)
+        assert stamps.tolist() == [clock.boot_ms_at(t) & 0xFFFFFFFF for t in ticks]
+        assert clock.t_at_ticks(first, count).tolist() == [clock.t_at(t) for t in ticks]
+    assert stamps.min() < 1_000 and stamps.max() > 2**32 - 1_000  # across the wrap
