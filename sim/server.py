@@ -120,6 +120,8 @@ class Simulator:
             for i in port.vehicles:
                 self._port_of[i] = port
         self.truth: TruthLog | None = None
+        self._truth_kept: list[tuple[np.ndarray, ...]] = []
+        """Batched ticks' truth rows not yet written (``_write_kept_truth``)."""
         self.closest: tuple[float, float, int, int] | None = None
         """(metres, t_s, sysid, sysid) of the closest approach so far (``closest_until_s``)."""
         self._plain_rows: list[np.ndarray] = []
@@ -371,6 +373,7 @@ class Simulator:
         self.fleet.step(t, self.cfg.tick_s)
         self.clock.advance()
         if self.truth is not None:
+            self._write_kept_truth()
             st = self.fleet.state
             self._write_truth(
                 self._truth_rows, self.clock.t_s,
@@ -397,7 +400,7 @@ class Simulator:
 
     def send_marker(self) -> None:
         """The TIMESYNC request ``tc1 = 0, ts1 = frame_ns`` from the first vehicle."""
-        self.mav.send_msg(0, mavlink.MAVLink_timesync_message(0, self.frame_ns))
+        self.mav.timesync_request(0, self.frame_ns)
 
     @property
     def answered(self) -> bool:
@@ -441,6 +444,8 @@ class Simulator:
         through one compiled call each (``_ticks_batched``), their ports drained after
         the run: in lockstep nothing comes in mid-frame but what a peer outside the
         handshake sends (a MAVProxy, say), whose timing is the wall's anyway."""
+        if self._truth_kept:
+            self._write_kept_truth()
         if not drained:
             self.drain()
         n = self.clock.ticks_for(self.cfg.frame_s)
@@ -502,11 +507,12 @@ class Simulator:
         )  # fmt: skip
         self.fleet.t_s = clock.t_at(ticks + k - 1)
         clock.advance(k)
-        if self.truth is not None:
-            truth = np.empty((k, self.fleet.count), dtype=TRUTH_DTYPE)
-            truth["sysid"] = self._truth_rows["sysid"]
+        if self.truth is not None:  # written once the frame's marker is out
+            f = self.fleet
             times = clock.t_at_ticks(ticks + 1, k)[:, None]
-            self._write_truth(truth, times, *states.swapaxes(0, 1))
+            self._truth_kept.append(
+                (times, states, f.state.up_m.copy(), f.mode.copy(), f.failsafe.copy())
+            )
         if until is not None:
             # The ticks up to ``until`` (a first run of the batch); of them, the first at
             # the smallest distance is the one a tick-by-tick ``_keep_closest`` would keep.
@@ -570,22 +576,40 @@ class Simulator:
         speed_m_s: np.ndarray,
         course_rad: np.ndarray,
         lat_accel_m_s2: np.ndarray,
+        up_mode_failsafe: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Fill the truth log's ``rows`` (their system ids set) and write them: one
         tick's (a row a vehicle), or a batch's (``(ticks, vehicles)``, ``t_s`` a
         column); altitude, mode and failsafe as they are now (a batch's plain ticks
-        leave them as they were)."""
+        leave them as they were) or as they were then (``up_mode_failsafe``)."""
         assert self.truth is not None
+        f = self.fleet
+        up, mode, failsafe = up_mode_failsafe or (f.state.up_m, f.mode, f.failsafe)
         rows["t_s"] = t_s
         rows["east_m"] = east_m
         rows["north_m"] = north_m
-        rows["up_m"] = self.fleet.state.up_m
+        rows["up_m"] = up
         rows["speed_m_s"] = speed_m_s
         rows["course_rad"] = course_rad
         rows["lat_accel_m_s2"] = lat_accel_m_s2
-        rows["mode"] = self.fleet.mode
-        rows["failsafe"] = self.fleet.failsafe
+        rows["mode"] = mode
+        rows["failsafe"] = failsafe
         self.truth.write(rows)
+
+    def _write_kept_truth(self) -> None:
+        """Write the batched ticks' truth rows kept so far, in order. In lockstep that
+        is done once the frame's marker has gone out, while the peer steps, not
+        before it (at 251 vehicles, 0.1 ms a frame); in process, as the next frame
+        starts; before any later row, and at ``flush``."""
+        kept, self._truth_kept = self._truth_kept, []
+        for times, states, *then in kept:
+            rows = np.empty((times.shape[0], self.fleet.count), dtype=TRUTH_DTYPE)
+            rows["sysid"] = self._truth_rows["sysid"]
+            up, mode, failsafe = then
+            east, north, speed, course, lat_accel = states.swapaxes(0, 1)
+            self._write_truth(
+                rows, times, east, north, speed, course, lat_accel, (up, mode, failsafe)
+            )
 
     def _wait_for_peer(self) -> None:
         wall = self.clock.wall
@@ -598,6 +622,8 @@ class Simulator:
             if now - last_send >= 0.5:
                 self.send_marker()
                 last_send = now
+                if self._truth_kept:  # while the peer steps
+                    self._write_kept_truth()
             if now >= next_warn:
                 silent = now - started
                 who = "a lockstep peer" if not self._ever_answered else "the lockstep peer"
@@ -651,6 +677,7 @@ class Simulator:
 
     def flush(self) -> None:
         if self.truth is not None:
+            self._write_kept_truth()
             self.truth.flush()
         if self.tlog is not None:
             self.tlog.flush()
@@ -681,6 +708,7 @@ class Simulator:
                 flush=True,
             )
         if self.truth is not None:
+            self._write_kept_truth()
             self.truth.close()
         if self.tlog is not None:
             self.tlog.close()
