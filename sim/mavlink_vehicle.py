@@ -126,6 +126,11 @@ _ACK = struct.Struct("<HBBiBB")
 target system and component)."""
 _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK_CRC_EXTRA = bytes([M.MAVLink_command_ack_message.crc_extra])
+_HEARTBEAT = struct.Struct("<IBBBBB")
+"""HEARTBEAT's payload in wire order (custom mode, type, autopilot, base mode, system
+status, MAVLink version)."""
+_HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
+_HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
 _TIMESYNC = struct.Struct("<qqBB")
 """TIMESYNC's payload in wire order (tc1, ts1, target system and component)."""
 _TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
@@ -235,6 +240,7 @@ class FleetMavlink:
         self.statustext_sent = 0
         self._served: dict[int, list[int]] = {}
         self._heartbeats: dict[tuple[int, bool, int, bool], Any] = {}
+        self._heartbeat_bodies: dict[tuple[int, bool, int, bool], bytes] = {}
 
     # -- telemetry ---------------------------------------------------------------
     def snapshot(self) -> Snapshot:
@@ -417,6 +423,8 @@ class FleetMavlink:
 
     def packets(self, msg_id: int, idx: np.ndarray) -> list[bytes]:
         """Packed ``msg_id`` for the vehicles ``idx`` (empty if not a known message)."""
+        if msg_id == _HEARTBEAT_ID:
+            return self._heartbeat_packets(idx)
         if msg_id in self.framers:
             payload = self._fast_payload(msg_id, self.framers[msg_id].empty(idx.size), idx)
             return self._framed(msg_id, idx, payload)
@@ -450,6 +458,29 @@ class FleetMavlink:
     def statustext(self, i: int, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
         self.send_msg(i, M.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
         self.statustext_sent += 1
+
+    def _heartbeat_packets(self, idx: np.ndarray) -> list[bytes]:
+        """The HEARTBEATs of vehicles ``idx``, framed from a payload kept for each
+        state: the bytes ``VehicleMav.pack`` gives for ``heartbeat``'s message
+        (``tests/test_sim_commands.py``), without packing it anew."""
+        f = self.fleet
+        bodies = self._heartbeat_bodies
+        keys = zip(
+            f.mode[idx].tolist(), f.armed[idx].tolist(), f.failsafe[idx].tolist(),
+            f.landed[idx].tolist(), strict=True,
+        )  # fmt: skip
+        out = []
+        for i, key in zip(idx.tolist(), keys, strict=True):
+            body = bodies.get(key)
+            if body is None:
+                msg = self.heartbeat(i)
+                body = _HEARTBEAT.pack(
+                    msg.custom_mode, msg.type, msg.autopilot, msg.base_mode,
+                    msg.system_status, msg.mavlink_version,
+                )  # fmt: skip
+                bodies[key] = body
+            out.append(self.vehicles[i].frame(_HEARTBEAT_ID, _HEARTBEAT_CRC_EXTRA, body))
+        return out
 
     def heartbeat(self, i: int) -> Any:
         f = self.fleet

@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.links import Link
 from mavcodec import FrameReader, Rows
-from sim.autopilot import VehicleInit
+from sim.autopilot import Mode, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import Port, ReceivedRows
@@ -209,6 +209,34 @@ def test_a_frame_marker_packed_here_is_what_pymavlink_packs() -> None:
             (got,) = end.receive()
             assert got.data == want
             assert int(v.seqs[v.index]) == (seq + 1) % 256
+
+
+def test_heartbeats_packed_here_are_what_pymavlink_packs() -> None:
+    """A tick's HEARTBEATs are framed from a payload kept for each vehicle state
+    (``FleetMavlink._heartbeat_packets``): pymavlink's bytes for the message
+    ``heartbeat`` makes, at each vehicle's next sequence numbers, through every mode,
+    armed, failsafe and landed state."""
+    rng = random.Random(3)
+    sim, end = _sim(None)
+    f = sim.fleet
+    with sim:
+        sim.begin()
+        end.receive()
+        for _ in range(200):
+            idx = np.array(sorted(rng.sample(range(COUNT), rng.randint(1, COUNT))))
+            for i in idx.tolist():
+                f.mode[i] = rng.choice(list(Mode))
+                f.armed[i] = rng.random() < 0.7
+                f.failsafe[i] = rng.randrange(3)
+                f.landed[i] = rng.random() < 0.3
+            want = []
+            for i in idx.tolist():
+                v = sim.mav.vehicles[i]
+                codec = M.MAVLink(None, v.sysid, 1)
+                codec.seq = int(v.seqs[v.index])
+                want.append(bytes(sim.mav.heartbeat(i).pack(codec)))
+            assert sim.mav.packets(M.MAVLINK_MSG_ID_HEARTBEAT, idx) == want
+    assert len(sim.mav._heartbeat_bodies) > 20
 
 
 def test_rows_carry_each_senders_component_and_sequence() -> None:
