@@ -319,7 +319,18 @@ def wire_float(value: float) -> float:
         return math.copysign(math.inf, value)
 
 
+_F32X3 = struct.Struct("<3f")
+
+
 def command_long(target: int, command: int, *params: float) -> Any:
+    """COMMAND_LONG to ``target``'s autopilot, its parameters as the wire carries them
+    (``wire_float``; the rest 0). Three of them, a setpoint's, in one ``struct`` call."""
+    if len(params) == 3:
+        try:
+            p1, p2, p3 = _F32X3.unpack(_F32X3.pack(*params))
+        except OverflowError:
+            p1, p2, p3 = (wire_float(v) for v in params)
+        return M.MAVLink_command_long_message(target, 1, command, 0, p1, p2, p3, 0.0, 0.0, 0.0, 0.0)
     p = [wire_float(v) for v in params] + [0.0] * (7 - len(params))
     return M.MAVLink_command_long_message(target, 1, command, 0, *p)
 

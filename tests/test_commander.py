@@ -169,6 +169,39 @@ def test_a_wire_float_is_numpys_float32_cast() -> None:
     assert math.isnan(wire_float(math.nan))
 
 
+def test_a_setpoints_parameters_are_each_a_wire_float() -> None:
+    """``command_long`` casts a setpoint's three parameters in one ``struct`` call: each
+    is ``wire_float`` of its value to the bit (NaN, the infinities past float32's
+    range, -0.0), with one of them out of range too, and the packed frame is the same."""
+    import math
+    import random
+
+    from bridge.edge import command_long, wire_float
+
+    rng = random.Random(8)
+    odd = [0, 2, -0.0, math.nan, math.inf, -math.inf, 3.4028236e38, -1e39, 1e-46, 1e300]
+    codec = M.MAVLink(None, 255, 190)
+    for _ in range(20_000):
+        params = [
+            rng.choice(odd)
+            if rng.random() < 0.2
+            else rng.uniform(-1, 1) * 10.0 ** rng.randint(-45, 45)
+            for _ in range(3)
+        ]
+        msg = command_long(7, M.MAV_CMD_GUIDED_CHANGE_HEADING, *params)
+        got = (msg.param1, msg.param2, msg.param3)
+        for g, v in zip(got, params, strict=True):
+            want = wire_float(v)
+            assert (math.isnan(g) and math.isnan(want)) or (
+                g == want and math.copysign(1.0, g) == math.copysign(1.0, want)
+            ), (params, got)
+        assert (msg.param4, msg.param5, msg.param6, msg.param7) == (0.0, 0.0, 0.0, 0.0)
+        one_by_one = M.MAVLink_command_long_message(
+            7, 1, M.MAV_CMD_GUIDED_CHANGE_HEADING, 0, *map(wire_float, params), 0, 0, 0, 0
+        )
+        assert msg.pack(codec) == one_by_one.pack(codec)
+
+
 def test_a_keep_alive_resends_the_message_sent_but_never_twice_in_a_frame() -> None:
     """A keep-alive of an unchanged setpoint sends the same message object again (no
     new one made); a second send of one command in the same frame is a new object (a
