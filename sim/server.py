@@ -483,9 +483,10 @@ class Simulator:
     def _ticks_batched(self, k: int) -> None:
         """The next ``k`` plain ticks (``_plain_ticks``) in one compiled call
         (``sim.kernels.frame_ticks``): the same kernels as ``_tick``, in the same order,
-        so the same bits. Then, in tick order, the truth log's rows, the heartbeats and
-        the fixes: to the sink in process, else each tick's in its own datagrams, as
-        ``_tick`` sends them (so a lossy link drops the same ones)."""
+        so the same bits. Then the truth log's rows are kept for later
+        (``_write_kept_truth``), and in tick order the heartbeats and the fixes go: to
+        the sink in process, else each tick's in its own datagrams, as ``_tick`` sends
+        them (so a lossy link drops the same ones)."""
         rows = self._plain_rows[:k]
         clock = self.clock
         ticks = clock.ticks
