@@ -444,8 +444,7 @@ class Simulator:
         through one compiled call each (``_ticks_batched``), their ports drained after
         the run: in lockstep nothing comes in mid-frame but what a peer outside the
         handshake sends (a MAVProxy, say), whose timing is the wall's anyway."""
-        if self._truth_kept:
-            self._write_kept_truth()
+        self._write_kept_truth()
         if not drained:
             self.drain()
         n = self.clock.ticks_for(self.cfg.frame_s)
@@ -602,11 +601,12 @@ class Simulator:
         is done once the frame's marker has gone out, while the peer steps, not
         before it (at 251 vehicles, 0.1 ms a frame); in process, as the next frame
         starts; before any later row, and at ``flush``."""
+        if not self._truth_kept:
+            return
         kept, self._truth_kept = self._truth_kept, []
-        for times, states, *then in kept:
+        for times, states, up, mode, failsafe in kept:
             rows = np.empty((times.shape[0], self.fleet.count), dtype=TRUTH_DTYPE)
             rows["sysid"] = self._truth_rows["sysid"]
-            up, mode, failsafe = then
             east, north, speed, course, lat_accel = states.swapaxes(0, 1)
             self._write_truth(
                 rows, times, east, north, speed, course, lat_accel, (up, mode, failsafe)
@@ -623,8 +623,7 @@ class Simulator:
             if now - last_send >= 0.5:
                 self.send_marker()
                 last_send = now
-                if self._truth_kept:  # while the peer steps
-                    self._write_kept_truth()
+                self._write_kept_truth()  # while the peer steps
             if now >= next_warn:
                 silent = now - started
                 who = "a lockstep peer" if not self._ever_answered else "the lockstep peer"
