@@ -131,10 +131,6 @@ _HEARTBEAT = struct.Struct("<IBBBBB")
 status, MAVLink version)."""
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
 _HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
-_TIMESYNC = struct.Struct("<qqBB")
-"""TIMESYNC's payload in wire order (tc1, ts1, target system and component)."""
-_TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
-_TIMESYNC_CRC_EXTRA = bytes([M.MAVLink_timesync_message.crc_extra])
 _COMMAND_LONG_ROWS = payload_dtype(M.MAVLink_command_long_message)
 _COMMAND_LONG_FIELDS = (
     "target_system", "target_component", "command", "confirmation",
@@ -438,16 +434,6 @@ class FleetMavlink:
 
     def supports(self, msg_id: int) -> bool:
         return msg_id in self.framers or self.build(0, msg_id) is not None
-
-    def timesync_request(self, i: int, ts1: int) -> None:
-        """Vehicle ``i``'s TIMESYNC request ``tc1 = 0, ts1`` (a lockstep frame's
-        marker): packed here, the bytes ``send_msg`` sends for pymavlink's message
-        (``tests/test_sim_commands.py``), without making it."""
-        if self.direct is not None:
-            self.direct.message(i, M.MAVLink_timesync_message(0, ts1))
-            return
-        body = _TIMESYNC.pack(0, ts1, 0, 0)
-        self.send(i, [self.vehicles[i].frame(_TIMESYNC_ID, _TIMESYNC_CRC_EXTRA, body)])
 
     def send_msg(self, i: int, msg: Any) -> None:
         if self.direct is not None:

@@ -400,7 +400,7 @@ class Simulator:
 
     def send_marker(self) -> None:
         """The TIMESYNC request ``tc1 = 0, ts1 = frame_ns`` from the first vehicle."""
-        self.mav.timesync_request(0, self.frame_ns)
+        self.mav.send_msg(0, mavlink.MAVLink_timesync_message(0, self.frame_ns))
 
     @property
     def answered(self) -> bool:

@@ -187,30 +187,6 @@ def test_a_command_ack_packed_here_is_what_pymavlink_packs() -> None:
             assert int(v.seqs[v.index]) == (seq + 1) % 256
 
 
-def test_a_frame_marker_packed_here_is_what_pymavlink_packs() -> None:
-    """The lockstep marker (TIMESYNC tc1 = 0, ts1 = the frame's time in ns) is packed
-    with one ``struct`` call (``FleetMavlink.timesync_request``): pymavlink's bytes, at
-    the vehicle's next sequence number, for times from 0 to past 2**32 ns and int64's
-    end."""
-    rng = random.Random(7)
-    sim, end = _sim(None)
-    with sim:
-        sim.begin()
-        end.receive()
-        for k in range(300):
-            i = rng.randrange(COUNT)
-            ts1 = [0, 100_000_000 * k, rng.randrange(2**33), 2**63 - 1][k % 4]
-            v = sim.mav.vehicles[i]
-            seq = int(v.seqs[v.index])
-            codec = M.MAVLink(None, v.sysid, 1)
-            codec.seq = seq
-            want = bytes(M.MAVLink_timesync_message(0, ts1).pack(codec))
-            sim.mav.timesync_request(i, ts1)
-            (got,) = end.receive()
-            assert got.data == want
-            assert int(v.seqs[v.index]) == (seq + 1) % 256
-
-
 def test_heartbeats_packed_here_are_what_pymavlink_packs() -> None:
     """A tick's HEARTBEATs are framed from a payload kept for each vehicle state
     (``FleetMavlink._heartbeat_packets``): pymavlink's bytes for the message
