@@ -74,6 +74,15 @@ def is_plain(msg_id: int) -> bool:
     return msg_id in _PLAIN
 
 
+def body(msg: Any) -> bytes | None:
+    """The payload of a plain message at full length, in wire order (``frame_v2``
+    frames it); None for any other."""
+    layout = _BY_CLASS.get(type(msg))
+    if layout is None:
+        return None
+    return layout.unpacker.pack(*layout.wire_values(msg))
+
+
 def pack(msg: Any, seq: int, sysid: int, compid: int) -> bytes | None:
     """The MAVLink 2 frame (unsigned) of a plain message; None for any other (pack it
     with pymavlink)."""

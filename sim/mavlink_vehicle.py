@@ -126,9 +126,6 @@ _ACK = struct.Struct("<HBBiBB")
 target system and component)."""
 _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK_CRC_EXTRA = bytes([M.MAVLink_command_ack_message.crc_extra])
-_HEARTBEAT = struct.Struct("<IBBBBB")
-"""HEARTBEAT's payload in wire order (custom mode, type, autopilot, base mode, system
-status, MAVLink version)."""
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
 _HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
 _COMMAND_LONG_ROWS = payload_dtype(M.MAVLink_command_long_message)
@@ -459,12 +456,9 @@ class FleetMavlink:
         for i, key in zip(idx.tolist(), keys, strict=True):
             body = bodies.get(key)
             if body is None:
-                msg = self.heartbeat(i)
-                body = _HEARTBEAT.pack(
-                    msg.custom_mode, msg.type, msg.autopilot, msg.base_mode,
-                    msg.system_status, msg.mavlink_version,
-                )  # fmt: skip
-                bodies[key] = body
+                made = plain.body(self.heartbeat(i))
+                assert made is not None  # HEARTBEAT is a plain message
+                body = bodies[key] = made
             out.append(self.vehicles[i].frame(_HEARTBEAT_ID, _HEARTBEAT_CRC_EXTRA, body))
         return out
 
