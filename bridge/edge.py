@@ -319,20 +319,20 @@ def wire_float(value: float) -> float:
         return math.copysign(math.inf, value)
 
 
-_F32X3 = struct.Struct("<3f")
+_F32S = tuple(struct.Struct(f"<{n}f") for n in range(8))
+"""float32 packing of 0 to 7 parameters at once."""
+_ZEROS = (0.0,) * 7
 
 
 def command_long(target: int, command: int, *params: float) -> Any:
     """COMMAND_LONG to ``target``'s autopilot, its parameters as the wire carries them
-    (``wire_float``; the rest 0). Three of them, a setpoint's, in one ``struct`` call."""
-    if len(params) == 3:
-        try:
-            p1, p2, p3 = _F32X3.unpack(_F32X3.pack(*params))
-        except OverflowError:
-            p1, p2, p3 = (wire_float(v) for v in params)
-        return M.MAVLink_command_long_message(target, 1, command, 0, p1, p2, p3, 0.0, 0.0, 0.0, 0.0)
-    p = [wire_float(v) for v in params] + [0.0] * (7 - len(params))
-    return M.MAVLink_command_long_message(target, 1, command, 0, *p)
+    (each ``wire_float``, all in one ``struct`` call; the rest 0)."""
+    f32 = _F32S[len(params)]
+    try:
+        p = f32.unpack(f32.pack(*params))
+    except OverflowError:
+        p = tuple(map(wire_float, params))
+    return M.MAVLink_command_long_message(target, 1, command, 0, *p, *_ZEROS[len(params) :])
 
 
 def message_interval(target: int, msg_id: int, interval_us: float) -> Any:
