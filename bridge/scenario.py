@@ -55,10 +55,19 @@ class VehicleSpec:
     """'arduplane', 'sim' or 'auto' (from its HEARTBEAT)."""
     signing_key: SigningKey | None = None
     """An external vehicle's MAVLink 2 signing key (``signing_key: FILE``)."""
+    start: tuple[float, float, float] | None = None
+    """A simulated vehicle that starts off its lane (``start: {x_m, y_m, heading_deg}``):
+    corridor x and y and its compass heading at t = 0; it joins its lane in flight, as
+    an external vehicle does."""
 
     @property
     def external(self) -> bool:
         return self.source == "external"
+
+    @property
+    def joins(self) -> bool:
+        """It joins its lane in flight (external, or simulated with a ``start``)."""
+        return self.external or self.start is not None
 
 
 @dataclass(frozen=True)
@@ -146,6 +155,11 @@ class Scenario:
     def initial_pose(self, v: VehicleSpec) -> tuple[float, float, float, float]:
         """Corridor (x, y, course, speed) at t = 0."""
         p = self.design.params
+        if v.start is not None:
+            x, y, heading = v.start
+            lane_speed = p.main_lane_speed_m_s if v.lane == "main" else p.slot_speed_m_s
+            speed = v.speed_m_s if v.speed_m_s is not None else lane_speed
+            return x, y, self.anchor.heading_to_course_rad(heading), speed
         if v.lane == "main":
             assert v.x_m is not None
             speed = v.speed_m_s if v.speed_m_s is not None else p.main_lane_speed_m_s
@@ -423,7 +437,7 @@ def _vehicles(
             v,
             path,
             {"id", "lane"},
-            {"x_m", "slot", "speed_m_s", "source", "connection", "profile", "signing_key"},
+            {"x_m", "slot", "speed_m_s", "source", "connection", "profile", "signing_key", "start"},
         )
         source = m.get("source", "sim")
         if source not in ("sim", "external"):
@@ -462,7 +476,25 @@ def _vehicles(
                 key = SigningKey.from_file(key_path)
             except SigningError as exc:
                 raise doc.error(f"{path}.signing_key", str(exc)) from None
-        extra = {"source": source, "connection": connection, "profile": profile, "signing_key": key}
+        start = None
+        if "start" in m:
+            if source == "external":
+                raise doc.error(
+                    f"{path}.start", "an external vehicle starts wherever it is (no start)"
+                )
+            sm = _mapping(doc, m["start"], f"{path}.start", {"x_m", "y_m", "heading_deg"}, set())
+            start = (
+                _number(doc, sm["x_m"], f"{path}.start.x_m"),
+                _number(doc, sm["y_m"], f"{path}.start.y_m"),
+                _number(doc, sm["heading_deg"], f"{path}.start.heading_deg"),
+            )
+        extra = {
+            "source": source,
+            "connection": connection,
+            "profile": profile,
+            "signing_key": key,
+            "start": start,
+        }
         vid = _integer(doc, m["id"], f"{path}.id", 1, 254)
         if vid in seen_ids:
             raise doc.error(f"{path}.id", f"duplicate vehicle id {vid} (also {seen_ids[vid]})")
@@ -497,11 +529,12 @@ def _vehicles(
             if "slot" not in m:
                 raise doc.error(path, f"missing key 'slot' (0..{p.slots - 1}, or auto)")
             if m["slot"] == "auto":
-                if source != "external":
+                if source != "external" and start is None:
                     raise doc.error(
                         f"{path}.slot",
-                        "'auto' is for an external vehicle (a simulated one starts in its "
-                        f"slot: give one of 0..{p.slots - 1})",
+                        "'auto' is for a vehicle that joins in flight (external, or with a "
+                        f"start); a simulated one starts in its slot: give one of "
+                        f"0..{p.slots - 1}",
                     )
                 auto_slots.append(path)
                 out.append(VehicleSpec(vid, "loiter", slot_auto=True, speed_m_s=speed, **extra))

@@ -239,14 +239,14 @@ class Station:
             plans.append(
                 VehiclePlan(
                     sysid=sid,
-                    phase=Phase.JOIN if spec.external else lane_phase,
+                    phase=Phase.JOIN if spec.joins else lane_phase,
                     lane=spec.lane,
                     external=spec.external,
                     autopilot=spec.external or scenario.airframe != "sim",
                     slot=spec.slot,
                     slot_auto=spec.slot_auto,
                     x0_m=spec.x_m,
-                    request_t_s=None if spec.external else requests.get(sid),
+                    request_t_s=None if spec.joins else requests.get(sid),
                     request_after_s=requests.get(sid),
                     divert_t_s=diversions.get(sid),
                 )

@@ -695,7 +695,7 @@ def test_a_vehicle_on_the_circle_flying_the_wrong_way_goes_by_the_ring(tmp_path:
     assert g._join_ring(plan, right, 0.0, x, y, 0.0) is None and plan.join_descending
 
 
-def test_slot_auto_is_only_for_external_vehicles_and_counts_against_the_slots(
+def test_slot_auto_is_only_for_joining_vehicles_and_counts_against_the_slots(
     tmp_path: Path,
 ) -> None:
     doc = yaml.safe_load((ROOT / "scenarios" / "paper_case1.yaml").read_text())
@@ -703,8 +703,13 @@ def test_slot_auto_is_only_for_external_vehicles_and_counts_against_the_slots(
     loiter["slot"] = "auto"
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    with pytest.raises(ScenarioError, match=r"vehicles\[\d+\]\.slot: 'auto' is for an external"):
+    with pytest.raises(
+        ScenarioError, match=r"vehicles\[\d+\]\.slot: 'auto' is for a vehicle that joins in flight"
+    ):
         load_scenario(path)
+    loiter["start"] = {"x_m": 300.0, "y_m": -250.0, "heading_deg": 270.0}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    assert next(v for v in load_scenario(path).vehicles if v.slot_auto).joins
     doc = yaml.safe_load((ROOT / "scenarios" / "sitl_arduplane.yaml").read_text())
     for v in doc["vehicles"]:
         if v.get("source") == "external":

@@ -138,6 +138,16 @@ def test_case1_layout() -> None:
             "t:16: vehicles[0].speed_m_s: expected a speed in [15, 35] m/s, got 50",
         ),
         ("name: t", "name: t\nname: u", "t:2: name: duplicate key"),
+        (
+            "{id: 1, lane: main, x_m: -458}",
+            "{id: 1, lane: main, x_m: -458, start: {x_m: 0, y_m: -300}}",
+            "t:16: vehicles[0].start: missing key 'heading_deg'",
+        ),
+        (
+            "{id: 1, lane: main, x_m: -458}",
+            "{id: 1, lane: main, x_m: -458, start: {x_m: 0, y_m: -300, heading_deg: north}}",
+            "t:16: vehicles[0].start.heading_deg: expected a number, got 'north'",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key_and_line(old: str, new: str, message: str) -> None:
@@ -145,6 +155,24 @@ def test_bad_scenarios_name_the_key_and_line(old: str, new: str, message: str) -
     with pytest.raises(ScenarioError) as err:
         parse_scenario(GOOD.replace(old, new, 1), "t")
     assert message in str(err.value)
+
+
+def test_a_simulated_vehicle_with_a_start_joins_from_there() -> None:
+    start = "{id: 1, lane: main, x_m: -458, start: {x_m: 120, y_m: -300, heading_deg: 45}}"
+    sc = parse_scenario(GOOD.replace("{id: 1, lane: main, x_m: -458}", start, 1), "t")
+    v1 = next(v for v in sc.vehicles if v.id == 1)
+    assert v1.joins and not v1.external and v1.x_m == -458
+    x, y, course, speed = sc.initial_pose(v1)
+    assert (x, y, speed) == (120.0, -300.0, sc.design.params.main_lane_speed_m_s)
+    assert sc.anchor.course_to_heading_deg(course) == pytest.approx(45.0)
+    external = GOOD.replace(
+        "{id: 1, lane: main, x_m: -458}",
+        "{id: 1, lane: main, x_m: -458, source: external, connection: 'udpin:0.0.0.0:14550', "
+        "start: {x_m: 0, y_m: 0, heading_deg: 0}}",
+        1,
+    )
+    with pytest.raises(ScenarioError, match="an external vehicle starts wherever it is"):
+        parse_scenario(external, "t")
 
 
 def test_not_yaml_and_not_a_mapping() -> None:
