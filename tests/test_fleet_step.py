@@ -13,6 +13,7 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+import bridge.guidance.fleet as fleet_mod
 from bridge.edge import MODE_GUIDED, Ack, Fix, Heartbeat
 from bridge.guidance.fleet import Estimate, Phase, Setpoint
 from bridge.in_process import fly_in_process
@@ -335,10 +336,32 @@ def test_a_vehicle_that_stops_speeding_up_below_its_command_is_at_its_top_speed(
     g = st.guidance
     g._last_setpoint[1] = Setpoint(0.0, 1.0, 35.0)
     accel = g._longitudinal_accel(1, Estimate(1.0, 0.0, 0.0, 30.0, 0.0))
-    for k in range(1, 10):  # 32.7 m/s and no faster, told 35
+    for k in range(1, 50):  # 32.7 m/s and no faster, told 35
         g._longitudinal_accel(1, Estimate(1.0 + 0.1 * k, 0.0, 0.0, 32.7, 0.0))
-    assert g.top_speed_m_s(1) == 32.7
+        # Only once it has been told to go faster for TOP_SPEED_HOLD_S (from 1.1 s).
+        held = (1.0 + 0.1 * k) - (1.0 + 0.1) >= fleet_mod.TOP_SPEED_HOLD_S
+        assert g.top_speed_m_s(1) == (32.7 if held else g.v_hi), k
     assert g._accel.get(1, accel) == accel  # saturation is no sample of its rate
+
+
+def test_a_vehicle_still_slowing_when_told_to_go_faster_is_not_at_its_top_speed() -> None:
+    """An autopilot lags its speed commands: told V_min (a join's give-way), then its
+    slot speed again, it slows on for a while and turns round slowly. None of that is
+    its top speed (taken for one, 23.45 m/s under a slot speed of 25, a joining plane
+    waited a lap for its slot)."""
+    st, _ = _station()
+    g = st.guidance
+    v, t = 23.5, 1.0
+    g._last_setpoint[1] = Setpoint(0.0, 1.0, 15.0)
+    g._longitudinal_accel(1, Estimate(t, 0.0, 0.0, v, 0.0))
+    for k in range(1, 80):  # 0.6 m/s2 down, told 25 at 2 s, 1 s to turn round, then up
+        t = 1.0 + 0.1 * k
+        if k == 10:
+            g._last_setpoint[1] = Setpoint(0.0, 1.0, 25.0)
+        rate = -0.6 if k < 20 else (-0.6 + 0.6 * (k - 20) / 10 if k < 30 else 0.6)
+        v += rate * 0.1
+        g._longitudinal_accel(1, Estimate(t, 0.0, 0.0, v, 0.0))
+    assert g.top_speed_m_s(1) == g.v_hi
 
 
 def _guard(
@@ -831,6 +854,46 @@ def test_a_joining_vehicle_gives_way_by_speed_to_a_predicted_conflict(tmp_path: 
     path_1 = [(1, g._path(1, joiner, 0.3, 25.0))]
     assert g._closest(2, other, 0.3, setpoints[2].speed_m_s, path_1)[0] > d_s
     assert g._closest(2, other, 0.3, 25.0, path_1)[0] < d_s + JOIN_GUARD_BUFFER_M
+
+
+def test_a_joining_vehicle_that_speed_cannot_clear_gives_way_by_course(tmp_path: Path) -> None:
+    """Head on, 400 m apart at 25 m/s each, an airframe that changes speed at 0.6 m/s2:
+    no speed keeps them apart (it changes only where they meet). The joining vehicle
+    turns off instead, holds that course (not one taken again off its turning course
+    each frame) while its own command would bring them within d_s + buffer, and takes
+    its command again once past."""
+    from bridge.guidance.fleet import JOIN_GUARD_BUFFER_M, JOIN_GUARD_RELEASE_M, Setpoint
+
+    st = _auto_slot_station(tmp_path, {})
+    g = st.guidance
+    g._accel[1] = g._accel[2] = 0.6
+    d_s = g.design.params.safety_distance_m
+    joiner = Estimate(0.0, 0.0, -200.0, 25.0, math.pi / 2)
+    other = Estimate(0.0, 0.0, 200.0, 25.0, -math.pi / 2)
+    fleet = {1: joiner, 2: other}
+    setpoints = {1: Setpoint(math.pi / 2, 1.0, 25.0), 2: Setpoint(-math.pi / 2, 0.0, 25.0)}
+    for v in (g.v_lo, g.top_speed_m_s(1), 25.0):
+        path_2 = [(2, g._path(2, other, 0.0, 25.0, -math.pi / 2))]
+        assert g._closest(1, joiner, 0.0, v, path_2, math.pi / 2)[0] < 0.5 * d_s
+    g._join_guard(0.0, fleet, setpoints)
+    sp = setpoints[1]
+    (event,) = [e for e in g._events if e.event == "join_give_way"]
+    assert abs(event.detail["course_change_deg"]) >= 45.0
+    assert event.detail["clears_m"] >= d_s + JOIN_GUARD_BUFFER_M + JOIN_GUARD_RELEASE_M
+    assert sp.lat_accel_m_s2 == g.gains.accel_max_m_s2  # turned off at its bank limit
+    held = g._join_guarded[1]
+    assert held == (sp.speed_m_s, sp.course_rad)
+    # A frame later, turning off: the same course, not one further round.
+    turned = Estimate(0.1, 0.0, -197.5, 25.0, math.pi / 2 + 0.05, turn_rate_rad_s=0.5)
+    setpoints = {1: Setpoint(math.pi / 2, 1.0, 25.0), 2: Setpoint(-math.pi / 2, 0.0, 25.0)}
+    g._join_guard(0.1, {1: turned, 2: other.advanced(0.1)}, setpoints)
+    assert g._join_guarded[1] == held and setpoints[1].course_rad == held[1]
+    # Past each other and apart: its own command again.
+    past = Estimate(20.0, 120.0, 300.0, 25.0, math.pi / 2)
+    gone = Estimate(20.0, 0.0, -300.0, 25.0, -math.pi / 2)
+    setpoints = {1: Setpoint(math.pi / 2, 1.0, 25.0), 2: Setpoint(-math.pi / 2, 0.0, 25.0)}
+    g._join_guard(20.0, {1: past, 2: gone}, setpoints)
+    assert setpoints[1] == Setpoint(math.pi / 2, 1.0, 25.0) and g._join_guarded == {}
 
 
 def _bank_check(roll_limit_deg: float) -> tuple[Station, str]:

@@ -23,7 +23,15 @@ from bridge.scenario import Scenario, parse_scenario
 from bridge.station import Station
 from transport import SteppedClock
 
-STATE = ("_cross_int", "_lat_ratio", "_accel", "_top_speed", "_last_speed", "_last_setpoint")
+STATE = (
+    "_cross_int",
+    "_lat_ratio",
+    "_accel",
+    "_top_speed",
+    "_faster_since",
+    "_last_speed",
+    "_last_setpoint",
+)
 
 
 class _Sink:
@@ -93,6 +101,10 @@ def _random_state(g: FleetGuidance, rng: np.random.Generator, t_s: float) -> dic
             g._accel[sid] = rng.uniform(0.2, 3.0)
         if rng.random() < 0.3:
             g._top_speed[sid] = rng.uniform(20.0, 40.0)
+        if rng.random() < 0.7:  # told to go faster since (TOP_SPEED_HOLD_S either side)
+            g._faster_since[sid] = est.t_s - rng.uniform(0.0, 10.0)
+        else:
+            g._faster_since.pop(sid, None)
         u = rng.random()
         if u < 0.2:
             g._last_speed[sid] = (est.t_s, est.speed_m_s)  # this fix already taken
@@ -130,7 +142,7 @@ def _state(g: FleetGuidance) -> dict[str, Any]:
 def test_the_pass_gives_the_methods_setpoints_and_state_to_the_bit(seed: int) -> None:
     rng = np.random.default_rng(seed)
     g = _guidance(61)
-    taken = {"sample": 0, "ratio": 0, "accel": 0, "top": 0}
+    taken = {"sample": 0, "ratio": 0, "accel": 0, "top": 0, "since": 0}
     for frame in range(6):
         t_s = 10.0 + 0.1 * frame + rng.uniform(0.0, 0.01)
         fleet = _random_state(g, rng, t_s)
@@ -157,7 +169,12 @@ def test_the_pass_gives_the_methods_setpoints_and_state_to_the_bit(seed: int) ->
         taken["sample"] += sum(
             want_state["_last_speed"].get(s) != before["_last_speed"].get(s) for s in fleet
         )
-        for key, name in (("ratio", "_lat_ratio"), ("accel", "_accel"), ("top", "_top_speed")):
+        for key, name in (
+            ("ratio", "_lat_ratio"),
+            ("accel", "_accel"),
+            ("top", "_top_speed"),
+            ("since", "_faster_since"),
+        ):
             taken[key] += sum(want_state[name].get(s) != before[name].get(s) for s in fleet)
     assert all(n > 0 for n in taken.values()), taken  # every branch was taken
 
@@ -189,19 +206,20 @@ def test_the_compiled_pass_is_the_python_pass_to_the_bit() -> None:
         rng.choice([-1.0, 1.0, 0.1], n) * g.gains.cross_int_cap_m_s + rng.normal(0.0, 0.3, n),
         rng.uniform(0.4, 1.2, n),
         rng.uniform(0.2, 3.0, n),
+        np.where(rng.random(n) < 0.5, est[:, 0] - rng.uniform(0.0, 6.0, n), math.nan),
     )
     results = []
     for fn in (main_pass, main_pass_py):
-        integral, ratio, accel = (a.copy() for a in args_in)
+        integral, ratio, accel, since = (a.copy() for a in args_in)
         course, lat, flags = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         fn(
-            t_s, est, pos, prev, last, integral, ratio, accel, g._main_pass_line,
+            t_s, est, pos, prev, last, integral, ratio, accel, since, g._main_pass_line,
             g._main_pass_rates, course, lat, flags,
         )  # fmt: skip
-        results.append([integral, ratio, accel, course, lat, flags])
+        results.append([integral, ratio, accel, since, course, lat, flags])
     for a, b in zip(*results, strict=True):
         assert a.tobytes() == b.tobytes()
-    assert {f & 14 for f in results[0][5].tolist()} >= {0, 2, 4, 8, 6}
+    assert {f & 30 for f in results[0][6].tolist()} >= {0, 2, 4, 8, 6, 16}
 
 
 def _flight(sc: Scenario, at_least: int) -> str:

@@ -133,11 +133,23 @@ JOIN_GUARD_HORIZON_S = 12.0
 JOIN_GUARD_STEP_S = 0.5
 JOIN_GUARD_BUFFER_M = 10.0
 JOIN_GUARD_RELEASE_M = 5.0
-"""The join guard: a joining vehicle predicted (both on their present arcs, each at its
-command, speed changes at its identified rate) to come within d_s + ``BUFFER`` of
-another vehicle in the next ``HORIZON`` gives way by speed (V_min, or its top speed,
-whichever keeps them further apart), until its own command is predicted clear by
-``RELEASE`` more. Of two joining vehicles the one with the higher system id gives way."""
+"""The join guard: a joining vehicle predicted (each vehicle turning to its course
+command of the frame, or on its present arc without one, its speed changing toward its
+command at its identified rate) to come within d_s + ``BUFFER`` of another vehicle in
+the next ``HORIZON`` gives way, by speed and by course (``JOIN_GUARD_COURSES_DEG``),
+until its own command is predicted clear by ``RELEASE`` more. Of two joining vehicles
+the one with the higher system id gives way."""
+JOIN_GUARD_COURSES_DEG = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0)
+"""The courses a joining vehicle may give way on, off its present course. Speed alone is
+not enough: an airframe that changes speed at 0.6 m/s2 (ArduPlane's) moves 43 m at most
+in 12 s that way, and two joining planes on the calibrated airframe came 3.6 m apart
+with the guard at V_min (seeded two-plane joins, in process)."""
+JOIN_GUARD_LAG_S = 0.5
+"""A vehicle told a new course holds its present arc this long (bank and link lag) ..."""
+JOIN_GUARD_COURSE_TAU_S = 2.0
+"""... then turns at its course error over this (ArduPlane's course loop, as
+``LAT_RATIO_COURSE_TAU_S``), within its identified lateral acceleration at its bank
+limit."""
 GUARD_FLOOR_M = 0.25
 """The spacing guard holds main-lane pairs at d_s plus this, at least."""
 GUARD_DECEL_SHARE = 0.7
@@ -169,7 +181,13 @@ further off, the autopilot is changing speed at its limit, as ``_longitudinal_ac
 takes it, and integrating that lag winds the trim up."""
 ACCEL_GAIN = 0.1
 TOP_SPEED_RATE_M_S2 = 0.1
-"""Told to go faster but speeding up slower than this: at its top speed."""
+"""Told to go faster but speeding up slower than this: at its top speed ..."""
+TOP_SPEED_HOLD_S = 3.0
+"""... once it has been told to go faster (by more than 1.5 m/s) this long on end. An
+autopilot lags its speed commands: told to go faster while it is still slowing down for
+the command before, it is sampled slowing, not at its top speed (a joining plane given
+way at V_min then released was taken to top out at 23.45 m/s, under the slot speed, and
+waited a whole lap to meet its slot instead of catching it up)."""
 EXTERNAL_ACCEL_SHARE = 0.7
 """An external vehicle is planned with this share of its identified speed-change rate."""
 EXTERNAL_UNKNOWN_ACCEL_M_S2 = 0.8
@@ -519,12 +537,15 @@ class FleetGuidance:
         self._decisions: list[Decision] = []
         self._prev_t_s: float | None = None
         self._guarded: set[int] = set()
-        self._join_guarded: dict[int, float] = {}
-        """Joining vehicles giving way: the speed each holds."""
+        self._join_guarded: dict[int, tuple[float, float]] = {}
+        """Joining vehicles giving way: the speed and the course each holds."""
         self._lat_ratio: dict[int, float] = {}
         self._accel: dict[int, float] = {}
         self._top_speed: dict[int, float] = {}
         self._last_speed: dict[int, tuple[float, float]] = {}
+        self._faster_since: dict[int, float] = {}
+        """Since when (its fix's time) each vehicle told to go faster has been so on end
+        (``TOP_SPEED_HOLD_S``)."""
         self._last_setpoint: dict[int, Setpoint] = {}
         self._cross_int: dict[int, tuple[Segment, float]] = {}
         """Each vehicle's integrated cross-track error (m s) on the segment it follows."""
@@ -557,6 +578,7 @@ class FleetGuidance:
                 LAT_RATIO_DEADBAND,
                 LAT_RATIO_COURSE_TAU_S,
                 gains.accel_max_m_s2,
+                TOP_SPEED_HOLD_S,
             ]
         )
         """The same, with the frame and the rates, as ``main_lane.main_pass`` reads them."""
@@ -676,10 +698,12 @@ class FleetGuidance:
         plan_accel = self.planner.accel_m_s2
         accels = self._accel
         accel = np.fromiter(map(accels.get, ids, repeat(plan_accel)), np.float64, n)
+        faster = self._faster_since
+        since = np.fromiter(map(faster.get, ids, repeat(nan)), np.float64, n)
         course, lat = np.empty(n), np.empty(n)
         flags = np.empty(n, dtype=np.int64)
         main_pass(
-            t_s, est, pos, prev, last, integral, ratio, accel, self._main_pass_line,
+            t_s, est, pos, prev, last, integral, ratio, accel, since, self._main_pass_line,
             self._main_pass_rates, course, lat, flags,
         )  # fmt: skip
         held.update(zip(ids, zip(repeat(line), integral.tolist(), strict=False), strict=True))
@@ -689,8 +713,14 @@ class FleetGuidance:
             samples.update(zip(ids, zip(fix_t, fix_v, strict=True), strict=True))
         else:
             samples.update((ids[k], (fix_t[k], fix_v[k])) for k in np.flatnonzero(sampled).tolist())
-        for k in np.flatnonzero(flags & 14).tolist():
+        for k in np.flatnonzero(flags & 30).tolist():
             sid, flag = ids[k], int(flags[k])
+            if flag & 16:
+                since_s = float(since[k])
+                if math.isnan(since_s):
+                    del faster[sid]
+                else:
+                    faster[sid] = since_s
             if flag & 2:
                 ratios[sid] = float(ratio[k])
             if flag & 4:
@@ -706,18 +736,29 @@ class FleetGuidance:
         return dict(zip(ids, made, strict=True))
 
     def _path(
-        self, sid: int, est: Estimate, t_s: float, speed_cmd: float
+        self,
+        sid: int,
+        est: Estimate,
+        t_s: float,
+        speed_cmd: float,
+        course_cmd: float | None = None,
     ) -> list[tuple[float, float]]:
         """Where a vehicle will be every ``JOIN_GUARD_STEP_S`` over the join guard's
-        horizon: on its present arc (turn rate held), changing speed toward
-        ``speed_cmd`` at its identified rate."""
+        horizon, changing speed toward ``speed_cmd`` at its identified rate: on its
+        present arc (turn rate held) with no ``course_cmd``; else on it for
+        ``JOIN_GUARD_LAG_S``, then turning to ``course_cmd`` (``JOIN_GUARD_COURSE_TAU_S``,
+        within its identified lateral acceleration at its bank limit)."""
         now = est.advanced(t_s)
         x, y, c, v = now.x_m, now.y_m, now.course_rad, now.speed_m_s
         w = now.turn_rate_rad_s
         dv_max = self._accel.get(sid, self.planner.accel_m_s2) * JOIN_GUARD_STEP_S
+        a_lat = self.gains.accel_max_m_s2 * self._lat_ratio.get(sid, 1.0)
         step = JOIN_GUARD_STEP_S
         out = [(x, y)]
-        for _ in range(round(JOIN_GUARD_HORIZON_S / step)):
+        for k in range(round(JOIN_GUARD_HORIZON_S / step)):
+            if course_cmd is not None and k * step >= JOIN_GUARD_LAG_S - 1e-9:
+                w_max = a_lat / max(v, 1.0)
+                w = min(max(wrap_pi(course_cmd - c) / JOIN_GUARD_COURSE_TAU_S, -w_max), w_max)
             v_new = v + min(max(speed_cmd - v, -dv_max), dv_max)
             ds = 0.5 * (v + v_new) * step
             mid = c + 0.5 * w * step
@@ -734,10 +775,12 @@ class FleetGuidance:
         t_s: float,
         speed_cmd: float,
         others: list[tuple[int, list[tuple[float, float]]]],
+        course_cmd: float | None = None,
     ) -> tuple[float, int]:
-        """The closest predicted approach of ``sid`` at ``speed_cmd`` to ``others``
-        (their predicted paths), and to which."""
-        mine = self._path(sid, est, t_s, speed_cmd)
+        """The closest predicted approach of ``sid`` at ``speed_cmd`` (and
+        ``course_cmd``, ``_path``) to ``others`` (their predicted paths), and to
+        which."""
+        mine = self._path(sid, est, t_s, speed_cmd, course_cmd)
         best, who = math.inf, -1
         for oid, path in others:
             m = min(math.hypot(a[0] - b[0], a[1] - b[1]) for a, b in zip(mine, path, strict=True))
@@ -748,17 +791,18 @@ class FleetGuidance:
     def _join_guard(
         self, t_s: float, fleet: dict[int, Estimate], setpoints: dict[int, Setpoint]
     ) -> None:
-        """Joining vehicles give way by speed to predicted conflicts (``JOIN_GUARD_*``):
-        a join comes from anywhere, across other vehicles' lanes and joins, with nothing
-        else to keep it clear of them."""
-        joining = [sid for sid in setpoints if self.plans[sid].phase is JOIN]
+        """Joining vehicles give way, by speed and by course, to predicted conflicts
+        (``JOIN_GUARD_*``): a join comes from anywhere, across other vehicles' lanes and
+        joins, with nothing else to keep it clear of them. In system-id order, so a
+        vehicle's way given is the premise of the ones after it."""
+        joining = sorted(sid for sid in setpoints if self.plans[sid].phase is JOIN)
         if not joining:
             self._join_guarded.clear()
             return
         d_s = self.design.params.safety_distance_m
         clear = d_s + JOIN_GUARD_BUFFER_M
         reach = 2.0 * self.v_hi * JOIN_GUARD_HORIZON_S + clear
-        guarded: dict[int, float] = {}
+        guarded: dict[int, tuple[float, float]] = {}
         for sid in joining:
             me, sp = fleet[sid], setpoints[sid]
             mx, my = me.at(t_s)
@@ -772,32 +816,76 @@ class FleetGuidance:
                 if math.hypot(ox - mx, oy - my) > reach:
                     continue
                 told = setpoints.get(oid)
-                v_other = told.speed_m_s if told is not None else other.speed_m_s
-                others.append((oid, self._path(oid, other, t_s, v_other)))
+                if told is None:
+                    path = self._path(oid, other, t_s, other.speed_m_s)
+                else:
+                    path = self._path(oid, other, t_s, told.speed_m_s, told.course_rad)
+                others.append((oid, path))
             if not others:
                 continue
-            own, who = self._closest(sid, me, t_s, sp.speed_m_s, others)
+            own, who = self._closest(sid, me, t_s, sp.speed_m_s, others, sp.course_rad)
             held = self._join_guarded.get(sid)
             if own >= clear + (JOIN_GUARD_RELEASE_M if held is not None else 0.0):
                 continue
-            top = self.top_speed_m_s(sid)
-            options = [(self._closest(sid, me, t_s, v, others)[0], v) for v in (self.v_lo, top)]
-            best_m, best_v = max(options)
+            speed, course, best_m = self._give_way(sid, me, t_s, sp, others, clear, held)
             if best_m <= own:
-                continue  # no speed does better than its own command
-            guarded[sid] = best_v
-            setpoints[sid] = replace(sp, speed_m_s=best_v, accel_m_s2=0.0)
-            if held != best_v:
+                continue  # nothing does better than its own command
+            guarded[sid] = (speed, course)
+            lat = max(sp.lat_accel_m_s2, self.gains.accel_max_m_s2)
+            setpoints[sid] = Setpoint(course, lat, speed, 0.0)
+            if held != (speed, course):
                 self._event(
                     t_s,
                     sid,
                     "join_give_way",
                     to=who,
                     predicted_m=round(own, 1),
-                    speed_m_s=round(best_v, 2),
+                    speed_m_s=round(speed, 2),
+                    course_change_deg=round(math.degrees(wrap_pi(course - sp.course_rad)), 1),
                     clears_m=round(best_m, 1),
                 )
         self._join_guarded = guarded
+
+    def _give_way(
+        self,
+        sid: int,
+        me: Estimate,
+        t_s: float,
+        sp: Setpoint,
+        others: list[tuple[int, list[tuple[float, float]]]],
+        clear: float,
+        held: tuple[float, float] | None,
+    ) -> tuple[float, float, float]:
+        """The join guard's choice for ``sid``: (speed, course, predicted closest
+        approach). Among its command's course and ``JOIN_GUARD_COURSES_DEG`` off its
+        present course, at its command's speed, V_min and its top speed (and the way it
+        gave last frame, course and speed), the one that
+        keeps furthest from ``others`` (all that clear it by ``JOIN_GUARD_RELEASE_M`` are
+        as good), the least change from its command among equals; the way it gave last
+        frame (its course held, not taken again off its present course) first among
+        equals, so it does not swap sides or turn on and on."""
+        course_now = me.advanced(t_s).course_rad
+        courses = [sp.course_rad] + [
+            wrap_pi(course_now + math.radians(d)) for d in JOIN_GUARD_COURSES_DEG
+        ]
+        speeds = [sp.speed_m_s, self.v_lo, self.top_speed_m_s(sid)]
+        if held is not None:
+            courses.append(held[1])  # the course it gave way on, held (not turned on)
+            speeds.append(held[0])  # and its speed (the command's of that frame)
+        enough = clear + JOIN_GUARD_RELEASE_M
+        best: tuple[float, float, float, float, float] | None = None
+        for course in courses:
+            turn = abs(wrap_pi(course - sp.course_rad))
+            for speed in speeds:
+                m = self._closest(sid, me, t_s, speed, others, course)[0]
+                same = held is not None and held == (speed, course)
+                cost = -1.0 if same else turn + 0.01 * abs(speed - sp.speed_m_s)
+                # The way it gave is kept unless another clears by the release more.
+                key = (min(m + (JOIN_GUARD_RELEASE_M if same else 0.0), enough), -cost)
+                if best is None or key > (best[0], best[1]):
+                    best = (key[0], key[1], speed, course, m)
+        assert best is not None
+        return best[2], best[3], best[4]
 
     def settled(self, t_s: float, fleet: dict[int, Estimate]) -> bool:
         """Nothing left to change: every vehicle heard, commandable and on its lane (none
@@ -1772,12 +1860,20 @@ class FleetGuidance:
         if last is None or prev is None or not 0.0 < est.t_s - last[0] <= 0.5:
             return accel
         short = prev.speed_m_s - est.speed_m_s
+        since = self._faster_since.get(sid)
+        if short <= 1.5:
+            if since is not None:
+                del self._faster_since[sid]
+        elif since is None:
+            since = self._faster_since[sid] = est.t_s
         if abs(short) > 1.5:
             rate = (est.speed_m_s - last[1]) / (est.t_s - last[0])
             if short > 0.0 and rate < TOP_SPEED_RATE_M_S2:
-                top = self._top_speed.get(sid)
-                if top is None or est.speed_m_s > top:
-                    self._top_speed[sid] = est.speed_m_s
+                assert since is not None
+                if est.t_s - since >= TOP_SPEED_HOLD_S:
+                    top = self._top_speed.get(sid)
+                    if top is None or est.speed_m_s > top:
+                        self._top_speed[sid] = est.speed_m_s
                 return accel
             accel += ACCEL_GAIN * (min(abs(rate), self.planner.accel_m_s2) - accel)
             self._accel[sid] = accel

@@ -35,6 +35,7 @@ def main_pass_py(
     integral_m_s: np.ndarray,
     lat_ratio: np.ndarray,
     accel_m_s2: np.ndarray,
+    faster_since_s: np.ndarray,
     line: np.ndarray,
     rates: np.ndarray,
     course_out: np.ndarray,
@@ -47,18 +48,20 @@ def main_pass_py(
     ``pos``, its position carried to ``t_s``; ``prev``, its last setpoint's course,
     lateral acceleration and speed (NaN when none); ``last``, its last speed sample's
     time and speed (NaN when none); its cross-track integral on the main line, its
-    lateral ratio (1 when none) and its identified acceleration. ``line``: the main
+    lateral ratio (1 when none), its identified acceleration and since when it has
+    been told to go faster (NaN: it is not; ``TOP_SPEED_HOLD_S``). ``line``: the main
     line's x0, y0, cos, sin, course, the lookahead minimum and time, the integral
     gain, trim limit and cap, the lateral acceleration limit, the frame, the integral
     band. ``rates``: the planner's
     acceleration, ``ACCEL_GAIN``, ``TOP_SPEED_RATE_M_S2``, the lateral ratio's
-    gain, minimum, minimum error (rad), deadband and course time constant, and the
-    airframe's lateral acceleration limit.
+    gain, minimum, minimum error (rad), deadband and course time constant, the
+    airframe's lateral acceleration limit and ``TOP_SPEED_HOLD_S``.
 
-    Written back in place: ``integral_m_s``, ``lat_ratio``, ``accel_m_s2`` (new
-    values), ``course_out`` and ``lat_out`` (the setpoint's), and ``flags`` per row:
-    1 a new speed sample (store the fix's time and speed), 2 the ratio changed,
-    4 the acceleration changed, 8 a top-speed sample (at its speed)."""
+    Written back in place: ``integral_m_s``, ``lat_ratio``, ``accel_m_s2``,
+    ``faster_since_s`` (new values), ``course_out`` and ``lat_out`` (the setpoint's),
+    and ``flags`` per row: 1 a new speed sample (store the fix's time and speed), 2 the
+    ratio changed, 4 the acceleration changed, 8 a top-speed sample (at its speed),
+    16 its told-faster time changed."""
     x0, y0, c, s, line_course = line[0], line[1], line[2], line[3], line[4]
     look_min, look_s, ki, int_max, cap = line[5], line[6], line[7], line[8], line[9]
     line_accel, frame_s, band = line[10], line[11], line[12]
@@ -70,7 +73,7 @@ def main_pass_py(
         rates[6],
         rates[7],
     )
-    accel_max = rates[8]
+    accel_max, top_hold = rates[8], rates[9]
     for k in range(est.shape[0]):
         t_fix, v, w = est[k, 0], est[k, 1], est[k, 3]
         # _follow_main
@@ -93,10 +96,20 @@ def main_pass_py(
             prev_v = prev[k, 2]
             if not math.isnan(last_t) and not math.isnan(prev_v) and 0.0 < t_fix - last_t <= 0.5:
                 short = prev_v - v
+                since = faster_since_s[k]
+                if short <= 1.5:
+                    if not math.isnan(since):
+                        faster_since_s[k] = math.nan
+                        flag |= 16
+                elif math.isnan(since):
+                    since = t_fix
+                    faster_since_s[k] = since
+                    flag |= 16
                 if abs(short) > 1.5:
                     rate = (v - last[k, 1]) / (t_fix - last_t)
                     if short > 0.0 and rate < top_rate:
-                        flag |= 8
+                        if t_fix - since >= top_hold:
+                            flag |= 8
                     else:
                         accel = accel_m_s2[k]
                         accel += accel_gain * (min(abs(rate), plan_accel) - accel)
@@ -133,6 +146,6 @@ def load_kernels() -> None:
     n = 2
     main_pass(
         0.0, np.zeros((n, 4)), np.zeros((n, 2)), np.full((n, 3), math.nan),
-        np.full((n, 2), math.nan), np.zeros(n), np.ones(n), np.ones(n), np.zeros(13),
-        np.zeros(9), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64),
+        np.full((n, 2), math.nan), np.zeros(n), np.ones(n), np.ones(n), np.full(n, math.nan),
+        np.zeros(13), np.zeros(10), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64),
     )  # fmt: skip
