@@ -831,8 +831,8 @@ class FleetGuidance:
             if best_m <= own:
                 continue  # nothing does better than its own command
             guarded[sid] = (speed, course)
-            lat = max(sp.lat_accel_m_s2, self.gains.accel_max_m_s2)
-            setpoints[sid] = Setpoint(course, lat, speed, 0.0)
+            # Turned off at its bank limit (the step's limits are at most that).
+            setpoints[sid] = Setpoint(course, self.gains.accel_max_m_s2, speed, 0.0)
             if held != (speed, course):
                 self._event(
                     t_s,
@@ -858,12 +858,12 @@ class FleetGuidance:
     ) -> tuple[float, float, float]:
         """The join guard's choice for ``sid``: (speed, course, predicted closest
         approach). Among its command's course and ``JOIN_GUARD_COURSES_DEG`` off its
-        present course, at its command's speed, V_min and its top speed (and the way it
-        gave last frame, course and speed), the one that
+        present course, at its command's speed, V_min and its top speed, the one that
         keeps furthest from ``others`` (all that clear it by ``JOIN_GUARD_RELEASE_M`` are
-        as good), the least change from its command among equals; the way it gave last
-        frame (its course held, not taken again off its present course) first among
-        equals, so it does not swap sides or turn on and on."""
+        as good), the least change from its command among equals. The way it gave last
+        frame (its course held, not taken again off its present course, and its speed)
+        is kept unless another clears by ``JOIN_GUARD_RELEASE_M`` more, so it does not
+        swap sides or turn on and on."""
         course_now = me.advanced(t_s).course_rad
         courses = [sp.course_rad] + [
             wrap_pi(course_now + math.radians(d)) for d in JOIN_GUARD_COURSES_DEG
