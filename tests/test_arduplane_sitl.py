@@ -145,6 +145,7 @@ def test_arduplane_sitl_joins_is_reinserted_and_released(tmp_path: Path, instanc
             print(f"  vehicle {d['vehicle']} at {d['t_s']:.2f} s: {why}")
     for sid, track in r["loiter_tracking"].items():
         print(f"  vehicle {sid} in its slot: {track}")
+    print(f"  separation estimate: {r['min_separation_estimate']}")
     assert r["ok"], format_timeline(res)
     d_s = sc.design.params.safety_distance_m
     ids = [v.id for v in sc.external]
