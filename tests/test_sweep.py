@@ -38,7 +38,8 @@ def test_shipped_sweeps_parse_and_their_draws_are_scenarios(path: Path) -> None:
         d = draw(spec, k)
         assert d.text == draw(spec, k).text  # the same draw every time
         sc = parse_scenario(d.text, f"draw {k}")
-        assert sum(1 for r in sc.requests) == d.leavers
+        joiners = {v.id for v in sc.vehicles if v.joins}
+        assert sum(1 for r in sc.requests if r.vehicle not in joiners) == d.leavers
 
 
 @pytest.mark.parametrize(
@@ -53,12 +54,45 @@ def test_shipped_sweeps_parse_and_their_draws_are_scenarios(path: Path) -> None:
         ("name: x\ndraw: 3\nfamilies: [{name: a}]\n", "unknown key"),
         ("name: x\ndraws: 3\nfamilies: [{name: a, faults: 'loss=2'}]\n", "families[0].faults"),
         ("name: x\ndraws: 3\nfamilies: [{name: a, faults: 'seed=3'}]\n", "no seed here"),
+        (
+            "name: x\ndraws: 3\nfamilies: [{name: a, slots: [4, 6], leavers: [2, 2], "
+            "joiners: [1, 3]}]\n",
+            "families[0].joiners: more leavers and joiners than slots",
+        ),
     ],
 )
 def test_bad_specs_name_the_file_and_the_key(text: str, where: str) -> None:
     with pytest.raises(SweepSpecError) as err:
         parse_sweep(text, "spec.yaml")
     assert "spec.yaml" in str(err.value) and where in str(err.value)
+
+
+def test_joiners_start_off_every_lane_clear_of_the_lane_and_of_each_other() -> None:
+    spec = parse_sweep(
+        "name: j\nseed: 5\ndraws: 40\nfamilies: [{name: a, slots: [5, 8], leavers: [1, 2], "
+        "joiners: [2, 3]}]\n",
+        "j.yaml",
+    )
+    seen = 0
+    for k in range(40):
+        d = draw(spec, k)
+        sc = parse_scenario(d.text, f"draw {k}")
+        p, r_l = sc.design.params, sc.design.loiter_radius_m
+        joiners = [v for v in sc.vehicles if v.joins]
+        loiter = [v for v in sc.vehicles if v.lane == "loiter"]
+        assert len(loiter) <= p.slots and d.params["joiners"] == len(joiners) >= 1
+        starts = []
+        for v in joiners:
+            assert v.slot_auto and not v.external and v.start is not None
+            x, y, _ = v.start
+            dist = math.hypot(x, y)
+            assert r_l + p.safety_distance_m + 20.0 <= dist <= r_l + p.safety_distance_m + 400.0
+            assert sc.corridor.main_lane_y_m - y >= p.safety_distance_m + 200.0
+            starts.append((x, y))
+        for (ax, ay), (bx, by) in itertools.combinations(starts, 2):
+            assert math.hypot(ax - bx, ay - by) >= p.safety_distance_m + 200.0
+        seen += len(joiners)
+    assert seen > 40
 
 
 def _rows(path: Path) -> list[dict[str, object]]:

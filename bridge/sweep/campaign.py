@@ -199,6 +199,7 @@ def _empty_outcome() -> dict[str, Any]:
         "off_plan": 0,
         "diverted": 0,
         "entered_loiter": 0,
+        "joined": 0,
         "paper_min_separation_m": None,
         "paper_lost": None,
     }
@@ -253,6 +254,7 @@ def _outcome(sc: Scenario, res: dict[str, Any], d_s: float) -> dict[str, Any]:
         "off_plan": sum(1 for e in events if e["event"] == "off_plan"),
         "diverted": sum(1 for e in events if e["event"] == "diverted"),
         "entered_loiter": sum(1 for e in events if e["event"] == "entered_loiter"),
+        "joined": sum(1 for e in events if e["event"] == "joined"),
     }
     return out
 

@@ -19,6 +19,7 @@ A sweep spec (YAML) names families of random scenarios and how many draws to mak
         leavers: [2, 2]
         leaver_spacing_s: [0, 6]   # between one leaver's request and the next
         diverters: [0, 2]          # main-lane UAVs diverted into free slots (default 0)
+        joiners: [0, 2]            # vehicles joining free slots from off the lanes (default 0)
         off_speed_share: 0.2       # main-lane UAVs starting off V_m ...
         off_speed_m_s: 1.5         # ... by up to this much
         reaction_s: 0              # the station's first command may take this long
@@ -43,6 +44,14 @@ calibrated airframe (``airframe: arduplane``) keeps V_max under the airframe's t
 and plans its speed-change rate (``AIRFRAME_PLANS``).
 A link that loses frames (the faults families) earns its reaction time: the station may
 hear of a vehicle, or reach it, only after a few lost frames.
+
+A joiner (``joiners``) starts off every lane (the scenario's ``start``): anywhere
+``JOIN_START_M`` outside the loiter circle by d_s + 20 m to 400 m, at a random heading
+and speed, at least d_s + ``JOIN_CLEAR_M`` from the main lane and from every other
+joiner (so further than a vehicle turning away at its bank limit needs), and joins a
+free slot (``slot: auto``; the slots' random fill leaves room for them); half of them
+are then reinserted, a random time within a lap after their join. Its draws fly
+``JOIN_EXTRA_S`` longer (the joins).
 """
 
 from __future__ import annotations
@@ -77,6 +86,7 @@ RANGE_KEYS = (
     "leavers",
     "leaver_spacing_s",
     "diverters",
+    "joiners",
 )
 DEFAULTS: dict[str, Any] = {
     "weight": 1.0,
@@ -91,6 +101,7 @@ DEFAULTS: dict[str, Any] = {
     "leavers": [1, 1],
     "leaver_spacing_s": [0.0, 6.0],
     "diverters": [0, 0],
+    "joiners": [0, 0],
     "off_speed_share": 0.2,
     "off_speed_m_s": 1.5,
     "reaction_s": 0.0,
@@ -185,7 +196,10 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
         merged = {**DEFAULTS, **f}
         ranges = {
             key: _range(
-                file, f"{where}.{key}", merged[key], key in ("slots", "leavers", "diverters")
+                file,
+                f"{where}.{key}",
+                merged[key],
+                key in ("slots", "leavers", "diverters", "joiners"),
             )
             for key in RANGE_KEYS
         }
@@ -211,6 +225,8 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
             raise SweepSpecError(f"{file}: {where}: needs slots >= 3 and leavers >= 1")
         if ranges["leavers"][1] > ranges["slots"][0]:
             raise SweepSpecError(f"{file}: {where}.leavers: more leavers than slots")
+        if ranges["leavers"][1] + ranges["joiners"][1] > ranges["slots"][0]:
+            raise SweepSpecError(f"{file}: {where}.joiners: more leavers and joiners than slots")
         out.append(
             Family(
                 f["name"],
@@ -233,6 +249,13 @@ def parse_sweep(text: str, file: str = "<sweep>", path: Path | None = None) -> S
 
 RECOVERY_ACCEL_M_S2 = 3.0
 RECOVERY_MARGIN_M = 0.25
+JOIN_START_M = (20.0, 400.0)
+"""A joiner starts this far outside the loiter circle, over d_s (the near end: clear of
+every slot)."""
+JOIN_CLEAR_M = 200.0
+"""... and at least d_s + this from the main lane and from every other joiner."""
+JOIN_EXTRA_S = 120.0
+"""A draw with joiners flies this much longer."""
 
 
 def _recoverable_closing(
@@ -447,6 +470,46 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         ]
         if able:
             requests.append({"vehicle": int(rng.choice(able)), "divert_after_s": when})
+    # Joiners, into the slots left free. (No draw from the generator without joiners.)
+    n_join = _i(rng, r["joiners"]) if r["joiners"][1] > 0 else 0
+    if n_join:
+        # Room for them: the slots' random fill gives way (the last filled first).
+        asked = {q["vehicle"] for q in requests}
+        fill = [v for v in vehicles if v["lane"] == "loiter" and v["id"] not in asked]
+        free = slots - sum(1 for v in vehicles if v["lane"] == "loiter")
+        while free < n_join and fill:
+            vehicles.remove(fill.pop())
+            free += 1
+        lane_y = design.loiter_radius_m + design.loiter_separation_m + r_t  # the main lane
+        starts: list[tuple[float, float]] = []
+        for _ in range(min(n_join, free)):
+            for _try_start in range(100):
+                angle = float(rng.uniform(0.0, 2.0 * math.pi))
+                dist = design.loiter_radius_m + d_s + float(rng.uniform(*JOIN_START_M))
+                x, y = dist * math.cos(angle), dist * math.sin(angle)
+                if y <= lane_y - d_s - JOIN_CLEAR_M and all(
+                    math.hypot(x - sx, y - sy) >= d_s + JOIN_CLEAR_M for sx, sy in starts
+                ):
+                    break
+            else:
+                return None
+            starts.append((x, y))
+            joiner: dict[str, Any] = {
+                "id": vid,
+                "lane": "loiter",
+                "slot": "auto",
+                "speed_m_s": _u(rng, (v_min + 1.0, v_max - 1.0), 2),
+                "start": {
+                    "x_m": round(x, 3),
+                    "y_m": round(y, 3),
+                    "heading_deg": _u(rng, (0.0, 360.0)),
+                },
+            }
+            vehicles.append(joiner)
+            if rng.uniform() < 0.5:
+                requests.append({"vehicle": vid, "reinsert_after_s": _u(rng, (0.0, lap))})
+            vid += 1
+        duration += int(JOIN_EXTRA_S)
     if vid > 255:
         return None
     doc = {
@@ -478,7 +541,7 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
     faults = None if fam.faults is None else replace(fam.faults, seed=spec.seed * 1_000_003 + index)
     header = (
         f"# sweep {spec.name}, draw {index}: family {fam.name}, {mode} traffic, "
-        f"{n_leave} leaver(s)\n"
+        f"{n_leave} leaver(s)" + (f", {min(n_join, free)} joiner(s)" if n_join else "") + "\n"
     )
     if faults is not None:
         header += f"# flown through faults: loiter-sitl run FILE --loopback --faults {faults}\n"
@@ -492,4 +555,6 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         "patch_length_m": patch,
         "main_lane_vehicles": float(len(ups)),
     }
+    if n_join:
+        numbers["joiners"] = float(min(n_join, free))
     return Draw(index, fam.name, mode, n_leave, text, numbers, faults)
