@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from bridge.corridor import CorridorParams, design_corridor
+from bridge.corridor import Corridor, CorridorParams, design_corridor
 from bridge.corridor.design import DesignError
 from bridge.scenario import AIRFRAMES, ScenarioError, parse_scenario
 from bridge.sweep import trains
@@ -480,10 +480,11 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         while free < n_join and fill:
             vehicles.remove(fill.pop())
             free += 1
-        lane_y = design.loiter_radius_m + design.loiter_separation_m + r_t  # the main lane
+        assert free >= n_join  # the spec keeps leavers + joiners within the slots
+        lane_y = Corridor(design).main_lane_y_m
         starts: list[tuple[float, float]] = []
-        for _ in range(min(n_join, free)):
-            for _try_start in range(100):
+        for _ in range(n_join):
+            for _attempt in range(100):
                 angle = float(rng.uniform(0.0, 2.0 * math.pi))
                 dist = design.loiter_radius_m + d_s + float(rng.uniform(*JOIN_START_M))
                 x, y = dist * math.cos(angle), dist * math.sin(angle)
@@ -541,7 +542,7 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
     faults = None if fam.faults is None else replace(fam.faults, seed=spec.seed * 1_000_003 + index)
     header = (
         f"# sweep {spec.name}, draw {index}: family {fam.name}, {mode} traffic, "
-        f"{n_leave} leaver(s)" + (f", {min(n_join, free)} joiner(s)" if n_join else "") + "\n"
+        f"{n_leave} leaver(s)" + (f", {n_join} joiner(s)" if n_join else "") + "\n"
     )
     if faults is not None:
         header += f"# flown through faults: loiter-sitl run FILE --loopback --faults {faults}\n"
@@ -556,5 +557,5 @@ def _try(rng: np.random.Generator, spec: SweepSpec, fam: Family, index: int) -> 
         "main_lane_vehicles": float(len(ups)),
     }
     if n_join:
-        numbers["joiners"] = float(min(n_join, free))
+        numbers["joiners"] = float(n_join)
     return Draw(index, fam.name, mode, n_leave, text, numbers, faults)
