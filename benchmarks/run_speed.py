@@ -1,7 +1,9 @@
 """Case 1 end to end in lockstep, the loops side by side: over UDP (the simulator as its
 own process; a port per vehicle, as SITL autopilots have, then every vehicle on one
 port, one link for the fleet; each also with the lockstep waits sleeping at once,
-``--no-spin``), over loopback transports and in process. For each: the
+``--no-spin``; and on one port with each tick's telemetry sent at its tick, "by tick",
+as with ``--faults``, rather than held for the frame's marker), over loopback
+transports and in process. For each: the
 real-time factor of the flight loop (first guidance step to last: what the issue's
 targets measure) and of the whole command (with the simulator's start and discovery),
 and the CPU seconds of the simulator and of the service for the UDP runs. The loops
@@ -43,22 +45,27 @@ def main() -> None:
         f"  {'loop':<15} {'flight (s)':>10} {'factor':>8} {'vs udp':>7}"
         f" {'best (s)':>9} {'factor':>8} {'command (s)':>12} {'factor':>8}"
     )
-    # (row, loop, every vehicle on one port, lockstep waits spin)
+    # (row, loop, every vehicle on one port, lockstep waits spin, a frame's datagrams
+    # held for its marker)
     runs = [
-        ("udp", Loop.UDP, False, True),
-        ("udp, 1 port", Loop.UDP, True, True),
-        ("udp, no spin", Loop.UDP, False, False),
-        ("1 port, no spin", Loop.UDP, True, False),
-    ] + [(lp.value, lp, False, True) for lp in Loop if lp is not Loop.UDP]
+        ("udp", Loop.UDP, False, True, True),
+        ("udp, 1 port", Loop.UDP, True, True, True),
+        ("udp, no spin", Loop.UDP, False, False, True),
+        ("1 port, no spin", Loop.UDP, True, False, True),
+        ("1 port, by tick", Loop.UDP, True, True, False),
+        ("by tick, no spin", Loop.UDP, True, False, False),
+    ] + [(lp.value, lp, False, True, True) for lp in Loop if lp is not Loop.UDP]
     got: dict[str, list[RunResult]] = {run[0]: [] for run in runs}
     for _ in range(ns.repeat):  # round by round: a slow spell of the host slows every row
-        for name, loop, one_port, spin in runs:
-            opts = RunOptions(loop=loop, quiet=True, single_port=one_port, spin=spin)
+        for name, loop, one_port, spin, framed in runs:
+            opts = RunOptions(
+                loop=loop, quiet=True, single_port=one_port, spin=spin, frame_datagrams=framed
+            )
             res = run_scenario(sc, opts)
             assert res.ok, res.results["problems"]
             got[name].append(res)
     udp_flight = None
-    for name, loop, _, _ in runs:
+    for name, loop, *_ in runs:
         results = got[name]
         wall = statistics.median(r.wall_s for r in results)
         flights = [r.flight_wall_s for r in results]

@@ -40,6 +40,7 @@ def sim_config(
     lockstep: bool = True,
     truth: Path | None = None,
     closest: bool = False,
+    frame_datagrams: bool = False,
 ) -> SimConfig:
     """The simulator configuration for a scenario's simulated vehicles."""
     vehicles: list[VehicleInit] = []
@@ -64,6 +65,7 @@ def sim_config(
         params=sim_params(sc),
         truth_path=truth,
         closest_until_s=sc.duration_s if closest else None,
+        frame_datagrams=frame_datagrams,
     )
 
 

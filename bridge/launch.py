@@ -66,6 +66,7 @@ def start_process(
     signing_key: Path | None = None,
     stderr_path: Path | None = None,
     spin: bool = True,
+    frame_datagrams: bool = False,
 ) -> subprocess.Popen[str]:
     """``python -m sim`` for the scenario's simulated vehicles, on free UDP ports (or
     all on one, ``single_port``). A scenario without an end (a service configuration)
@@ -74,7 +75,8 @@ def start_process(
     pipe, which a simulator fills in a run nobody reads it during (a write to a full
     pipe blocks it, and a lockstep run with it: 251 vehicles through three short
     blackouts write 97 kB, the pipe holds 64); ``spin`` False: its lockstep wait
-    sleeps at once (``SimConfig.spin``)."""
+    sleeps at once (``SimConfig.spin``); ``frame_datagrams``: in lockstep each frame's
+    telemetry leaves with its marker (``SimConfig.frame_datagrams``)."""
     fleet = work / "fleet.yaml"
     fleet.write_text(sc.fleet_yaml())
     args = [sys.executable, "-m", "sim", *sim_args(sc, fleet), "--base-port", "0"]
@@ -90,6 +92,8 @@ def start_process(
         args.append("--lockstep")
         if not spin:
             args.append("--no-spin")
+        if frame_datagrams:
+            args.append("--frame-datagrams")
     elif speedup is not None:
         args += ["--speedup", f"{speedup:g}"]
     if tlog is not None:

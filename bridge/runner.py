@@ -77,6 +77,11 @@ class RunOptions:
     spin: bool = True
     """Over UDP in lockstep: each side's wait for the other spins briefly before it
     sleeps (adaptive, ``transport.poller.Poller``); False: both sleep at once."""
+    frame_datagrams: bool = True
+    """Over UDP and loopback in lockstep, without ``faults``: each frame's telemetry
+    leaves with its marker, in one datagram or a few (``SimConfig.frame_datagrams``);
+    False, or with ``faults``: a tick's at each tick, as a free-running simulator
+    sends it."""
 
 
 @dataclass
@@ -168,6 +173,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             signing_key=opts.signing_key,
             stderr_path=sim_log,
             spin=opts.spin,
+            frame_datagrams=opts.frame_datagrams and opts.faults is None,
         )
         if sc.simulated
         else None
@@ -244,7 +250,12 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
 def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO) -> _Flown:
     """The station and the simulator in this process over loopback transports: every
     byte, the lockstep handshake included, as over UDP."""
-    cfg = sim_config(sc, frame_s=opts.frame_s, truth=truth_path)
+    cfg = sim_config(
+        sc,
+        frame_s=opts.frame_s,
+        truth=truth_path,
+        frame_datagrams=opts.frame_datagrams and opts.faults is None,
+    )
     keys = _keys(sc, opts)
     if keys:
         cfg = dataclasses.replace(cfg, signing_key=next(iter(keys.values())))

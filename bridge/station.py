@@ -1028,21 +1028,26 @@ class MavlinkStation:
         self.drain()
         self._flown(self.clock.monotonic_s())
         # Under the step lock, held: nothing else sends on the links meanwhile (an
-        # operator's command waits for the lock). The answer goes after every command,
-        # in a datagram of its own: the lockstep clock, which a fault layer passes
-        # untouched, never rides with commands it delays (a delay on a clock that
-        # waits for the answer would stall the run).
+        # operator's command waits for the lock). The answer goes after every command:
+        # without a fault layer in the datagram of its link's commands (one datagram
+        # a frame, not two); with one in a datagram of its own: the lockstep clock,
+        # which a fault layer passes untouched, never rides with commands it delays
+        # (a delay on a clock that waits for the answer would stall the run).
+        marker_link = self._marker_link
         with self.step_lock:
             t = marker_ns / 1e9
-            with self.net.held(last=self._marker_link):
+            with self.net.held(last=marker_link):
                 st.command(t)
                 if self.on_step is not None:
                     self.on_step()
-            # What a fault layer has delayed until this frame goes out before the
-            # answer: the simulator has it at the frame's first tick.
-            self.net.flush_faults()
-            if self._marker_link is not None:
-                self._marker_link.send(frame_answer(marker_ns))
+                if self.faults is None and marker_link is not None:
+                    marker_link.send(frame_answer(marker_ns))
+            if self.faults is not None:
+                # What a fault layer has delayed until this frame goes out before the
+                # answer: the simulator has it at the frame's first tick.
+                self.net.flush_faults()
+                if marker_link is not None:
+                    marker_link.send(frame_answer(marker_ns))
             st.record(t)  # while the simulator runs the next frame
 
     def check_peers(self) -> None:

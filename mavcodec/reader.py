@@ -103,8 +103,8 @@ class FrameReader:
         """``frames``, but for a datagram long enough to be scanned compiled with
         ``ROWS_MIN`` or more frames of message ``rows_of``: each run of those one
         ``Rows`` value, the other frames ``Frame`` values, all in the order they came.
-        Several messages in ``rows_of``: the first of them the datagram has that many
-        of (a station's datagram of fixes, or of ACKs). The same frames pass and the
+        Several messages in ``rows_of``: each of them the datagram has that many of (a
+        station's datagram of a frame's ACKs and fixes). The same frames pass and the
         same are counted bad."""
         if stream != 0 or len(data) < SCAN_MIN_BYTES:
             return list(self.frames(data, stream))
@@ -204,10 +204,13 @@ class FrameReader:
         self.frames_read += count
         cut = self._cut
         if rows_of is not None:
-            for rows_id in (rows_of,) if isinstance(rows_of, int) else rows_of:
-                picks = np.flatnonzero(ids[:count] == rows_id)
-                if picks.size >= ROWS_MIN:
-                    return self._rows(buf, data, starts, sizes, ids, count, picks, rows_id), used
+            kinds = [
+                (rows_id, picks)
+                for rows_id in ((rows_of,) if isinstance(rows_of, int) else rows_of)
+                if (picks := np.flatnonzero(ids[:count] == rows_id)).size >= ROWS_MIN
+            ]
+            if kinds:
+                return self._rows(buf, data, starts, sizes, ids, count, kinds), used
         out = [
             cut(buf, i, size, msg_id, _LAYOUT[msg_id][1])
             for i, size, msg_id in zip(
@@ -224,36 +227,49 @@ class FrameReader:
         sizes: np.ndarray,
         ids: np.ndarray,
         count: int,
-        picks: np.ndarray,
-        rows_of: int,
+        kinds: list[tuple[int, np.ndarray]],
     ) -> list[Frame | Rows]:
-        """The scanned frames, each run of ``rows_of`` (at ``picks``) as one ``Rows``."""
+        """The scanned frames, each run of a message in ``kinds`` (its id and its
+        frames' indices) as one ``Rows``."""
         from mavcodec import scan as compiled
 
-        full = _LAYOUT[rows_of][1]
-        payloads = np.empty((picks.size, full), dtype=np.uint8)
-        heads = np.empty((picks.size, 3), dtype=np.int64)
-        compiled.gather(data, starts, picks, payloads, heads)
-        raw = payloads.tobytes()
-        sids, cids, seqs = heads[:, 0].tolist(), heads[:, 1].tolist(), heads[:, 2].tolist()
-        if picks.size == count:  # a datagram of nothing else (a fleet's tick of fixes)
-            return [Rows(rows_of, sids, raw, cids, seqs)]
+        # Each kind's rows gathered at once: (payload length, payloads, sysids, compids,
+        # seqs), taken run by run below.
+        gathered: dict[int, tuple[int, bytes, list[int], list[int], list[int]]] = {}
+        for rows_id, picks in kinds:
+            full = _LAYOUT[rows_id][1]
+            payloads = np.empty((picks.size, full), dtype=np.uint8)
+            heads = np.empty((picks.size, 3), dtype=np.int64)
+            compiled.gather(data, starts, picks, payloads, heads)
+            gathered[rows_id] = (
+                full, payloads.tobytes(),
+                heads[:, 0].tolist(), heads[:, 1].tolist(), heads[:, 2].tolist(),
+            )  # fmt: skip
+            if picks.size == count:  # a datagram of nothing else (a fleet's tick of fixes)
+                _, raw, sids, cids, seqs = gathered[rows_id]
+                return [Rows(rows_id, sids, raw, cids, seqs)]
         out: list[Frame | Rows] = []
-        cut, r0, r = self._cut, 0, 0
+        cut = self._cut
+        taken = dict.fromkeys(gathered, 0)  # each kind's rows in runs so far
+        run = 0  # the frames of the run going on
         msg_ids = ids[:count].tolist()
         nexts = [*msg_ids[1:], -1]
         for i, size, msg_id, after in zip(
             starts[:count].tolist(), sizes[:count].tolist(), msg_ids, nexts, strict=True
         ):
-            if msg_id != rows_of:
+            kind = gathered.get(msg_id)
+            if kind is None:
                 out.append(cut(buf, i, size, msg_id, _LAYOUT[msg_id][1]))
                 continue
-            r += 1
-            if after != rows_of:  # the run ends here
+            run += 1
+            if after != msg_id:  # the run ends here
+                full, raw, sids, cids, seqs = kind
+                r0 = taken[msg_id]
+                r = taken[msg_id] = r0 + run
                 out.append(
-                    Rows(rows_of, sids[r0:r], raw[r0 * full : r * full], cids[r0:r], seqs[r0:r])
+                    Rows(msg_id, sids[r0:r], raw[r0 * full : r * full], cids[r0:r], seqs[r0:r])
                 )
-                r0 = r
+                run = 0
         return out
 
     @staticmethod

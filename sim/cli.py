@@ -204,6 +204,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(default: spin briefly first, adaptively)",
     )
     clk.add_argument(
+        "--frame-datagrams",
+        action="store_true",
+        help="lockstep: hold what each port sends in a frame (ACKs, every tick's "
+        "telemetry) and send it with the frame's marker, in datagrams of up to 60 kB: "
+        "for a ground station on this host over a link without losses",
+    )
+    clk.add_argument(
         "--duration",
         type=positive,
         default=None,
@@ -303,6 +310,7 @@ def config_from(ns: argparse.Namespace) -> SimConfig:
         peer_sysid=ns.peer_sysid,
         timeout_s=ns.lockstep_timeout,
         spin=not ns.no_spin,
+        frame_datagrams=ns.frame_datagrams,
     )
 
 

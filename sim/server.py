@@ -40,11 +40,15 @@ from sim.kernels import frame_ticks, warm_up
 from sim.logs import TRUTH_DTYPE, TLog, TruthLog
 from sim.mavlink_vehicle import COMMAND_LONG_ID, DirectSink, FleetMavlink
 from sim.network import Port, Received, ReceivedRows
-from transport import LOCKSTEP_SPIN_S, Address, Poller, coalesce
+from transport import DATAGRAM_BYTES, LOCKSTEP_SPIN_S, Address, Poller, coalesce
 from units.compiled import closest_pair
 
 DRAIN_ROUNDS = 4
 """Reads of every port per drain (each read at most the transport's READ_LIMIT)."""
+FRAME_DATAGRAM_BYTES = 60_000
+"""The most a datagram of a held frame carries (``SimConfig.frame_datagrams``): under
+UDP's 65,507 bytes, so a frame of 251 vehicles' telemetry (about 12 kB) is one
+datagram; on one host nothing is fragmented (the loopback interface's MTU is 64 kB)."""
 
 
 class LockstepTimeout(RuntimeError):
@@ -83,6 +87,13 @@ class SimConfig:
     spin: bool = True
     """Lockstep: the wait for the peer's answer spins before it sleeps
     (``transport.poller.LOCKSTEP_SPIN_S``, adaptive; False: it sleeps at once)."""
+    frame_datagrams: bool = False
+    """Lockstep: everything a port sends in a frame (the ACKs, each tick's telemetry)
+    is held and leaves with the frame's marker, in datagrams of up to
+    ``FRAME_DATAGRAM_BYTES``: one or a few a frame, not one or more a tick (a frame
+    of Case 1: one datagram, not six). For a peer on the same host and a link
+    without losses: on a lossy one a datagram lost would take the whole frame's
+    telemetry, and the marker, with it (the runner sets it without ``--faults``)."""
 
 
 class Simulator:
@@ -133,6 +144,12 @@ class Simulator:
         self.packets_in = 0
         self._held: dict[int, tuple[Port, list[bytes]]] | None = None
         """Per port, the packets ``_send_due`` is collecting (None: send at once)."""
+        self._hold_depth = 0
+        """``_hold`` calls not yet released: held packets leave at the outermost
+        ``_release`` (the frame's, with ``frame_datagrams``)."""
+        self._datagram_bytes = FRAME_DATAGRAM_BYTES if cfg.frame_datagrams else DATAGRAM_BYTES
+        self._framed = False
+        """Whether ``run`` holds each frame's datagrams (``frame_datagrams``, lockstep)."""
         self.datagrams_out = 0
         """Datagrams of telemetry sent (``_send_due``)."""
         self.bad_messages = 0
@@ -220,7 +237,11 @@ class Simulator:
         assert self.tlog is None
         self._hold()
         assert self._held is not None
-        self._held[id(port)] = (port, packets)
+        kept = self._held.get(id(port))
+        if kept is None:
+            self._held[id(port)] = (port, packets)
+        else:
+            kept[1].extend(packets)
         self.packets_out += len(packets)
         self._release()
 
@@ -277,16 +298,23 @@ class Simulator:
         return got
 
     def _hold(self) -> None:
-        """Keep what is sent (``_send``) until ``_release``, by port."""
-        assert self._held is None, "already holding"
-        self._held = {}
+        """Keep what is sent (``_send``) until the matching ``_release``, by port; held
+        within a hold (the frame's), until the outermost one's."""
+        if self._held is None:
+            self._held = {}
+        self._hold_depth += 1
 
     def _release(self) -> None:
-        """Send what was kept: each port's packets in order, in as few datagrams as
-        fit (``transport.coalesce``)."""
+        """At the outermost hold's end, send what was kept: each port's packets in
+        order, in as few datagrams as fit (``transport.coalesce``)."""
+        assert self._hold_depth > 0, "not holding"
+        self._hold_depth -= 1
+        if self._hold_depth:
+            return
         held, self._held = self._held or {}, None
+        limit = self._datagram_bytes
         for port, packets in held.values():
-            for datagram in coalesce(packets):
+            for datagram in coalesce(packets, limit):
                 port.send(datagram)
                 self.datagrams_out += 1
 
@@ -399,8 +427,19 @@ class Simulator:
         return round(self.clock.t_s * 1e9)
 
     def send_marker(self) -> None:
-        """The TIMESYNC request ``tc1 = 0, ts1 = frame_ns`` from the first vehicle."""
+        """The TIMESYNC request ``tc1 = 0, ts1 = frame_ns`` from the first vehicle; with
+        ``frame_datagrams``, after what the frame held, which leaves with it (and the
+        next frame's is held from then on)."""
         self.mav.send_msg(0, mavlink.MAVLink_timesync_message(0, self.frame_ns))
+        if self._framed:
+            # The marker's port last: a peer woken by the marker finds every other
+            # port's datagrams of the frame there already.
+            held = self._held
+            assert held is not None
+            marker_port = id(self._port_of[0])
+            held[marker_port] = held.pop(marker_port)
+            self._release()
+            self._hold()
 
     @property
     def answered(self) -> bool:
@@ -435,6 +474,9 @@ class Simulator:
         late, as one that joins a fleet already streaming never does (a pair started
         closing at the limit a draw allows lost 0.25 m more in that frame)."""
         self.clock.start()
+        if self.cfg.frame_datagrams and self.ports and self.cfg.mode is ClockMode.LOCKSTEP:
+            self._framed = True  # held until the first frame's marker (``send_marker``)
+            self._hold()
         self._sending(self.mav.send_due, self.mav.send_positions_not_due)
 
     def advance_frame(self, most: int | None = None, drained: bool = False) -> None:
@@ -676,6 +718,12 @@ class Simulator:
             self.flush()
 
     def flush(self) -> None:
+        if self._framed and self._held is not None:
+            # What the frame has held so far (the last one's telemetry); at the outermost
+            # hold even if a stop interrupted an inner one.
+            self._hold_depth = 1
+            self._release()
+            self._hold()
         if self.truth is not None:
             self._write_kept_truth()
             self.truth.flush()

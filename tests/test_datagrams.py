@@ -1,6 +1,6 @@
 """What goes in one datagram: packets coalesced in order and never split, a tick of a
-fleet's telemetry as few datagrams per port with the lockstep marker after them, and
-an ACK at once."""
+fleet's telemetry as few datagrams per port with the lockstep marker after them (or a
+whole frame's with its marker, ``frame_datagrams``), and an ACK at once."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import Port
-from sim.server import SimConfig, Simulator
+from sim.server import FRAME_DATAGRAM_BYTES, SimConfig, Simulator
 from transport import DATAGRAM_BYTES, LoopbackEnd, SteppedClock, coalesce, loopback_pair
 
 
@@ -47,12 +47,13 @@ def test_coalesce_keeps_order_never_splits_and_fills_each_datagram(seed: int) ->
     assert coalesce([]) == []
 
 
-def _sim(count: int) -> tuple[Simulator, LoopbackEnd]:
+def _sim(count: int, frame_datagrams: bool = False) -> tuple[Simulator, LoopbackEnd]:
     cfg = SimConfig(
         vehicles=[VehicleInit(k + 1, 60.0 * k, 0.0, 100.0, 25.0, 90.0) for k in range(count)],
         origin=Origin(21.25, 81.63, 100.0),
         mode=ClockMode.LOCKSTEP,
         single_port=True,
+        frame_datagrams=frame_datagrams,
     )
     station_end, vehicle_end = loopback_pair("loopback:fleet")
     sim = Simulator(cfg, [Port(vehicle_end, list(range(count)))], wall=SteppedClock())
@@ -80,6 +81,74 @@ def test_a_fleets_tick_of_telemetry_leaves_as_few_datagrams_as_fit_the_marker_af
     # The marker is a datagram of its own, after everything else.
     assert [f.msg_id for f in frames[-1]] == [M.MAVLINK_MSG_ID_TIMESYNC]
     assert all(f.msg_id != M.MAVLINK_MSG_ID_TIMESYNC for fs in frames[:-1] for f in fs)
+
+
+def test_a_held_frame_leaves_with_its_marker_in_one_datagram() -> None:
+    """``frame_datagrams``: nothing leaves during a frame, not the ACK of a command nor
+    any tick's telemetry; the marker takes the frame's packets with it, in their
+    order, in one datagram (120 vehicles' fixes: about 5 kB), the marker last."""
+    count = 120
+    sim, station_end = _sim(count, frame_datagrams=True)
+    link = Link(station_end)
+    reader = FrameReader()
+    with sim:
+        sim.begin()
+        sim.send_marker()  # the first frame's: with the telemetry at t = 0
+        first = station_end.receive()
+        link.send(command_long(7, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
+        sim.drain()
+        assert station_end.receive() == []  # the ACK is held ...
+        sim.advance_frame()
+        assert station_end.receive() == []  # ... and so is every tick's telemetry
+        sim.send_marker()
+        got = station_end.receive()
+    assert len(first) == 1 and len(got) == 1
+    assert len(got[0].data) <= FRAME_DATAGRAM_BYTES
+    frames = reader.frames(got[0].data)
+    assert reader.bad_frames == 0
+    kinds = [f.msg_id for f in frames]
+    assert kinds[0] == M.MAVLINK_MSG_ID_COMMAND_ACK and frames[0].sysid == 7
+    assert kinds[-1] == M.MAVLINK_MSG_ID_TIMESYNC and kinds.count(M.MAVLINK_MSG_ID_TIMESYNC) == 1
+    fixes = [f.sysid for f in frames if f.msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
+    assert sorted(fixes) == list(range(1, count + 1))  # the frame's five ticks of them
+
+
+def test_a_held_frame_on_many_ports_sends_the_markers_port_last() -> None:
+    """A port per vehicle: each port's frame in one datagram, the marker's port (the
+    first vehicle's) after every other, so a station woken by the marker finds the
+    whole frame there."""
+    count = 6
+    cfg = SimConfig(
+        vehicles=[VehicleInit(k + 1, 60.0 * k, 0.0, 100.0, 25.0, 90.0) for k in range(count)],
+        origin=Origin(21.25, 81.63, 100.0),
+        mode=ClockMode.LOCKSTEP,
+        frame_datagrams=True,
+    )
+    sent: list[int] = []  # the vehicle of each datagram, in the order they left
+    ports, ends = [], []
+    for k in range(count):
+        station_end, vehicle_end = loopback_pair(f"loopback:{k + 1}")
+        original = vehicle_end.send
+
+        def logged(data: bytes, k: int = k, original: Callable[[bytes], None] = original) -> None:
+            sent.append(k)
+            original(data)
+
+        vehicle_end.send = logged  # type: ignore[method-assign]
+        ports.append(Port(vehicle_end, [k]))
+        ends.append(station_end)
+    sim = Simulator(cfg, ports, wall=SteppedClock())
+    with sim:
+        sim.begin()
+        sim.send_marker()
+        sent.clear()
+        # The first vehicle's ACK is the frame's first packet held.
+        Link(ends[0]).send(command_long(1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
+        sim.drain()
+        sim.advance_frame()
+        assert sent == []
+        sim.send_marker()
+    assert sorted(sent) == list(range(count)) and sent[-1] == 0
 
 
 def test_a_command_is_answered_at_once_in_a_datagram_of_its_own() -> None:
@@ -340,7 +409,7 @@ from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import Port
-from sim.server import SimConfig, Simulator
+from sim.server import FRAME_DATAGRAM_BYTES, SimConfig, Simulator
 from transport import SteppedClock, loopback_pair
 kernels.warm_up()
 lines = ["name: k", "duration_s: 10", "corridor:",

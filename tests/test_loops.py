@@ -76,3 +76,22 @@ def test_spinning_waits_fly_the_same_lockstep_run(single_port: bool) -> None:
     spun, slept = ({k: v for k, v in r.results.items() if k != "run"} for r in runs)
     assert spun == slept
     assert spun["min_separation"]["m"] >= sc.design.params.safety_distance_m
+
+
+@pytest.mark.parametrize("single_port", [False, True], ids=["port-per-vehicle", "one-port"])
+def test_a_frames_datagrams_held_for_its_marker_fly_the_same_lockstep_run(
+    single_port: bool,
+) -> None:
+    """Without a fault layer, each frame's telemetry leaves with its marker in one
+    datagram or a few (``SimConfig.frame_datagrams``, the default); sent tick by tick,
+    as with ``--faults``, the same results, over one port and a port per vehicle."""
+    sc = load_scenario(ROOT / "scenarios" / "paper_case2.yaml")
+    runs = [
+        run_scenario(
+            sc, RunOptions(loop=Loop.UDP, quiet=True, single_port=single_port, frame_datagrams=f)
+        )
+        for f in (True, False)
+    ]
+    held, ticked = ({k: v for k, v in r.results.items() if k != "run"} for r in runs)
+    assert held == ticked
+    assert held["min_separation"]["m"] >= sc.design.params.safety_distance_m - 0.5

@@ -318,11 +318,13 @@ def _flattened(items: list[Any]) -> list[tuple[int, int, int, int, bytes]]:
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_rows_hold_the_frames_that_frames_gives(seed: int) -> None:
-    """``FrameReader.items`` (a fleet's datagram of fixes kept as ``Rows``) against
-    ``frames``, on datagrams of position fixes mixed with other valid, corrupt,
-    truncated, MAVLink 1, signed and random frames: the same frames in the same order
-    (sender and zero-extended payload), each run of fixes one ``Rows`` value, and the
+@pytest.mark.parametrize("both", [False, True], ids=["fixes", "fixes+acks"])
+def test_rows_hold_the_frames_that_frames_gives(seed: int, both: bool) -> None:
+    """``FrameReader.items`` (a fleet's datagram of fixes kept as ``Rows``; ``both``: a
+    frame's datagram of fixes and ACKs, each kept as ``Rows``) against ``frames``, on
+    datagrams of position fixes (and ACKs) mixed with other valid, corrupt, truncated,
+    MAVLink 1, signed and random frames: the same frames in the same order (sender and
+    zero-extended payload), each run of a kept message one ``Rows`` value, and the
     same frames read and bad frames counted."""
     rng = random.Random(seed)
     chooser = RandomChooser(rng)
@@ -330,16 +332,23 @@ def test_rows_hold_the_frames_that_frames_gives(seed: int) -> None:
     signer = Signer(key, lambda: 1_800_000_000.0)
     classes = fuzzframes.FROM_VEHICLE + fuzzframes.TO_VEHICLE
     fix_id = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-    rows_seen = 0
+    ack_id = M.MAVLINK_MSG_ID_COMMAND_ACK
+    kept_ids = (fix_id, ack_id) if both else (fix_id,)
+    rows_seen = {m: 0 for m in kept_ids}
     for _ in range(150):
         parts = []
         for _ in range(rng.randint(1, 60)):
-            if rng.random() < 0.6:
+            draw = rng.random()
+            if draw < 0.5:
                 fields = [rng.choice([0, rng.randint(-1000, 1000)]) for _ in range(9)]
                 fields[0] = abs(fields[0])
                 fields[8] = abs(fields[8])
                 msg = M.MAVLink_global_position_int_message(*fields)
                 part = _packed(msg, rng.randint(1, 254), v1=rng.random() < 0.1)
+            elif draw < 0.7:
+                command = rng.choice([178, 43000, 511])
+                ack = M.MAVLink_command_ack_message(command, rng.randint(0, 5))
+                part = _packed(ack, rng.randint(1, 254), v1=rng.random() < 0.1)
             else:
                 part = fuzzframes.frame(chooser, classes, [1, 2, 250])
             if rng.random() < 0.05 and part[:1] == b"\xfd":
@@ -348,19 +357,22 @@ def test_rows_hold_the_frames_that_frames_gives(seed: int) -> None:
         buf = b"".join(parts)
         plain_reader, rows_reader = FrameReader(), FrameReader()
         want = _flattened(plain_reader.frames(buf))
-        items = rows_reader.items(buf, 0, fix_id)
+        items = rows_reader.items(buf, 0, kept_ids if both else fix_id)
         assert _flattened(items) == want
         assert (rows_reader.frames_read, rows_reader.bad_frames) == (
             plain_reader.frames_read,
             plain_reader.bad_frames,
         )
-        fixes = sum(1 for m, *_ in want if m == fix_id)
-        kept = [i for i in items if isinstance(i, Rows)]
-        if len(buf) >= reader_module.SCAN_MIN_BYTES and fixes >= reader_module.ROWS_MIN:
-            assert kept and all(len(i.sysids) >= 1 for i in kept)
-        else:
-            assert not kept
-        for a, b in itertools.pairwise(items):
-            assert not (isinstance(a, Rows) and isinstance(b, Rows))  # runs are whole
-        rows_seen += len(kept)
-    assert rows_seen > 50
+        for m in kept_ids:
+            count = sum(1 for mid, *_ in want if mid == m)
+            kept = [i for i in items if isinstance(i, Rows) and i.msg_id == m]
+            if len(buf) >= reader_module.SCAN_MIN_BYTES and count >= reader_module.ROWS_MIN:
+                assert kept and all(len(i.sysids) >= 1 for i in kept)
+                assert sum(len(i.sysids) for i in kept) == count  # every one in a run
+            else:
+                assert not kept
+            rows_seen[m] += len(kept)
+        assert not any(isinstance(i, Rows) and i.msg_id not in kept_ids for i in items)
+        for a, b in itertools.pairwise(items):  # runs are whole
+            assert not (isinstance(a, Rows) and isinstance(b, Rows) and a.msg_id == b.msg_id)
+    assert all(n > 50 for n in rows_seen.values())
