@@ -22,7 +22,7 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from bridge.edge import Ack
+from bridge.edge import Ack, Fix
 from bridge.launch import sim_params
 from bridge.scenario import Scenario
 from bridge.station import SettledWatch, Station
@@ -72,29 +72,25 @@ def sim_config(
 class _ToStation:
     """The simulator's messages, as the station's edge would decode them. A frame's
     position fixes come tick by tick; they are kept and converted in one batch when the
-    station next needs them (``flush``: before its step, and before any other message
-    from a vehicle with a fix kept, so each vehicle's messages reach it in the order
-    they were sent; the station handles each vehicle's apart from the others')."""
+    station next needs them (``flush``: before its step), in the order they came; every
+    other message is delivered as it comes, as ``MavlinkStation.poll`` delivers a
+    read's (no other message reads or changes what a vehicle's fixes do)."""
 
     def __init__(self, station: Station, sysids: list[int]) -> None:
         self.station = station
         self.sysids = np.array(sysids, dtype=np.int64)
         self.decoder = station.decoder
         self._fixes: list[tuple[np.ndarray, np.ndarray]] = []
-        self._kept = np.zeros(len(sysids), dtype=np.bool_)
-        """The vehicles with a fix kept."""
 
     def fast(self, msg_id: int, idx: np.ndarray, payload: np.ndarray) -> None:
         if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             self._fixes.append((idx, payload))
-            self._kept[idx] = True
 
     def flush(self) -> None:
         """Deliver the fixes kept since the last flush, in the order they came."""
         if not self._fixes:
             return
         kept, self._fixes = self._fixes, []
-        self._kept[:] = False
         if len(kept) == 1:
             idx, payload = kept[0]
         else:  # joined as bytes: concatenating structured arrays is 10x slower
@@ -107,15 +103,13 @@ class _ToStation:
         self.station.deliver_fixes(self.sysids[idx].tolist(), values)
 
     def message(self, i: int, msg: Any) -> None:
-        if self._kept[i]:
-            self.flush()
         value = self.decoder.decode(msg)
+        if isinstance(value, Fix):  # (fixes come as rows: ``fast``) after those kept
+            self.flush()
         if value is not None:
             self.station.deliver(int(self.sysids[i]), value)
 
     def ack(self, i: int, command: int, result: int) -> None:
-        if self._kept[i]:
-            self.flush()
         self.station.deliver(int(self.sysids[i]), Ack(command, result))
 
 

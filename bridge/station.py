@@ -859,13 +859,14 @@ class MavlinkStation:
             self.net.broadcast(gcs_heartbeat())
 
     def poll(self, deadline_s: float) -> None:
-        """Read and deliver what arrives until ``deadline_s``. The position fixes read
-        (a tick's telemetry of many vehicles) are converted in one batch when there
-        are enough to gain by it (``FIX_BATCH_MIN``), delivered in the order they came,
-        before the next other message of a vehicle with a fix among them: each
-        vehicle's messages reach the station in order (it handles each vehicle's apart
-        from the others'; a fleet's heartbeats, between its fixes, do not break the
-        batch up)."""
+        """Read and deliver what arrives until ``deadline_s``. Every message but the
+        position fixes is delivered as it comes; the fixes read (a frame's telemetry of
+        many vehicles) after them, in the order they came, converted in one batch when
+        there are enough to gain by it (``FIX_BATCH_MIN``). That gives the state that
+        taking each message in its turn would: nothing else the station takes from a
+        vehicle (a HEARTBEAT, an ACK, a parameter, a marker) reads or changes what its
+        fixes do, nor they what it does (``tests/test_station_poll.py``), and the
+        station steps only after the read."""
         st = self.station
         by_vehicle, vehicles_of = self.net.by_vehicle, self.net.vehicles_of
         decode = st.decoder.decode_frame
@@ -873,18 +874,13 @@ class MavlinkStation:
         # The fixes kept for one batch: their vehicles and their payloads, in order.
         fix_sids: list[int] = []
         fix_payloads: list[bytes] = []
-        fixed: set[int] = set()
-        # Without frames to forward, a fleet's datagram of fixes, or of ACKs (the
-        # simulator's answer to a datagram of commands), is read as rows.
+        # Without frames to forward, a datagram's runs of fixes, and of ACKs, are read
+        # as rows.
         rows_of = None if self.forward else (FIX_MSG_ID, ACK_MSG_ID)
         for link, item in self.net.receive(deadline_s, st.say, rows_of):
             if type(item) is Rows:
                 sids = item.sysids
                 if item.msg_id == ACK_MSG_ID:
-                    if fixed and not fixed.isdisjoint(sids):  # each vehicle's in order
-                        self._deliver_fixes(fix_sids, fix_payloads)
-                        fix_sids, fix_payloads = [], []
-                        fixed.clear()
                     carried = vehicles_of[id(link)].issuperset(sids)
                     for sid, ack in zip(sids, Decoder.acks(item.payloads, len(sids)), strict=True):
                         if carried or by_vehicle.get(sid) is link:  # else dropped, as a frame
@@ -893,14 +889,12 @@ class MavlinkStation:
                 if vehicles_of[id(link)].issuperset(sids):
                     fix_sids.extend(sids)
                     fix_payloads.append(item.payloads)
-                    fixed.update(sids)
                     continue
                 size = len(item.payloads) // len(sids)
                 for k, sid in enumerate(sids):  # a sender the link does not carry:
                     if by_vehicle.get(sid) is link:  # its fixes dropped, as its frames
                         fix_sids.append(sid)
                         fix_payloads.append(item.payloads[k * size : (k + 1) * size])
-                        fixed.add(sid)
                 continue
             assert isinstance(item, Frame)
             frame = item
@@ -912,12 +906,7 @@ class MavlinkStation:
             if frame.msg_id == FIX_MSG_ID:
                 fix_sids.append(sid)
                 fix_payloads.append(frame.payload)
-                fixed.add(sid)
                 continue
-            if sid in fixed:
-                self._deliver_fixes(fix_sids, fix_payloads)
-                fix_sids, fix_payloads = [], []
-                fixed.clear()
             value = decode(frame, link.reader)
             if value is None:
                 continue

@@ -1,7 +1,7 @@
-"""How the station's MAVLink loop hands what it reads to the station: a tick's position
-fixes in one batch, even with a fleet's heartbeats between them (one link for the
-fleet: each vehicle's HEARTBEAT goes out just before its fix), and each vehicle's own
-messages still in the order they came."""
+"""How the station's MAVLink loop hands what it reads to the station: a read's position
+fixes in one batch, in the order they came, whatever came between them (a fleet's
+heartbeats and ACKs on one link), every other message as it comes; the station ends
+in the state that taking each message in its turn gives."""
 
 from __future__ import annotations
 
@@ -66,16 +66,108 @@ def test_a_fleets_heartbeats_between_its_fixes_do_not_break_the_batch(
         gcs.poll(-1.0)
     finally:
         gcs.close()
-    # The first fixes go in one batch, flushed only by vehicle 1's second heartbeat...
-    assert batches[0] == ids
-    assert [sid for sid in batches[1]] == [ids[0]]
-    # ... and each vehicle's messages came in their order: heartbeat, fix (, heartbeat,
-    # fix for vehicle 1).
-    for sid in ids:
-        kinds = [type(v).__name__ for how, s, v in seen if s == sid]
-        want = ["Heartbeat", "Fix"] * (2 if sid == ids[0] else 1)
-        assert kinds == want, (sid, kinds)
-    assert all(isinstance(v, (Heartbeat, Fix)) for _, _, v in seen)
+    # Every fix in one batch, in the order they came (vehicle 1's twice) ...
+    assert batches == [[*ids, ids[0]]]
+    assert [f.t_s for how, s, f in seen if how == "fix" and s == ids[0]] == [0.1, 0.2]
+    # ... after the heartbeats, each delivered as it came.
+    assert [s for how, s, _ in seen if how == "one"] == [*ids, ids[0]]
+    assert all(isinstance(v, Heartbeat) for how, _, v in seen if how == "one")
+
+
+def _mixed(rng: Any, ids: list[int], t_ms: int) -> bytes:
+    """A random read's worth of one link: fixes (some stale, some repeated), heartbeats
+    in several modes, ACKs (some refusals), parameters, status texts, from the link's
+    vehicles and one it does not carry."""
+    out = b""
+    for _ in range(rng.randint(1, 40)):
+        sid = rng.choice([*ids, 77])
+        mav = M.MAVLink(None, sid, 1)
+        mav.seq = rng.randint(0, 255)
+        draw = rng.random()
+        if draw < 0.45:
+            stamp = t_ms + rng.choice([0, 0, -100, -300, 20, 40])
+            msg: Any = M.MAVLink_global_position_int_message(
+                max(stamp, 0), 212_500_000 + rng.randint(-900, 900), 816_300_000, 100_000, 0,
+                rng.randint(-2500, 2500), rng.randint(-2500, 2500), 0, rng.randint(0, 35999),
+            )  # fmt: skip
+        elif draw < 0.65:
+            msg = M.MAVLink_heartbeat_message(
+                M.MAV_TYPE_FIXED_WING, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0,
+                rng.choice([15, 15, 11, 5]), M.MAV_STATE_ACTIVE, 3,
+            )  # fmt: skip
+        elif draw < 0.85:
+            msg = M.MAVLink_command_ack_message(
+                rng.choice([43000, 43002, 511]), rng.choice([0, 0, 0, 4]), 0, 0, 255, 0
+            )
+        elif draw < 0.95:
+            msg = M.MAVLink_param_value_message(
+                rng.choice([b"AIRSPEED_MIN", b"ROLL_LIMIT_DEG"]), rng.uniform(10, 40), 9, 2, 0
+            )
+        else:
+            msg = M.MAVLink_statustext_message(6, f"note {rng.randint(0, 9)}".encode())
+        out += bytes(msg.pack(mav))
+    return out
+
+
+def _state(gcs: MavlinkStation) -> list[Any]:
+    st = gcs.station
+    links = []
+    for sid, ls in sorted(st.links.items()):
+        params = sorted(ls.params.items())
+        times = (ls.last_heard_t_s, repr(ls.turn_rate_rad_s))
+        counts = (ls.future_fixes, ls.stale_fixes)
+        links.append((sid, repr(ls.fix), ls.mode, ls.discovered, ls.profile, params, times, counts))
+    commanders = [
+        (sid, sorted(c.unacked.items()), c.acked, c.rtt_s, c.miss_rate, c.ack_peak_s)
+        for sid, c in sorted(st.commanders.items())
+    ]
+    return [links, commanders, [repr(r) for r in st.report.refusals]]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_read_leaves_the_station_as_each_message_in_its_turn_would(seed: int) -> None:
+    """Random reads of a fleet's link (fixes, some stale or repeated, between heartbeats
+    in several modes, ACKs and refusals, parameters and status texts, and a sender the
+    link does not carry), through ``poll`` (the fixes in one batch after the rest)
+    and taken one message at a time in the order they came: the same state of every
+    vehicle's link (fix, times, mode, parameters, turn rate, counts), the same
+    commanders and refusals, the same lines said."""
+    import random
+
+    rng = random.Random(seed)
+    sc = load_scenario(ROOT / "scenarios" / "paper_case1.yaml")
+    ids = [v.id for v in sc.vehicles]
+    reads = [_mixed(rng, ids, t_ms) for t_ms in range(100, 3100, 100)]
+    states = []
+    for by_one in (False, True):
+        station_end, sim_end = loopback_pair(f"mixed:{by_one}")
+        log = io.StringIO()
+        gcs = MavlinkStation(
+            sc, dict.fromkeys(ids, station_end), clock=SteppedClock(), log=log, warm=False
+        )
+        st = gcs.station
+        for sid in ids:  # commands out, so that ACKs have something to settle
+            st.commanders[sid].set_speed(0.0, 20.0)
+        try:
+            for k, data in enumerate(reads):
+                st.t = 0.1 * (k + 1)
+                if by_one:
+                    reader = gcs.net.links[0].reader
+                    for frame in reader.frames(data, 0):
+                        value = st.decoder.decode_frame(frame, reader)
+                        if value is not None and frame.sysid in ids:
+                            st.deliver(frame.sysid, value)
+                else:
+                    sim_end.send(data)
+                    gcs.poll(-1.0)
+        finally:
+            gcs.close()
+        states.append((_state(gcs), log.getvalue()))
+    assert states[0] == states[1]
+    links = states[0][0][0]
+    assert sum(1 for s in links if s[1] != "None") >= 5  # fixes were taken
+    assert any(s[7][1] for s in links)  # stale ones among them
+    assert "discovered" in states[0][1]
 
 
 @pytest.mark.parametrize("seed", range(4))
