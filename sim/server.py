@@ -149,7 +149,8 @@ class Simulator:
         ``_release`` (the frame's, with ``frame_datagrams``)."""
         self._datagram_bytes = FRAME_DATAGRAM_BYTES if cfg.frame_datagrams else DATAGRAM_BYTES
         self._framed = False
-        """Whether ``run`` holds each frame's datagrams (``frame_datagrams``, lockstep)."""
+        """Whether each frame's datagrams are held for its marker (``frame_datagrams``,
+        in lockstep behind ports: from ``begin`` on)."""
         self.datagrams_out = 0
         """Datagrams of telemetry sent (``_send_due``)."""
         self.bad_messages = 0
