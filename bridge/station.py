@@ -84,10 +84,12 @@ DRAIN_ROUNDS = 8
 flood cannot stall the loop; what is left is read in the next frame)."""
 FIX_PAYLOAD_BYTES = FIX_ROWS.itemsize
 """A GLOBAL_POSITION_INT payload at full length."""
-FIX_BATCH_MIN = 4
+FIX_BATCH_MIN = 8
 """The shortest run of position fixes converted in one batch (``Decoder.fix_payloads``):
 below it the batch's numpy set-up costs more than it saves (one vehicle a port, as in
-the paper's cases, brings its fixes one at a time); the values are the same either way."""
+the paper's cases, brings its fixes one at a time; a Case 1 frame's seven on one port
+were read 6 us faster one at a time than in a batch, in the lockstep loop); the values
+are the same either way."""
 PARAM_NAMES = ("AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMIT_DEG")
 STALL_ABORT_S = 120.0
 """Lockstep: wall seconds without a frame marker after which the station gives up (a

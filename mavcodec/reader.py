@@ -27,9 +27,12 @@ V2_HEADER = 10
 V1_OVERHEAD = 8
 V2_OVERHEAD = 12
 SIGNATURE_LEN = 13
-SCAN_MIN_BYTES = 256
-"""Buffers this long or longer are scanned compiled (``mavcodec.scan``); a compiled
-call costs about what checking two frames in Python does."""
+SCAN_MIN_BYTES = 512
+"""Buffers this long or longer are scanned compiled (``mavcodec.scan``). A compiled
+call costs about what checking two frames in Python does in a loop that keeps both
+warm, but more in a lockstep station, which reads one datagram a frame between its
+other work: there a Case 1 frame's datagram (about 400 bytes, ten frames) was read
+16 us faster in Python (113 us to 97 us, the whole read)."""
 
 _LAYOUT: dict[int, tuple[bytes, int]] = {
     msg_id: (bytes([cls.crc_extra]), int(cls.unpacker.size))

@@ -207,8 +207,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--frame-datagrams",
         action="store_true",
         help="lockstep: hold what each port sends in a frame (ACKs, every tick's "
-        "telemetry) and send it with the frame's marker, in datagrams of up to 60 kB: "
-        "for a ground station on this host over a link without losses",
+        "telemetry) until it fills a datagram, and send the rest with the frame's "
+        "marker: for a ground station over a link without losses",
     )
     clk.add_argument(
         "--duration",

@@ -45,10 +45,6 @@ from units.compiled import closest_pair
 
 DRAIN_ROUNDS = 4
 """Reads of every port per drain (each read at most the transport's READ_LIMIT)."""
-FRAME_DATAGRAM_BYTES = 60_000
-"""The most a datagram of a held frame carries (``SimConfig.frame_datagrams``): under
-UDP's 65,507 bytes, so a frame of 251 vehicles' telemetry (about 12 kB) is one
-datagram; on one host nothing is fragmented (the loopback interface's MTU is 64 kB)."""
 
 
 class LockstepTimeout(RuntimeError):
@@ -88,12 +84,13 @@ class SimConfig:
     """Lockstep: the wait for the peer's answer spins before it sleeps
     (``transport.poller.LOCKSTEP_SPIN_S``, adaptive; False: it sleeps at once)."""
     frame_datagrams: bool = False
-    """Lockstep: everything a port sends in a frame (the ACKs, each tick's telemetry)
-    is held and leaves with the frame's marker, in datagrams of up to
-    ``FRAME_DATAGRAM_BYTES``: one or a few a frame, not one or more a tick (a frame
-    of Case 1: one datagram, not six). For a peer on the same host and a link
-    without losses: on a lossy one a datagram lost would take the whole frame's
-    telemetry, and the marker, with it (the runner sets it without ``--faults``)."""
+    """Lockstep: what a port sends in a frame (the ACKs, each tick's telemetry) is held
+    until it fills a datagram (``transport.DATAGRAM_BYTES``), which leaves at once, and
+    the rest leaves with the frame's marker: a frame of Case 1 is one datagram, not
+    six; a frame of 251 vehicles on one port still leaves tick by tick, as it fills,
+    so the station reads the first while the simulator sends the rest. For a clean
+    link: on a lossy one a datagram lost would take a frame's telemetry, and the
+    marker, with it (the runner sets it without ``--faults``)."""
 
 
 class Simulator:
@@ -147,7 +144,6 @@ class Simulator:
         self._hold_depth = 0
         """``_hold`` calls not yet released: held packets leave at the outermost
         ``_release`` (the frame's, with ``frame_datagrams``)."""
-        self._datagram_bytes = FRAME_DATAGRAM_BYTES if cfg.frame_datagrams else DATAGRAM_BYTES
         self._framed = False
         """Whether each frame's datagrams are held for its marker (``frame_datagrams``,
         in lockstep behind ports: from ``begin`` on)."""
@@ -221,10 +217,8 @@ class Simulator:
         port = self._port_of[i]
         if self._held is None:
             port.send(b"".join(packets))
-        elif id(port) in self._held:
-            self._held[id(port)][1].extend(packets)
         else:
-            self._held[id(port)] = (port, list(packets))
+            self._keep(port, packets)
         self.packets_out += len(packets)
         if self.tlog is not None:
             stamp = self.clock.unix_time_us() if stamp_us is None else stamp_us
@@ -237,14 +231,25 @@ class Simulator:
         log: nothing to stamp)."""
         assert self.tlog is None
         self._hold()
+        self._keep(port, packets)
+        self.packets_out += len(packets)
+        self._release()
+
+    def _keep(self, port: Port, packets: list[bytes]) -> None:
+        """Hold ``packets`` for ``port`` after what it holds; within a frame's hold
+        (``frame_datagrams``) the port's full datagrams leave at once, what does not
+        fill one stays held."""
         assert self._held is not None
         kept = self._held.get(id(port))
         if kept is None:
-            self._held[id(port)] = (port, packets)
-        else:
-            kept[1].extend(packets)
-        self.packets_out += len(packets)
-        self._release()
+            kept = self._held[id(port)] = (port, [])
+        kept[1].extend(packets)
+        if self._framed and sum(map(len, kept[1])) > DATAGRAM_BYTES:
+            *full, rest = coalesce(kept[1])
+            for datagram in full:
+                port.send(datagram)
+                self.datagrams_out += 1
+            kept[1][:] = [rest]
 
     def _send_due(self) -> None:
         """The telemetry due at this tick: each port's packets, of every vehicle it
@@ -313,9 +318,8 @@ class Simulator:
         if self._hold_depth:
             return
         held, self._held = self._held or {}, None
-        limit = self._datagram_bytes
         for port, packets in held.values():
-            for datagram in coalesce(packets, limit):
+            for datagram in coalesce(packets):
                 port.send(datagram)
                 self.datagrams_out += 1
 
@@ -583,12 +587,23 @@ class Simulator:
             # A fleet on one port (and no telemetry log to stamp each packet for): a
             # tick's packets in one list, in the order the outbox has them.
             one_port = len(self.ports) == 1 and self.tlog is None
+            # A held frame's packets go in one run, or in a run a tick once they fill a
+            # datagram (a large fleet's first datagrams leave while the rest are framed).
+            framed: list[bytes] = []
+            framed_bytes = 0
             for s in range(k):  # each tick's packets, as ``_tick`` sends them
                 a, b = int(starts[s]), int(starts[s + 1])
                 if b > a or beats[s].size:
                     if one_port:
                         run = self.mav.batch_packets(beats[s], idx[a:b], payload[a:b])
-                        self._send_run(self.ports[0], run)
+                        if not self._framed:
+                            self._send_run(self.ports[0], run)
+                            continue
+                        framed += run
+                        framed_bytes += sum(map(len, run))
+                        if framed_bytes > DATAGRAM_BYTES:
+                            self._send_run(self.ports[0], framed)
+                            framed, framed_bytes = [], 0
                         continue
                     outbox = self.mav.batch_outbox(beats[s], idx[a:b], payload[a:b])
                     stamp = clock.unix_time_us_at(ticks + s + 1)
@@ -596,10 +611,15 @@ class Simulator:
                     for i, packets in outbox.items():
                         self._send(i, packets, stamp)
                     self._release()
+            if framed:
+                self._send_run(self.ports[0], framed)
             return
         if not idx.size:
             return
         packets = self.mav.position_packets(idx, payload)
+        if self._framed and len(self.ports) == 1 and self.tlog is None:
+            self._send_run(self.ports[0], packets)  # held for the marker: all ticks' at once
+            return
         vehicles = idx.tolist()
         for s in range(k):
             a, b = int(starts[s]), int(starts[s + 1])

@@ -19,7 +19,7 @@ from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import Port
-from sim.server import FRAME_DATAGRAM_BYTES, SimConfig, Simulator
+from sim.server import SimConfig, Simulator
 from transport import DATAGRAM_BYTES, LoopbackEnd, SteppedClock, coalesce, loopback_pair
 
 
@@ -83,31 +83,38 @@ def test_a_fleets_tick_of_telemetry_leaves_as_few_datagrams_as_fit_the_marker_af
     assert all(f.msg_id != M.MAVLINK_MSG_ID_TIMESYNC for fs in frames[:-1] for f in fs)
 
 
-def test_a_held_frame_leaves_with_its_marker_in_one_datagram() -> None:
-    """``frame_datagrams``: nothing leaves during a frame, not the ACK of a command nor
-    any tick's telemetry; the marker takes the frame's packets with it, in their
-    order, in one datagram (120 vehicles' fixes: about 5 kB), the marker last."""
-    count = 120
+@pytest.mark.parametrize("count", [3, 120])
+def test_a_held_frame_leaves_as_it_fills_the_rest_with_its_marker(count: int) -> None:
+    """``frame_datagrams``: what a frame sends is held, the ACK of a command and every
+    tick's telemetry, but for each full datagram, which leaves at once (120 vehicles'
+    streams: several kB a frame); the rest, the marker last, leaves with the marker. A
+    small fleet's frame is one datagram (three vehicles with every stream on; Case 1's
+    seven with the streams the station reads). Nothing is lost, nothing reordered."""
     sim, station_end = _sim(count, frame_datagrams=True)
     link = Link(station_end)
     reader = FrameReader()
     with sim:
         sim.begin()
         sim.send_marker()  # the first frame's: with the telemetry at t = 0
-        first = station_end.receive()
-        link.send(command_long(7, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
+        station_end.receive()
+        link.send(command_long(2, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 22.0, 0))
         sim.drain()
-        assert station_end.receive() == []  # the ACK is held ...
+        early = station_end.receive()
         sim.advance_frame()
-        assert station_end.receive() == []  # ... and so is every tick's telemetry
+        early += station_end.receive()
         sim.send_marker()
-        got = station_end.receive()
-    assert len(first) == 1 and len(got) == 1
-    assert len(got[0].data) <= FRAME_DATAGRAM_BYTES
-    frames = reader.frames(got[0].data)
+        last = station_end.receive()
+    assert len(last) == 1
+    # What left early were full datagrams: the next packet did not fit.
+    assert all(DATAGRAM_BYTES - 80 < len(d.data) <= DATAGRAM_BYTES for d in early)
+    if count == 3:
+        assert early == []
+    else:
+        assert len(early) >= 3
+    frames = [f for d in [*early, *last] for f in reader.frames(d.data)]
     assert reader.bad_frames == 0
     kinds = [f.msg_id for f in frames]
-    assert kinds[0] == M.MAVLINK_MSG_ID_COMMAND_ACK and frames[0].sysid == 7
+    assert kinds[0] == M.MAVLINK_MSG_ID_COMMAND_ACK and frames[0].sysid == 2
     assert kinds[-1] == M.MAVLINK_MSG_ID_TIMESYNC and kinds.count(M.MAVLINK_MSG_ID_TIMESYNC) == 1
     fixes = [f.sysid for f in frames if f.msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
     assert sorted(fixes) == list(range(1, count + 1))  # the frame's five ticks of them
@@ -409,7 +416,7 @@ from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
 from sim.network import Port
-from sim.server import FRAME_DATAGRAM_BYTES, SimConfig, Simulator
+from sim.server import SimConfig, Simulator
 from transport import SteppedClock, loopback_pair
 kernels.warm_up()
 lines = ["name: k", "duration_s: 10", "corridor:",

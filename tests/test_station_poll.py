@@ -261,7 +261,7 @@ def test_a_datagram_of_acks_reaches_each_vehicle_as_its_frames_would(
             datagrams.append(b"".join(packets))
     # A vehicle's fix, then a run of ACKs with its own among them (long enough to be
     # scanned compiled): the fix reaches it first.
-    run = [_ack(ids[k % 4], 43000, 0, k) for k in range(1, 14)]
+    run = [_ack(ids[k % 4], 43000, 0, k) for k in range(1, 40)]
     datagrams.append(_packets(ids[0], 1200, heartbeat=False) + b"".join(run))
     seen: dict[str, list[tuple[int, Any]]] = {}
     deliver, acks = Station.deliver, Decoder.acks
