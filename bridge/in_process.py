@@ -23,6 +23,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.edge import Ack, Fix
+from bridge.guidance.planner import warm_up
 from bridge.launch import sim_params
 from bridge.scenario import Scenario
 from bridge.station import SettledWatch, Station
@@ -159,6 +160,7 @@ def fly_in_process(
         raise ValueError(
             f"vehicle(s) {ids} external: an in-process run needs every vehicle simulated"
         )
+    warm_up()  # the first decision's kernels, before the flight (once a process)
     uplink = _ToSimulator()
     station = Station(
         sc,

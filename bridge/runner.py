@@ -178,6 +178,8 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
         if sc.simulated
         else None
     )
+    if opts.lockstep:
+        warm_up()  # while the simulator starts: the first decision's kernels, before the flight
     gcs: MavlinkStation | None = None
     flown: _Flown | None = None
     try:
@@ -266,6 +268,7 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
         ports.append(Port(sim_end, [i]))
         transports[v.sysid] = station_end
     clock = SteppedClock()
+    warm_up()  # the first decision's kernels, before the flight
     sim = Simulator(cfg, ports, log=log, wall=clock)
     gcs = MavlinkStation(
         sc,

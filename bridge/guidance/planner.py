@@ -545,10 +545,20 @@ def _start_distances(pred: Prediction, vehicle: int) -> dict[tuple[int, int], fl
     }
 
 
+_warmed = False
+"""Whether this process has run ``warm_up``."""
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel a decision uses, by deciding a
-    small compression: a first decision in a real-time run must not stall the loop for
-    the seconds a cold compile takes."""
+    small compression, once a process: a first decision in a real-time run must not
+    stall the loop for the seconds a cold compile takes, nor a lockstep flight for the
+    tens of ms that loading the kernels from the cache takes (Case 1's first decision
+    took 37 ms of a 0.35 s flight)."""
+    global _warmed
+    if _warmed:
+        return
+    _warmed = True
     from bridge.corridor import CorridorParams, design_corridor
 
     corridor = Corridor(design_corridor(CorridorParams()))
