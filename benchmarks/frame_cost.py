@@ -6,7 +6,10 @@ process up), divided by the frames between them: the start (the simulator's laun
 discovery) cancels out, and
 what is left is the cost of a frame in flight: its wall time, the simulator's CPU and
 the station's (over UDP, every vehicle on one port), or the in-process loop's wall
-time. On this shared 2-core machine a whole run's speed moves by a third from one hour
+time. The frames measured are the long flight's extra ones: for Case 1 the main lane
+cruising after the merge, cheaper than the frames of a vehicle leaving and merging
+(so not the 60 s flight's average, which ``run_speed.py`` gives). On this shared
+2-core machine a whole run's speed moves by a third from one hour
 to the next; two checkouts flown round by round, each round in fresh processes, see
 the same hour, so their ratio is the figure to quote, not either one alone.
 
