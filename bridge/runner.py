@@ -83,6 +83,12 @@ class RunOptions:
     False, or with ``faults``: a tick's at each tick, as a free-running simulator
     sends it."""
 
+    @property
+    def holds_frames(self) -> bool:
+        """Whether the simulator holds each frame's datagrams (``frame_datagrams``,
+        and no fault layer to lose a whole frame's)."""
+        return self.frame_datagrams and self.faults is None
+
 
 @dataclass
 class RunResult:
@@ -173,7 +179,7 @@ def _fly_udp(sc: Scenario, opts: RunOptions, truth_path: Path, work: Path, log: 
             signing_key=opts.signing_key,
             stderr_path=sim_log,
             spin=opts.spin,
-            frame_datagrams=opts.frame_datagrams and opts.faults is None,
+            frame_datagrams=opts.holds_frames,
         )
         if sc.simulated
         else None
@@ -256,7 +262,7 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
         sc,
         frame_s=opts.frame_s,
         truth=truth_path,
-        frame_datagrams=opts.frame_datagrams and opts.faults is None,
+        frame_datagrams=opts.holds_frames,
     )
     keys = _keys(sc, opts)
     if keys:

@@ -587,23 +587,12 @@ class Simulator:
             # A fleet on one port (and no telemetry log to stamp each packet for): a
             # tick's packets in one list, in the order the outbox has them.
             one_port = len(self.ports) == 1 and self.tlog is None
-            # A held frame's packets go in one run, or in a run a tick once they fill a
-            # datagram (a large fleet's first datagrams leave while the rest are framed).
-            framed: list[bytes] = []
-            framed_bytes = 0
             for s in range(k):  # each tick's packets, as ``_tick`` sends them
                 a, b = int(starts[s]), int(starts[s + 1])
                 if b > a or beats[s].size:
                     if one_port:
                         run = self.mav.batch_packets(beats[s], idx[a:b], payload[a:b])
-                        if not self._framed:
-                            self._send_run(self.ports[0], run)
-                            continue
-                        framed += run
-                        framed_bytes += sum(map(len, run))
-                        if framed_bytes > DATAGRAM_BYTES:
-                            self._send_run(self.ports[0], framed)
-                            framed, framed_bytes = [], 0
+                        self._send_run(self.ports[0], run)
                         continue
                     outbox = self.mav.batch_outbox(beats[s], idx[a:b], payload[a:b])
                     stamp = clock.unix_time_us_at(ticks + s + 1)
@@ -611,15 +600,10 @@ class Simulator:
                     for i, packets in outbox.items():
                         self._send(i, packets, stamp)
                     self._release()
-            if framed:
-                self._send_run(self.ports[0], framed)
             return
         if not idx.size:
             return
         packets = self.mav.position_packets(idx, payload)
-        if self._framed and len(self.ports) == 1 and self.tlog is None:
-            self._send_run(self.ports[0], packets)  # held for the marker: all ticks' at once
-            return
         vehicles = idx.tolist()
         for s in range(k):
             a, b = int(starts[s]), int(starts[s + 1])
