@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavcodec import Framer, Rows, plain
-from mavcodec.framer import frame_v2, payload_dtype
+from mavcodec.framer import frame_v2
 from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
@@ -126,13 +126,15 @@ _ACK = struct.Struct("<HBBiBB")
 target system and component)."""
 _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK_CRC_EXTRA = bytes([M.MAVLink_command_ack_message.crc_extra])
+_TIMESYNC = struct.Struct("<qq")
+"""TIMESYNC's payload in wire order (tc1, ts1)."""
+_TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
+_TIMESYNC_CRC_EXTRA = bytes([M.MAVLink_timesync_message.crc_extra])
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
 _HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
-_COMMAND_LONG_ROWS = payload_dtype(M.MAVLink_command_long_message)
-_COMMAND_LONG_FIELDS = (
-    "target_system", "target_component", "command", "confirmation",
-    "param1", "param2", "param3", "param4", "param5", "param6", "param7",
-)  # fmt: skip
+_COMMAND_LONG = struct.Struct("<fffffffHBBB")
+"""COMMAND_LONG's payload in wire order (param1 to param7, command, target system and
+component, confirmation)."""
 _SETPOINT_COMMANDS = frozenset({M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_CMD_GUIDED_CHANGE_HEADING})
 COMMAND_LONG_ID = M.MAVLINK_MSG_ID_COMMAND_LONG
 
@@ -438,6 +440,16 @@ class FleetMavlink:
             return
         self.send(i, [self.vehicles[i].pack(msg)])
 
+    def timesync(self, i: int, tc1: int, ts1: int) -> None:
+        """Vehicle ``i``'s TIMESYNC: packed here (one ``struct`` call), the bytes
+        ``VehicleMav.pack`` gives for pymavlink's message, without making it (the
+        lockstep marker, a frame each)."""
+        if self.direct is not None:
+            self.direct.message(i, M.MAVLink_timesync_message(tc1, ts1))
+            return
+        body = _TIMESYNC.pack(tc1, ts1)
+        self.send(i, [self.vehicles[i].frame(_TIMESYNC_ID, _TIMESYNC_CRC_EXTRA, body)])
+
     def statustext(self, i: int, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
         self.send_msg(i, M.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
         self.statustext_sent += 1
@@ -619,8 +631,14 @@ class FleetMavlink:
         """A run of COMMAND_LONGs (``mavcodec.Rows``) as each one's fields, in the order
         ``handle_command_row`` takes them: target system and component, command,
         confirmation, param1 to param7 (float32 as pymavlink unpacks them)."""
-        cmd = np.frombuffer(rows.payloads, dtype=_COMMAND_LONG_ROWS)
-        return list(zip(*(cmd[name].tolist() for name in _COMMAND_LONG_FIELDS), strict=True))
+        # (One ``struct`` call for the run: quicker than numpy's columns up to about 64
+        # rows, and a frame's commands are fewer; the same floats.)
+        return [
+            (ts, tc, command, confirmation, p1, p2, p3, p4, p5, p6, p7)
+            for p1, p2, p3, p4, p5, p6, p7, command, ts, tc, confirmation in (
+                _COMMAND_LONG.iter_unpack(rows.payloads)
+            )
+        ]
 
     def handle_command_row(
         self,

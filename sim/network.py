@@ -70,7 +70,8 @@ class Port:
 
     def receive_items(self, rows_of: int | None) -> list[Received | ReceivedRows]:
         """``receive``, but each long datagram's run of ``ROWS_MIN`` or more frames of
-        message ``rows_of`` as one ``ReceivedRows`` (``FrameReader.items``), without a
+        message ``rows_of`` as one ``ReceivedRows`` (``FrameReader.items``), and any
+        other frame of it as a ``ReceivedRows`` of one row, without a message made or a
         frame's raw bytes (the telemetry log wants them: read with ``receive`` then);
         a signed port checks every frame, so it reads frames."""
         reader, verifier = self.reader, self.verifier
@@ -88,6 +89,11 @@ class Port:
                     out.append(ReceivedRows(item, dg.source, k))
                     continue
                 assert not isinstance(item, Rows)
+                if item.msg_id == rows_of:
+                    # A short run (a frame's few commands): a row, not a message, too.
+                    rows = Rows(item.msg_id, [item.sysid], item.payload, [item.compid], [item.seq])
+                    out.append(ReceivedRows(rows, dg.source, k))
+                    continue
                 if verifier is not None and not verifier.check(item):
                     continue
                 m = reader.decode(item)

@@ -25,11 +25,11 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import accumulate
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavcodec import Rows, scan
 from mavcodec.signing import Signer, SigningKey, Verifier
@@ -375,7 +375,7 @@ class Simulator:
             # A request: answer from the first vehicle this port serves.
             i = port.vehicles[0]
             now_ns = round(self.clock.t_s * 1e9)
-            self.mav.send_msg(i, mavlink.MAVLink_timesync_message(now_ns, msg.ts1))
+            self.mav.timesync(i, now_ns, msg.ts1)
         elif msg.get_srcSystem() == self.cfg.peer_sysid:
             self._answered_frame_ns = int(msg.ts1)
 
@@ -435,7 +435,7 @@ class Simulator:
         """The TIMESYNC request ``tc1 = 0, ts1 = frame_ns`` from the first vehicle; with
         ``frame_datagrams``, after what the frame held, which leaves with it (and the
         next frame's is held from then on)."""
-        self.mav.send_msg(0, mavlink.MAVLink_timesync_message(0, self.frame_ns))
+        self.mav.timesync(0, 0, self.frame_ns)
         if self._framed:
             # The marker's port last: a peer woken by the marker finds every other
             # port's datagrams of the frame there already.
@@ -537,8 +537,9 @@ class Simulator:
         clock = self.clock
         ticks = clock.ticks
         idx = np.concatenate(rows)
-        starts = np.zeros(k + 1, dtype=np.int64)
-        np.cumsum([r.size for r in rows], out=starts[1:])
+        # (Summed in Python: a few ticks' counts, where numpy's cumsum of a list costs
+        # more than the batch's whole framing.)
+        starts = np.array([0, *accumulate([r.size for r in rows])], dtype=np.int64)
         # The stamps of each tick's fixes, once the clock has advanced to it.
         boot = clock.boot_ms_at_ticks(ticks + 1, k)
         payload = self.mav.position_rows(idx.size)

@@ -117,13 +117,14 @@ def test_commands_read_as_rows_do_what_commands_read_as_frames_do(
         Link(rows_end), Link(frames_end),
         Link(rows_end, sysid=250, compid=190), Link(frames_end, sysid=250, compid=190),
     ]  # fmt: skip
-    rows_seen = 0
+    rows_seen = short_seen = 0
     real = Port.receive_items
 
     def counting(port: Port, rows_of: int) -> list[Any]:
-        nonlocal rows_seen
+        nonlocal rows_seen, short_seen
         got = real(port, rows_of)
         rows_seen += sum(type(rx) is ReceivedRows for rx in got)
+        short_seen += sum(type(rx) is ReceivedRows and len(rx.rows.sysids) == 1 for rx in got)
         return got
 
     Port.receive_items = counting  # type: ignore[method-assign]
@@ -156,6 +157,7 @@ def test_commands_read_as_rows_do_what_commands_read_as_frames_do(
     finally:
         Port.receive_items = real  # type: ignore[method-assign]
     assert rows_seen > 20  # the rows path was taken
+    assert short_seen > 5  # for a command alone too (a short datagram, or a short run)
     assert rows_sim.fleet.target_speed.std() > 0.5  # and the commands changed the fleet
 
 
@@ -184,6 +186,31 @@ def test_a_command_ack_packed_here_is_what_pymavlink_packs() -> None:
             assert got.data == want
             (frame,) = reader.frames(got.data)
             assert (frame.sysid, frame.seq) == (v.sysid, seq)
+            assert int(v.seqs[v.index]) == (seq + 1) % 256
+
+
+def test_a_timesync_packed_here_is_what_pymavlink_packs() -> None:
+    """The lockstep marker and the answer to a TIMESYNC request are framed here
+    (``FleetMavlink.timesync``): pymavlink's bytes, at the vehicle's next sequence
+    number, over the whole range of both fields (negative, zero, trailing zero bytes
+    that MAVLink 2 cuts)."""
+    rng = random.Random(9)
+    sim, end = _sim(None)
+    with sim:
+        sim.begin()
+        end.receive()
+        for n in range(300):
+            i = rng.randrange(COUNT)
+            tc1 = 0 if n % 3 == 0 else rng.randrange(-(2**63), 2**63)
+            ts1 = rng.choice([0, 1 << 56, rng.randrange(-(2**63), 2**63)])
+            v = sim.mav.vehicles[i]
+            seq = int(v.seqs[v.index])
+            codec = M.MAVLink(None, v.sysid, 1)
+            codec.seq = seq
+            want = bytes(M.MAVLink_timesync_message(tc1, ts1).pack(codec))
+            sim.mav.timesync(i, tc1, ts1)
+            (got,) = end.receive()
+            assert got.data == want
             assert int(v.seqs[v.index]) == (seq + 1) % 256
 
 
