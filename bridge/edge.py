@@ -228,11 +228,11 @@ class Decoder:
         """``fix`` for a frame's GLOBAL_POSITION_INT rows at once, the same values: the
         conversion and the plausibility check in one compiled loop
         (``GeoAnchor.fixes_to_corridor``), the fixes made by one ``map``."""
-        columns, good = self.anchor.fixes_to_corridor(
+        columns, good, bad = self.anchor.fixes_to_corridor(
             time_boot_ms, lat_e7, lon_e7, alt_mm, vx_cm_s, vy_cm_s, _FIX_BOUNDS
         )
         out: list[Fix | None] = list(map(Fix, *columns.tolist()))
-        if not good.all():
+        if bad:
             for k in np.flatnonzero(~good).tolist():
                 out[k] = None
                 self.bad_fixes += 1

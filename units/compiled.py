@@ -73,12 +73,12 @@ def fixes_to_corridor(
     bounds: tuple[int, int, float],
     out: np.ndarray,
     good: np.ndarray,
-) -> None:
+) -> int:
     """GLOBAL_POSITION_INT rows -> corridor fixes, as columns into ``out`` (6 by n):
     time (s), x, y, up, speed (m/s), course. ``GeoAnchor.fix_to_corridor`` for a whole
     frame of fixes, the same operations in the same order, so the same bits (a test
     checks). ``good[i]``: row i within ``bounds`` (|lat|, |lon| in degE7, the speed in
-    cm/s at most).
+    cm/s at most). Returns how many rows are not.
 
     The speed is the square root of the exact integer sum of squares: for integers that
     is CPython's ``math.hypot`` to the bit (its own algorithm, not C's hypot), checked
@@ -88,6 +88,7 @@ def fixes_to_corridor(
     to_deg = 180.0 / math.pi
     two_pi = 2.0 * math.pi
     lat_max, lon_max, speed_max = bounds
+    bad = 0
     for i in range(lat_e7.size):
         lat = (lat_e7[i] / 1e7) * deg
         lon = (lon_e7[i] / 1e7) * deg
@@ -115,6 +116,9 @@ def fixes_to_corridor(
             and abs(np.int64(lon_e7[i])) <= lon_max
             and speed_cm_s <= speed_max
         )
+        if not good[i]:
+            bad += 1
+    return bad
 
 
 @jit

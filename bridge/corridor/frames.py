@@ -115,20 +115,21 @@ class GeoAnchor:
         vn_cm_s: np.ndarray,
         ve_cm_s: np.ndarray,
         bounds: tuple[int, int, float],
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, int]:
         """``fix_to_corridor`` for a frame of fixes at once (one compiled loop, the
         same bits): (columns of time in s, x, y, up, speed in m/s and course; whether
-        each row is within ``bounds``: |lat|, |lon| in degE7, speed in cm/s)."""
+        each row is within ``bounds``: |lat|, |lon| in degE7, speed in cm/s; how many
+        rows are not)."""
         from units.compiled import fixes_to_corridor
 
         n = lat_e7.size
         out, good = np.empty((6, n)), np.empty(n, dtype=np.bool_)
         frame = self._frame
-        fixes_to_corridor(
+        bad = fixes_to_corridor(
             frame.ecef_rotation, frame.ecef_origin, self._sb, self._cb, self.bearing_deg,
             time_boot_ms, lat_e7, lon_e7, alt_mm, vn_cm_s, ve_cm_s, bounds, out, good,
         )  # fmt: skip
-        return out, good
+        return out, good, bad
 
     def course_to_heading_deg(self, course_rad: float) -> float:
         return course_to_heading_deg(course_rad, self.bearing_deg)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cached_property
 
 import numpy as np
 
@@ -154,18 +155,18 @@ class Corridor:
         self.main_after_q = Line("main_after_q", self.Q, 0.0, math.inf)
         self.loiter_from_i = Arc("loiter_from_i", self.O, r_l, math.pi, TWO_PI)
 
-    # -- lengths ---------------------------------------------------------------
-    @property
+    # -- lengths (fixed with the layout; read every frame) -----------------------
+    @cached_property
     def outgoing_lane_m(self) -> float:
         """D -> F."""
         return self.segments[Lane.OUT_LANE].length_m
 
-    @property
+    @cached_property
     def outgoing_link_m(self) -> float:
         """F -> Q."""
         return self.segments[Lane.OUT_LINK].length_m
 
-    @property
+    @cached_property
     def outgoing_path_m(self) -> float:
         """D -> Q: L = R_L + d_L + pi R_T / 2."""
         return self.outgoing_lane_m + self.outgoing_link_m
