@@ -70,8 +70,8 @@ class Port:
 
     def receive_items(self, rows_of: int | None) -> list[Received | ReceivedRows]:
         """``receive``, but each long datagram's run of ``ROWS_MIN`` or more frames of
-        message ``rows_of`` as one ``ReceivedRows`` (``FrameReader.items``), and any
-        other frame of it as a ``ReceivedRows`` of one row, without a message made or a
+        message ``rows_of`` as one ``ReceivedRows`` (``FrameReader.items``), and each
+        shorter run of them too (one frame: one row), without a message made or a
         frame's raw bytes (the telemetry log wants them: read with ``receive`` then);
         a signed port checks every frame, so it reads frames."""
         reader, verifier = self.reader, self.verifier
@@ -84,16 +84,25 @@ class Port:
                 if rows_of is None
                 else reader.items(dg.data, dg.stream, rows_of)
             )
+            run: Rows | None = None  # a short run of ``rows_of`` going on
             for item in items:
                 if type(item) is Rows:
                     out.append(ReceivedRows(item, dg.source, k))
+                    run = None
                     continue
                 assert not isinstance(item, Rows)
                 if item.msg_id == rows_of:
-                    # A short run (a frame's few commands): a row, not a message, too.
-                    rows = Rows(item.msg_id, [item.sysid], item.payload, [item.compid], [item.seq])
-                    out.append(ReceivedRows(rows, dg.source, k))
+                    # A short run (a frame's few commands): rows too, not messages, the
+                    # frames of one run in one ``Rows`` as a long run's are.
+                    if run is None:
+                        run = Rows(item.msg_id, [], b"", [], [])
+                        out.append(ReceivedRows(run, dg.source, k))
+                    run.sysids.append(item.sysid)
+                    run.payloads += item.payload
+                    run.compids.append(item.compid)
+                    run.seqs.append(item.seq)
                     continue
+                run = None
                 if verifier is not None and not verifier.check(item):
                     continue
                 m = reader.decode(item)

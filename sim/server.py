@@ -606,6 +606,16 @@ class Simulator:
             return
         packets = self.mav.position_packets(idx, payload)
         vehicles = idx.tolist()
+        if self._framed and self.tlog is None:
+            # The frame is held (``frame_datagrams``): a tick's own hold would not cut
+            # its datagrams, and there is no log to stamp the packets for. The batch's
+            # packets go as they are, in order: the same datagrams.
+            if len(self.ports) == 1:
+                self._send_run(self.ports[0], packets)
+                return
+            for i, packet in zip(vehicles, packets, strict=True):
+                self._send(i, [packet])
+            return
         for s in range(k):
             a, b = int(starts[s]), int(starts[s + 1])
             if b > a:
