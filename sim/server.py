@@ -606,10 +606,13 @@ class Simulator:
             return
         packets = self.mav.position_packets(idx, payload)
         vehicles = idx.tolist()
-        if self._framed and self.tlog is None:
-            # The frame is held (``frame_datagrams``): a tick's own hold would not cut
-            # its datagrams, and there is no log to stamp the packets for. The batch's
-            # packets go as they are, in order: the same datagrams.
+        if self._framed and self.tlog is None and sum(map(len, packets)) <= DATAGRAM_BYTES:
+            # The frame is held (``frame_datagrams``) and the batch's fixes fill no
+            # datagram: none would leave before the marker, a tick's own hold would not
+            # cut them, and there is no log to stamp them for. They go in order as they
+            # are: the same datagrams. (A larger batch goes tick by tick below, each
+            # full datagram as it fills: the station reads the first ones while the
+            # rest are sent; all at once, a 251-vehicle frame took 20 % longer.)
             if len(self.ports) == 1:
                 self._send_run(self.ports[0], packets)
                 return
