@@ -290,6 +290,9 @@ class Simulator:
                 got = True
                 if rx.datagram != datagram:
                     if held:
+                        # Not held any more even if the release is cut short (a stop
+                        # mid-send): the ``finally`` must not release it twice.
+                        held = False
                         self._release()
                     self._hold()
                     held, datagram = True, rx.datagram

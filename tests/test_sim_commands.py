@@ -262,3 +262,46 @@ def test_rows_carry_each_senders_component_and_sequence() -> None:
     assert isinstance(rows, Rows)
     assert rows.sysids == [255] * 8 and rows.compids == [190] * 8
     assert rows.seqs == [(250 + k) % 256 for k in range(8)]
+
+
+def test_a_stop_while_acks_go_out_leaves_nothing_held() -> None:
+    """A stop (Ctrl-C, or the runner's SIGINT at the end of a run) that lands while the
+    ACKs of one datagram of a read are being sent comes out as the stop, with nothing
+    left held; it once released that datagram's hold a second time on the way out and
+    died of "not holding" instead (exit code 1, not a clean stop)."""
+    sim, end = _sim(None)
+    link = Link(end)
+    with sim:
+        sim.begin()
+        end.receive()
+        port = sim.ports[0]
+        real = port.transport.send
+        calls = 0
+
+        def stopped(data: bytes) -> None:
+            nonlocal calls
+            calls += 1
+            if calls == 1:
+                raise KeyboardInterrupt
+            real(data)
+
+        port.transport.send = stopped  # type: ignore[method-assign]
+        for speed in (20.0, 22.0):  # two datagrams in one read: two holds
+            link.send(
+                M.MAVLink_command_long_message(
+                    1, 1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, speed, 0, 0, 0, 0, 0
+                )
+            )
+        with pytest.raises(KeyboardInterrupt):
+            sim.drain()
+        assert sim._hold_depth == 0 and sim._held is None
+        port.transport.send = real  # type: ignore[method-assign]
+        link.send(
+            M.MAVLink_command_long_message(
+                1, 1, M.MAV_CMD_GUIDED_CHANGE_SPEED, 0, 0, 24.0, 0, 0, 0, 0, 0
+            )
+        )
+        sim.drain()  # a command after the stop is taken and acknowledged as ever
+        (got,) = end.receive()
+        (frame,) = FrameReader().frames(got.data)
+        assert frame.msg_id == M.MAVLINK_MSG_ID_COMMAND_ACK
