@@ -972,7 +972,7 @@ class MavlinkStation:
                     self._stalled(now)
                     continue
                 ts, st.marker = st.marker, None
-                self.step_frame(ts)
+                self.step_frame(ts, drained=self.marker_reads_frame)
                 self._stall_since_s = None
             else:
                 self.poll(min(now + 0.05, st.pacer.deadline_for(next_step)))
@@ -1012,11 +1012,22 @@ class MavlinkStation:
             raise ServiceAbort(f"{said}; stopping (a run that cannot go on must not hang)")
         st.say(f"{said}; waiting")
 
-    def step_frame(self, marker_ns: int) -> None:
+    @property
+    def marker_reads_frame(self) -> bool:
+        """Whether the read that brought a frame's marker has read the whole frame:
+        one link without a fault layer, whose datagrams arrive in the order they were
+        sent, the marker last. (Datagrams to several sockets may be delivered out of
+        their order on a loaded host, and a fault layer lets delayed ones through on
+        the wall's time: then the frame's rest is read again before the step.)"""
+        return self.faults is None and len(self.net.links) == 1
+
+    def step_frame(self, marker_ns: int, drained: bool = False) -> None:
         """Lockstep: the frame whose marker ``marker_ns`` arrived. Read what is left of
-        it, step (the commands go out as they are made) and answer."""
+        it (unless the caller has just ``drained`` it: ``marker_reads_frame``), step (the
+        commands go out as they are made) and answer."""
         st = self.station
-        self.drain()
+        if not drained:
+            self.drain()
         self._flown(self.clock.monotonic_s())
         # Under the step lock, held: nothing else sends on the links meanwhile (an
         # operator's command waits for the lock). The answer goes after every command:

@@ -709,7 +709,11 @@ class Simulator:
             self._marker_poller.wait(min(last_send + 0.5, next_warn))
             self.poll(-1.0)
         self._ever_answered = True
-        self.drain()
+        if len(self.ports) > 1:
+            # On one port the read that brought the answer took the station's whole
+            # frame (one socket's datagrams come in the order they were sent, the answer
+            # last); to several sockets they may be delivered out of it on a loaded host.
+            self.drain()
 
     def run(self, duration_s: float | None = None) -> None:
         """Run until ``duration_s`` of simulated time (None: until interrupted): in
