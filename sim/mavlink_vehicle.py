@@ -8,7 +8,6 @@ only here.
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -121,20 +120,19 @@ class VehicleMav:
         return frame_v2(msg_id, crc_extra, body, seq, codec.srcSystem, codec.srcComponent)
 
 
-_ACK = struct.Struct("<HBBiBB")
-"""COMMAND_ACK's payload in wire order (command, result, progress, result_param2,
-target system and component)."""
+# Payloads packed and unpacked in wire order with pymavlink's own ``struct`` for each
+# message (its ``unpacker``): COMMAND_ACK (command, result, progress, result_param2,
+# target system and component), TIMESYNC (tc1, ts1), COMMAND_LONG (param1 to param7,
+# command, target system and component, confirmation).
+_ACK = M.MAVLink_command_ack_message.unpacker
 _ACK_ID = M.MAVLINK_MSG_ID_COMMAND_ACK
 _ACK_CRC_EXTRA = bytes([M.MAVLink_command_ack_message.crc_extra])
-_TIMESYNC = struct.Struct("<qq")
-"""TIMESYNC's payload in wire order (tc1, ts1)."""
+_TIMESYNC = M.MAVLink_timesync_message.unpacker
 _TIMESYNC_ID = M.MAVLINK_MSG_ID_TIMESYNC
 _TIMESYNC_CRC_EXTRA = bytes([M.MAVLink_timesync_message.crc_extra])
 _HEARTBEAT_ID = M.MAVLINK_MSG_ID_HEARTBEAT
 _HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
-_COMMAND_LONG = struct.Struct("<fffffffHBBB")
-"""COMMAND_LONG's payload in wire order (param1 to param7, command, target system and
-component, confirmation)."""
+_COMMAND_LONG = M.MAVLink_command_long_message.unpacker
 _SETPOINT_COMMANDS = frozenset({M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_CMD_GUIDED_CHANGE_HEADING})
 COMMAND_LONG_ID = M.MAVLINK_MSG_ID_COMMAND_LONG
 
