@@ -587,10 +587,10 @@ class Simulator:
                 if b > a:
                     self.mav.deliver_positions(idx[a:b], payload[a:b])
             return
+        # A fleet on one port, and no telemetry log to stamp each packet for.
+        one_port = len(self.ports) == 1 and self.tlog is None
         if any(b.size for b in beats):
-            # A fleet on one port (and no telemetry log to stamp each packet for): a
-            # tick's packets in one list, in the order the outbox has them.
-            one_port = len(self.ports) == 1 and self.tlog is None
+            # On one port, a tick's packets in one list, in the order the outbox has them.
             for s in range(k):  # each tick's packets, as ``_tick`` sends them
                 a, b = int(starts[s]), int(starts[s + 1])
                 if b > a or beats[s].size:
@@ -609,18 +609,15 @@ class Simulator:
             return
         packets = self.mav.position_packets(idx, payload)
         vehicles = idx.tolist()
-        if self._framed and self.tlog is None and sum(map(len, packets)) <= DATAGRAM_BYTES:
-            # The frame is held (``frame_datagrams``) and the batch's fixes fill no
-            # datagram: none would leave before the marker, a tick's own hold would not
-            # cut them, and there is no log to stamp them for. They go in order as they
-            # are: the same datagrams. (A larger batch goes tick by tick below, each
-            # full datagram as it fills: the station reads the first ones while the
-            # rest are sent; all at once, a 251-vehicle frame took 20 % longer.)
-            if len(self.ports) == 1:
-                self._send_run(self.ports[0], packets)
-                return
-            for i, packet in zip(vehicles, packets, strict=True):
-                self._send(i, [packet])
+        if self._framed and one_port and sum(map(len, packets)) <= DATAGRAM_BYTES:
+            # The frame is held (``frame_datagrams``) and the batch's fixes, all for one
+            # port, fill no datagram: none would leave before the marker, a tick's own
+            # hold would not cut them, and there is no log to stamp them for. They go
+            # in order as they are: the same datagram. (A larger batch goes tick by
+            # tick below, each full datagram as it fills: the station reads the first
+            # ones while the rest are sent; all at once, a 251-vehicle frame took 20 %
+            # longer.)
+            self._send_run(self.ports[0], packets)
             return
         for s in range(k):
             a, b = int(starts[s]), int(starts[s + 1])
