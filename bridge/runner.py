@@ -298,7 +298,7 @@ def _fly_loopback(sc: Scenario, opts: RunOptions, truth_path: Path, log: TextIO)
                     gcs.poll(-1.0)
                     if gcs.station.marker is not None:
                         ts, gcs.station.marker = gcs.station.marker, None
-                        gcs.step_frame(ts, drained=gcs.marker_reads_frame)
+                        gcs.step_frame(ts)
                 sim.advance_frame()
             sim.flush()
     except ServiceAbort as exc:

@@ -972,7 +972,7 @@ class MavlinkStation:
                     self._stalled(now)
                     continue
                 ts, st.marker = st.marker, None
-                self.step_frame(ts, drained=self.marker_reads_frame)
+                self.step_frame(ts)
                 self._stall_since_s = None
             else:
                 self.poll(min(now + 0.05, st.pacer.deadline_for(next_step)))
@@ -1021,12 +1021,12 @@ class MavlinkStation:
         the wall's time: then the frame's rest is read again before the step.)"""
         return self.faults is None and len(self.net.links) == 1
 
-    def step_frame(self, marker_ns: int, drained: bool = False) -> None:
-        """Lockstep: the frame whose marker ``marker_ns`` arrived. Read what is left of
-        it (unless the caller has just ``drained`` it: ``marker_reads_frame``), step (the
-        commands go out as they are made) and answer."""
+    def step_frame(self, marker_ns: int) -> None:
+        """Lockstep: the frame whose marker ``marker_ns`` the last read brought. Read
+        what is left of it (unless that read took it all: ``marker_reads_frame``), step
+        (the commands go out as they are made) and answer."""
         st = self.station
-        if not drained:
+        if not self.marker_reads_frame:
             self.drain()
         self._flown(self.clock.monotonic_s())
         # Under the step lock, held: nothing else sends on the links meanwhile (an
