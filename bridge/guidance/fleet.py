@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from itertools import chain, repeat
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -363,6 +363,9 @@ class Setpoint:
     """The acceleration to reach the speed with (0: the vehicle's limit)."""
 
 
+_GUARD_FLOAT_COLUMNS = (True, True, True, False, True, True, False, True, True, False)
+"""Which of the spacing guard's columns hold floats (the others flags)."""
+
 _NO_SETPOINT = Setpoint(math.nan, math.nan, math.nan, math.nan)
 """A vehicle's last setpoint when it has had none, as ``main_pass`` reads it (NaN)."""
 
@@ -673,17 +676,17 @@ class FleetGuidance:
         # (a dict's get with a default, its update): a Python loop a vehicle each.
         ests = [fleet[sid] for sid in ids]
         est = np.empty((n, 4))
-        est[:, 0] = np.fromiter([e.t_s for e in ests], np.float64, n)
-        est[:, 1] = np.fromiter([e.speed_m_s for e in ests], np.float64, n)
-        est[:, 2] = np.fromiter([e.course_rad for e in ests], np.float64, n)
-        est[:, 3] = np.fromiter([e.turn_rate_rad_s for e in ests], np.float64, n)
+        est[:, 0] = np.array([e.t_s for e in ests], np.float64)
+        est[:, 1] = np.array([e.speed_m_s for e in ests], np.float64)
+        est[:, 2] = np.array([e.course_rad for e in ests], np.float64)
+        est[:, 3] = np.array([e.turn_rate_rad_s for e in ests], np.float64)
         at_now = chain.from_iterable([e.at(t_s) for e in ests])
         pos = np.fromiter(at_now, np.float64, 2 * n).reshape(n, 2)
         told = list(map(self._last_setpoint.get, ids, repeat(_NO_SETPOINT)))
         prev = np.empty((n, 3))
-        prev[:, 0] = np.fromiter([sp.course_rad for sp in told], np.float64, n)
-        prev[:, 1] = np.fromiter([sp.lat_accel_m_s2 for sp in told], np.float64, n)
-        prev[:, 2] = np.fromiter([sp.speed_m_s for sp in told], np.float64, n)
+        prev[:, 0] = np.array([sp.course_rad for sp in told], np.float64)
+        prev[:, 1] = np.array([sp.lat_accel_m_s2 for sp in told], np.float64)
+        prev[:, 2] = np.array([sp.speed_m_s for sp in told], np.float64)
         samples = self._last_speed
         last = np.fromiter(
             chain.from_iterable(map(samples.get, ids, repeat((nan, nan)))), np.float64, 2 * n
@@ -691,7 +694,8 @@ class FleetGuidance:
         line = self._main_line[0]
         held = self._cross_int
         integral = np.array(
-            [h[1] if (h := held.get(sid)) is not None and h[0] is line else 0.0 for sid in ids]
+            [h[1] if (h := held.get(sid)) is not None and h[0] is line else 0.0 for sid in ids],
+            np.float64,
         )
         ratios = self._lat_ratio
         ratio = np.fromiter(map(ratios.get, ids, repeat(1.0)), np.float64, n)
@@ -1812,7 +1816,14 @@ class FleetGuidance:
             if rows < GUARD_COMPILED_MIN:
                 guard_pass_py(*columns, *scalars, [math.nan] * rows, is_guarded, gap_m)
             else:  # the same pass compiled, on arrays (``bridge.guidance.spacing``)
-                arrays = [np.array(c) for c in columns]
+                # (Each made with its dtype given: np.array finds it out element by
+                # element, 2-4 times as long; the flags through bytes, as fast again.)
+                arrays = [
+                    np.array(c, np.float64)
+                    if k
+                    else np.frombuffer(bytearray(cast(list[bool], c)), np.bool_)
+                    for c, k in zip(columns, _GUARD_FLOAT_COLUMNS, strict=True)
+                ]
                 out_m_s = arrays[5]
                 is_guarded = np.zeros(rows, dtype=np.bool_)
                 gap_m = np.zeros(rows)
