@@ -80,6 +80,8 @@ class _ToStation:
     def __init__(self, station: Station, sysids: list[int]) -> None:
         self.station = station
         self.sysids = np.array(sysids, dtype=np.int64)
+        self._sysid_of = list(sysids)
+        self._ack = station.ack
         self.decoder = station.decoder
         self._fixes: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -108,10 +110,10 @@ class _ToStation:
         if isinstance(value, Fix):  # (fixes come as rows: ``fast``) after those kept
             self.flush()
         if value is not None:
-            self.station.deliver(int(self.sysids[i]), value)
+            self.station.deliver(self._sysid_of[i], value)
 
     def ack(self, i: int, command: int, result: int) -> None:
-        self.station.deliver(int(self.sysids[i]), Ack(command, result))
+        self._ack(self._sysid_of[i], Ack(command, result))
 
 
 class _ToSimulator:

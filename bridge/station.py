@@ -345,22 +345,30 @@ class Station:
                 return
             self._heartbeat(ls, value)
         elif isinstance(value, Ack):
-            pending = self.release_pending
-            if pending is not None and sysid in pending and value.command == CMD_HEADING:
-                pending.discard(sysid)
-                self.say(f"vehicle {sysid}: heading hold released (result {value.result})")
-                return
-            if value.command == CMD_SET_MESSAGE_INTERVAL:
-                if not value.accepted:
-                    self.say(f"vehicle {sysid}: SET_MESSAGE_INTERVAL refused ({value.result})")
-            else:
-                self.commanders[sysid].on_ack(self.t, value)
+            self.ack(sysid, value)
+            return
         elif isinstance(value, ParamValue):
             ls.params[value.name] = value.value
         elif isinstance(value, StatusText):
             self.say(f"vehicle {sysid}: {value.text}")
         if ls.fix is not None:
             ls.last_heard_t_s = max(ls.last_heard_t_s or 0.0, ls.fix.t_s)
+
+    def ack(self, sysid: int, ack: Ack) -> None:
+        """``deliver`` of a COMMAND_ACK (an ACK carries no fix, so it changes no link's
+        ``last_heard_t_s``)."""
+        if sysid not in self.links:
+            return
+        pending = self.release_pending
+        if pending is not None and sysid in pending and ack.command == CMD_HEADING:
+            pending.discard(sysid)
+            self.say(f"vehicle {sysid}: heading hold released (result {ack.result})")
+            return
+        if ack.command == CMD_SET_MESSAGE_INTERVAL:
+            if not ack.accepted:
+                self.say(f"vehicle {sysid}: SET_MESSAGE_INTERVAL refused ({ack.result})")
+        else:
+            self.commanders[sysid].on_ack(self.t, ack)
 
     def _restamp(self, ls: LinkState, fix: Fix) -> Fix | None:
         """A free-running fix in scenario time: the vehicle's clock plus its offset, the

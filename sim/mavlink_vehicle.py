@@ -613,6 +613,9 @@ class FleetMavlink:
 
     # -- commands -------------------------------------------------------------
     def ack(self, i: int, command: int, result: Result, requester: Any) -> None:
+        if self.direct is not None:  # in process: no ACK to address
+            self.direct.ack(i, command, int(result))
+            return
         self.ack_to(i, command, result, requester.get_srcSystem(), requester.get_srcComponent())
 
     def ack_to(self, i: int, command: int, result: Result, sysid: int, compid: int) -> None:
@@ -664,6 +667,12 @@ class FleetMavlink:
         self._served = served
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            c = msg.command
+            if c in _SETPOINT_COMMANDS:  # what a guidance step sends: ``_command``'s first case
+                p1, p2, p3 = msg.param1, msg.param2, msg.param3
+                for i in self._targets(msg):
+                    self.ack(i, c, self._setpoint(i, c, p1, p2, p3), msg)
+                return
             for i in self._targets(msg):
                 result = self._command(i, msg)
                 self.ack(i, msg.command, result, msg)
@@ -797,8 +806,7 @@ class FleetMavlink:
         c = msg.command
         p1, p2, p3 = msg.param1, msg.param2, msg.param3
         is_int = msg.get_type() == "COMMAND_INT"
-        if c in _SETPOINT_COMMANDS:
-            return self._setpoint(i, c, p1, p2, p3)
+        # (A setpoint command, ``_SETPOINT_COMMANDS``, never comes here: ``handle``.)
         if not (math.isfinite(p1) and math.isfinite(p2) and math.isfinite(p3)):
             return Result.DENIED  # NaN or infinity where every command here wants a number
         if c == M.MAV_CMD_DO_CHANGE_SPEED:
