@@ -73,6 +73,21 @@ class Rows:
     seqs: list[int]
 
 
+_ROW_KINDS: dict[tuple[int, ...], tuple[np.ndarray, int]] = {}
+
+
+def _row_kinds(kinds: tuple[int, ...]) -> tuple[np.ndarray, int]:
+    """The message ids a reader gathers as rows, as an array, and the widest of their
+    full payloads (made once for each set of ids)."""
+    got = _ROW_KINDS.get(kinds)
+    if got is None:
+        got = _ROW_KINDS[kinds] = (
+            np.array(kinds, dtype=np.int64),
+            max(_LAYOUT[k][1] for k in kinds),
+        )
+    return got
+
+
 ROWS_MIN = 4
 """Frames of the rows' message in a datagram from which ``FrameReader.items`` keeps them
 as ``Rows``; fewer come as ``Frame`` values."""
@@ -202,22 +217,32 @@ class FrameReader:
         ids = np.empty(cap, dtype=np.int64)
         extra, full = compiled.TABLES
         data = np.frombuffer(buf, dtype=np.uint8)
-        count, bad, used = compiled.scan(data, whole, extra, full, starts, sizes, ids)
+        if rows_of is None:
+            count, bad, used = compiled.scan(data, whole, extra, full, starts, sizes, ids)
+            rows = 0
+        else:
+            kinds = (rows_of,) if isinstance(rows_of, int) else rows_of
+            wanted, width = _row_kinds(kinds)
+            payloads = np.empty((cap, width), dtype=np.uint8)
+            heads = np.empty((cap, 3), dtype=np.int64)
+            count, bad, used, rows = compiled.scan_rows(
+                data, whole, extra, full, starts, sizes, ids, wanted, payloads, heads
+            )
         self.bad_frames += bad
         self.frames_read += count
+        msg_ids = ids[:count].tolist()
+        if rows >= ROWS_MIN:
+            as_rows = {k for k in kinds if msg_ids.count(k) >= ROWS_MIN}
+            if as_rows:
+                items = self._rows(
+                    buf, starts, sizes, msg_ids, set(kinds), as_rows, payloads, heads, rows
+                )
+                return items, used
         cut = self._cut
-        if rows_of is not None:
-            kinds = [
-                (rows_id, picks)
-                for rows_id in ((rows_of,) if isinstance(rows_of, int) else rows_of)
-                if (picks := np.flatnonzero(ids[:count] == rows_id)).size >= ROWS_MIN
-            ]
-            if kinds:
-                return self._rows(buf, data, starts, sizes, ids, count, kinds), used
         out = [
             cut(buf, i, size, msg_id, _LAYOUT[msg_id][1])
             for i, size, msg_id in zip(
-                starts[:count].tolist(), sizes[:count].tolist(), ids[:count].tolist(), strict=True
+                starts[:count].tolist(), sizes[:count].tolist(), msg_ids, strict=True
             )
         ]
         return out, used
@@ -225,54 +250,46 @@ class FrameReader:
     def _rows(
         self,
         buf: bytes,
-        data: np.ndarray,
         starts: np.ndarray,
         sizes: np.ndarray,
-        ids: np.ndarray,
-        count: int,
-        kinds: list[tuple[int, np.ndarray]],
+        msg_ids: list[int],
+        gathered: set[int],
+        as_rows: set[int],
+        payloads: np.ndarray,
+        heads: np.ndarray,
+        rows: int,
     ) -> list[Frame | Rows]:
-        """The scanned frames, each run of a message in ``kinds`` (its id and its
-        frames' indices) as one ``Rows``."""
-        from mavcodec import scan as compiled
-
-        # Each kind's rows gathered at once: (payload length, payloads, sysids, compids,
-        # seqs), taken run by run below.
-        gathered: dict[int, tuple[int, bytes, list[int], list[int], list[int]]] = {}
-        for rows_id, picks in kinds:
-            full = _LAYOUT[rows_id][1]
-            payloads = np.empty((picks.size, full), dtype=np.uint8)
-            heads = np.empty((picks.size, 3), dtype=np.int64)
-            compiled.gather(data, starts, picks, payloads, heads)
-            gathered[rows_id] = (
-                full, payloads.tobytes(),
-                heads[:, 0].tolist(), heads[:, 1].tolist(), heads[:, 2].tolist(),
-            )  # fmt: skip
-            if picks.size == count:  # a datagram of nothing else (a fleet's tick of fixes)
-                _, raw, sids, cids, seqs = gathered[rows_id]
-                return [Rows(rows_id, sids, raw, cids, seqs)]
+        """The scanned frames, each run of a message in ``as_rows`` as one ``Rows``
+        (``payloads`` and ``heads``: the rows ``scan_rows`` gathered, one for each frame
+        of a message in ``gathered``, in order), the others as ``Frame`` values."""
+        count = len(msg_ids)
+        sids = heads[:rows, 0].tolist()
+        cids = heads[:rows, 1].tolist()
+        seqs = heads[:rows, 2].tolist()
+        msg_id = msg_ids[0]
+        if rows == count and as_rows == {msg_id} and msg_ids.count(msg_id) == count:
+            # A datagram of nothing else (a fleet's tick of fixes).
+            raw = payloads[:rows, : _LAYOUT[msg_id][1]].tobytes()
+            return [Rows(msg_id, sids, raw, cids, seqs)]
         out: list[Frame | Rows] = []
         cut = self._cut
-        taken = dict.fromkeys(gathered, 0)  # each kind's rows in runs so far
-        run = 0  # the frames of the run going on
-        msg_ids = ids[:count].tolist()
+        r = 0  # the next gathered row
+        run = 0  # its run's first row
         nexts = [*msg_ids[1:], -1]
         for i, size, msg_id, after in zip(
             starts[:count].tolist(), sizes[:count].tolist(), msg_ids, nexts, strict=True
         ):
-            kind = gathered.get(msg_id)
-            if kind is None:
-                out.append(cut(buf, i, size, msg_id, _LAYOUT[msg_id][1]))
+            if msg_id in as_rows:
+                r += 1
+                if after != msg_id:  # the run ends here
+                    raw = payloads[run:r, : _LAYOUT[msg_id][1]].tobytes()
+                    out.append(Rows(msg_id, sids[run:r], raw, cids[run:r], seqs[run:r]))
+                    run = r
                 continue
-            run += 1
-            if after != msg_id:  # the run ends here
-                full, raw, sids, cids, seqs = kind
-                r0 = taken[msg_id]
-                r = taken[msg_id] = r0 + run
-                out.append(
-                    Rows(msg_id, sids[r0:r], raw[r0 * full : r * full], cids[r0:r], seqs[r0:r])
-                )
-                run = 0
+            if msg_id in gathered:  # gathered, but too few of it for rows
+                r += 1
+                run = r
+            out.append(cut(buf, i, size, msg_id, _LAYOUT[msg_id][1]))
         return out
 
     @staticmethod

@@ -131,16 +131,37 @@ def scan(
 
 
 @jit
-def gather(
-    buf: np.ndarray, starts: np.ndarray, picks: np.ndarray, payloads: np.ndarray, heads: np.ndarray
-) -> None:
-    """The frames at ``starts[picks]`` (checked by ``scan``, one message): row ``r`` of
-    ``payloads`` the payload of the ``r``-th, zero-extended to the row's length, as
-    ``FrameReader._cut`` extends it; ``heads[r]`` its sender's system and component
-    ids and its sequence number."""
-    full = payloads.shape[1]
-    for r in range(picks.size):
-        i = starts[picks[r]]
+def scan_rows(
+    buf: np.ndarray,
+    whole: bool,
+    extra: np.ndarray,
+    full: np.ndarray,
+    starts: np.ndarray,
+    sizes: np.ndarray,
+    msg_ids: np.ndarray,
+    rows_ids: np.ndarray,
+    payloads: np.ndarray,
+    heads: np.ndarray,
+) -> tuple[int, int, int, int]:
+    """``scan``, and in the same call a gather of every checked frame of a message in
+    ``rows_ids``: row ``r`` of ``payloads`` (as wide as the widest of them) the payload
+    of the ``r``-th such frame in the buffer's order, zero-extended to its message's
+    full length, ``heads[r]`` its sender's system and component ids and its sequence
+    number (a run of them is then one ``Rows``, cut from these rows without a ``Frame``
+    made for each). One compiled call for a datagram: scanning and gathering apart
+    cost two, and the arrays between them. Returns (frames, bad frames, bytes consumed,
+    rows)."""
+    count, bad, used = scan(buf, whole, extra, full, starts, sizes, msg_ids)
+    r = 0
+    for k in range(count):
+        msg_id = msg_ids[k]
+        wanted = False
+        for want in rows_ids:
+            if msg_id == want:
+                wanted = True
+        if not wanted:
+            continue
+        i = starts[k]
         length = int(buf[i + 1])
         if buf[i] == V2:
             start = i + V2_HEADER
@@ -150,14 +171,20 @@ def gather(
             heads[r, 0], heads[r, 1], heads[r, 2] = buf[i + 3], buf[i + 4], buf[i + 2]
         for j in range(length):
             payloads[r, j] = buf[start + j]
-        for j in range(length, full):
+        for j in range(length, full[msg_id]):
             payloads[r, j] = 0
+        r += 1
+    return count, bad, used, r
 
 
 def load_kernels() -> None:
-    """Load (or, the first time, compile) ``scan`` before a run's first long datagram."""
+    """Load (or, the first time, compile) ``scan`` and ``scan_rows`` before a run's first
+    long datagram."""
     n = 64
     out = np.empty(n // 8 + 1, dtype=np.int64)
     for buf in (np.zeros(n, dtype=np.uint8), np.frombuffer(bytes(n), dtype=np.uint8)):
         scan(buf, True, *TABLES, out, out.copy(), out.copy())
-        gather(buf, out, out[:0], np.empty((0, 4), dtype=np.uint8), np.empty((0, 3), np.int64))
+        scan_rows(
+            buf, True, *TABLES, out, out.copy(), out.copy(), np.zeros(2, np.int64),
+            np.empty((n // 8 + 1, 4), dtype=np.uint8), np.empty((n // 8 + 1, 3), np.int64),
+        )  # fmt: skip

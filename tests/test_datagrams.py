@@ -400,8 +400,8 @@ def test_a_datagram_of_fixes_is_taken_as_rows_and_a_spoofed_sender_dropped() -> 
 
 def test_the_framing_and_row_kernels_are_loaded_before_the_flight() -> None:
     """A new process: the simulator's warm-up loads the compiled framer
-    (``mavcodec.batch``) and building a MAVLink station the compiled scan and row
-    gather, for the argument types a fleet's datagrams bring, so neither side compiles
+    (``mavcodec.batch``) and building a MAVLink station the compiled scan and the scan
+    that gathers rows, for the argument types a fleet's datagrams bring, so neither side compiles
     or loads anything in a frame."""
     import subprocess
     import sys
@@ -426,7 +426,7 @@ lines += [f"  - {{id: {k}, lane: main, x_m: {400.0 - 55.0 * k:.1f}}}" for k in r
 sc = parse_scenario("\\n".join(lines) + "\\n", "k")
 end, peer = loopback_pair("loopback:fleet")
 gcs = MavlinkStation(sc, {k: end for k in range(1, 9)}, clock=SteppedClock(), log=io.StringIO())
-ks = (scan.scan, scan.gather, batch.frame_rows)
+ks = (scan.scan, scan.scan_rows, batch.frame_rows)
 before = [len(k.signatures) for k in ks]
 vehicles = [VehicleInit(k + 1, 60.0 * k, 0.0, 100.0, 25.0, 90.0) for k in range(40)]
 cfg = SimConfig(vehicles=vehicles, origin=Origin(21.25, 81.63, 100.0),
