@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from sim.dynamics import FleetState, FloatArray, Limits
-from sim.kernels import KIND_CIRCLE, KIND_GUIDED, KIND_HOLD, fleet_tick
+from sim.kernels import KIND_CIRCLE, KIND_GUIDED, KIND_HOLD, fleet_tick, guided_setpoints
 from sim.profiles import SIM_HDG_TAU_S
 from units import G_M_S2, compass_to_math_rad
 
@@ -304,6 +304,38 @@ class Fleet:
         self.hold_lat_accel[i] = max(lat_accel, 0.0)
         self._setpoint_received(i, t_s)
         return _ACCEPTED
+
+    def guided_setpoints(
+        self,
+        t_s: float,
+        idx: np.ndarray,
+        is_speed: np.ndarray,
+        p1: np.ndarray,
+        p2: np.ndarray,
+        p3: np.ndarray,
+    ) -> np.ndarray | None:
+        """A run of 43000 (``is_speed``) and 43002 setpoints in one compiled pass
+        (``sim.kernels.guided_setpoints``): row ``k`` ``guided_change_speed`` or
+        ``guided_change_heading`` of vehicle ``idx[k]`` with parameters 1 to 3, in
+        order, its parameters first checked to be numbers. Their MAV_RESULTs; None, and
+        nothing done, when a vehicle of the run is holding after a setpoint timeout
+        (its resume is an event: take such a run one at a time)."""
+        if (self.failsafe[idx] == _HOLDING).any():
+            return None
+        st, lim = self.state, self.limits
+        results = np.empty(idx.size, dtype=np.int64)
+        check = guided_setpoints(
+            idx, is_speed, p1, p2, p3, t_s, _GUIDED, self.mode,
+            lim.speed_min_m_s, lim.speed_max_m_s,
+            self.target_speed, self.speed_accel, self.speed_locked,
+            self.hold_active, self.hold_course, self.hold_lat_accel,
+            self.nav_east, self.nav_north, st.east_m, st.north_m,
+            self.last_setpoint_s, self.failsafe,
+            np.asarray(self.param_array("SIM_SP_TIMEOUT"), dtype=np.float64),
+            FAILSAFE_GATE_S, results,
+        )  # fmt: skip
+        self._failsafe_next_s = min(self._failsafe_next_s, check)
+        return results
 
     def do_change_speed(self, i: int, t_s: float, speed_type: float, speed_m_s: float) -> Result:
         """MAV_CMD_DO_CHANGE_SPEED (178): 0 airspeed, 1 minimum groundspeed."""

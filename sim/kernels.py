@@ -273,6 +273,92 @@ def frame_ticks(
             )  # fmt: skip
 
 
+@jit
+def guided_setpoints(
+    idx: np.ndarray,
+    is_speed: np.ndarray,
+    p1: np.ndarray,
+    p2: np.ndarray,
+    p3: np.ndarray,
+    t_s: float,
+    guided: int,
+    mode: np.ndarray,
+    speed_min: np.ndarray,
+    speed_max: np.ndarray,
+    target_speed: np.ndarray,
+    speed_accel: np.ndarray,
+    speed_locked: np.ndarray,
+    hold_active: np.ndarray,
+    hold_course: np.ndarray,
+    hold_lat_accel: np.ndarray,
+    nav_east: np.ndarray,
+    nav_north: np.ndarray,
+    east: np.ndarray,
+    north: np.ndarray,
+    last_setpoint_s: np.ndarray,
+    failsafe: np.ndarray,
+    timeout_s: np.ndarray,
+    gate_s: float,
+    results: np.ndarray,
+) -> float:
+    """A run of MAV_CMD_GUIDED_CHANGE_SPEED (``is_speed``) and _HEADING setpoints, in
+    order, row ``k`` for vehicle ``idx[k]`` with parameters 1 to 3: what
+    ``Fleet.guided_change_speed`` and ``guided_change_heading`` do one at a time (and
+    the MAVLink face's check that the parameters are numbers), ``results[k]`` their
+    MAV_RESULT. No vehicle of the run may be holding after a setpoint timeout (its
+    resume is an event: ``Fleet.guided_setpoints`` takes such a run one at a time).
+    ``int(x) != 0`` and ``int(x) in (0, 1)`` of a finite parameter are worked out as
+    ranges (the same for any float). Returns the earliest failsafe check the accepted
+    setpoints call for (inf: none)."""
+    check = math.inf
+    for k in range(idx.size):
+        i = idx[k]
+        a, b, c = p1[k], p2[k], p3[k]
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            results[k] = 2  # DENIED: not a number
+            continue
+        if mode[i] != guided:
+            results[k] = 4  # FAILED
+            continue
+        if is_speed[k]:
+            if not -1.0 < a < 1.0:  # int(speed type) != 0
+                results[k] = 2
+                continue
+            if not speed_min[i] <= b <= speed_max[i]:
+                results[k] = 4
+                continue
+            target_speed[i] = b
+            speed_accel[i] = 0.0 if c < 0.0 else c  # max(c, 0.0), -0.0 kept as CPython's
+            speed_locked[i] = True
+        elif 2.0 <= a < 3.0:  # heading type 2: release the course hold
+            hold_active[i] = False
+            nav_east[i], nav_north[i] = east[i], north[i]
+        elif not -1.0 < a < 2.0 or not 0.0 <= b < 360.0:
+            results[k] = 2
+            continue
+        else:
+            hold_active[i] = True
+            hold_course[i] = math.radians(90.0 - b)  # units.compass_to_math_rad
+            hold_lat_accel[i] = 0.0 if c < 0.0 else c
+        last_setpoint_s[i] = t_s
+        if timeout_s[i] > 0:
+            check = min(check, t_s + timeout_s[i] - gate_s)
+        failsafe[i] = 0  # NONE
+        results[k] = 0  # ACCEPTED
+    return check
+
+
+@jit
+def take_seqs(seqs: np.ndarray, idx: np.ndarray, out: np.ndarray) -> None:
+    """Row ``k`` takes vehicle ``idx[k]``'s next MAVLink sequence number (``seqs``,
+    advanced in place, modulo 256) into ``out[k]``, in order: a vehicle twice in the rows
+    takes two."""
+    for k in range(idx.size):
+        i = idx[k]
+        out[k] = seqs[i]
+        seqs[i] = (seqs[i] + 1) % 256
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels a tick and its telemetry use,
     before the simulator's clock starts (a cold compile takes seconds)."""
@@ -308,3 +394,5 @@ def warm_up() -> None:
         fleet.tick_arrays(), 0.02, one, one, frame.ecef_rotation, frame.ecef_origin,
         p, idx, starts, idx, True, *near, np.zeros((1, 5, 1)),
     )  # fmt: skip
+    fleet.guided_setpoints(0.0, idx, np.zeros(1, dtype=np.bool_), one, one, one)
+    take_seqs(np.zeros(1, dtype=np.int64), idx, np.zeros(1, dtype=np.int64))

@@ -16,12 +16,12 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavcodec import Framer, Rows, plain
-from mavcodec.framer import frame_v2
+from mavcodec.framer import frame_v2, payload_dtype
 from sim.autopilot import PARAMS, Failsafe, Fleet, Mode, Result
 from sim.clock import SimClock
 from sim.dynamics import bank_angle_rad
 from sim.geo import Origin
-from sim.kernels import fill_global_position_int
+from sim.kernels import fill_global_position_int, take_seqs
 from units import math_to_compass_deg
 
 M = mavlink
@@ -135,6 +135,8 @@ _HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
 _COMMAND_LONG = M.MAVLink_command_long_message.unpacker
 _SETPOINT_COMMANDS = frozenset({M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_CMD_GUIDED_CHANGE_HEADING})
 COMMAND_LONG_ID = M.MAVLINK_MSG_ID_COMMAND_LONG
+_COMMAND_LONG_ROWS = payload_dtype(M.MAVLink_command_long_message)
+"""COMMAND_LONG payloads at full length, as rows (``FleetMavlink.setpoint_rows``)."""
 
 
 def _command_long(fields: tuple[Any, ...], sysid: int, compid: int, seq: int) -> Any:
@@ -192,12 +194,16 @@ class FleetMavlink:
         send: Send,
         telemetry_hz: float = 10.0,
         direct: DirectSink | None = None,
+        send_each: Callable[[list[int], list[bytes]], None] | None = None,
     ) -> None:
+        """``send``: a vehicle's packets to its port; ``send_each``: each vehicle's
+        packet in turn, as ``send`` of each (default: that)."""
         self.fleet = fleet
         self.direct = direct
         self.origin = origin
         self.clock = clock
         self.send = send
+        self.send_each = send_each or self._send_each
         self.seqs = np.zeros(fleet.count, dtype=np.int64)
         """Each vehicle's next MAVLink sequence number."""
         self.vehicles = [
@@ -225,6 +231,8 @@ class FleetMavlink:
         residue); None until worked out again after a period changed (a station turns a
         fleet's streams off in one burst of commands: worked out once for it)."""
         self.framers = {msg_id: Framer(mavlink.mavlink_map[msg_id]) for msg_id in FAST}
+        self._ack_framer = Framer(M.MAVLink_command_ack_message, component=COMPID)
+        self._vehicle_of_served: dict[int, tuple[dict[int, list[int]], np.ndarray]] = {}
         self._snapshot: Snapshot | None = None
         self._snapshot_tick = -1
         home = fleet.home
@@ -431,6 +439,10 @@ class FleetMavlink:
 
     def supports(self, msg_id: int) -> bool:
         return msg_id in self.framers or self.build(0, msg_id) is not None
+
+    def _send_each(self, idx: list[int], packets: list[bytes]) -> None:
+        for i, packet in zip(idx, packets, strict=True):
+            self.send(i, [packet])
 
     def send_msg(self, i: int, msg: Any) -> None:
         if self.direct is not None:
@@ -640,6 +652,59 @@ class FleetMavlink:
                 _COMMAND_LONG.iter_unpack(rows.payloads)
             )
         ]
+
+    def setpoint_rows(self, rows: Rows, served: dict[int, list[int]]) -> bool:
+        """``handle_command_row`` of each of a run of COMMAND_LONGs at once, when every
+        one is a guided speed or heading setpoint for one served vehicle (what a
+        guidance step sends a fleet): read as columns, the setpoints in one compiled
+        pass (``Fleet.guided_setpoints``), their ACKs framed together and kept for the
+        port in order (``send_each``): the same bytes with the same sequence numbers.
+        False, and nothing done, for any other run."""
+        if self.direct is not None:
+            return False
+        cols = np.frombuffer(rows.payloads, dtype=_COMMAND_LONG_ROWS)
+        command = cols["command"]
+        target = cols["target_system"]
+        component = cols["target_component"]
+        vehicle = self._vehicle_of(served)[target]  # -1: none, or not one (0: all)
+        speed = command == M.MAV_CMD_GUIDED_CHANGE_SPEED
+        ok = (speed | (command == M.MAV_CMD_GUIDED_CHANGE_HEADING)) & (vehicle >= 0)
+        if not (ok & ((component == 0) | (component == COMPID))).all():
+            return False
+        results = self.fleet.guided_setpoints(
+            self.clock.t_s,
+            vehicle,
+            speed,
+            cols["param1"].astype(np.float64),
+            cols["param2"].astype(np.float64),
+            cols["param3"].astype(np.float64),
+        )
+        if results is None:
+            return False
+        payload = self._ack_framer.empty(vehicle.size)
+        payload["command"] = command
+        payload["result"] = results
+        payload["target_system"] = rows.sysids
+        payload["target_component"] = rows.compids
+        # Each ACK takes its vehicle's next sequence number, in order (a vehicle sent
+        # both setpoints takes two).
+        seqs = np.empty(vehicle.size, dtype=np.int64)
+        take_seqs(self.seqs, vehicle, seqs)
+        packets = self._ack_framer.frame(payload, self.sysids[vehicle], seqs)
+        self.send_each(vehicle.tolist(), packets)
+        return True
+
+    def _vehicle_of(self, served: dict[int, list[int]]) -> np.ndarray:
+        """System id (0-255) -> the one vehicle ``served`` has for it, -1 for none, for
+        more than one and for 0 (every vehicle); made once for each ``served``."""
+        got = self._vehicle_of_served.get(id(served))
+        if got is None or got[0] is not served:
+            table = np.full(256, -1, dtype=np.int64)
+            for sid, ids in served.items():
+                if 0 < sid < 256 and len(ids) == 1:
+                    table[sid] = ids[0]
+            got = self._vehicle_of_served[id(served)] = (served, table)
+        return got[1]
 
     def handle_command_row(
         self,

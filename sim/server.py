@@ -45,6 +45,11 @@ from units.compiled import closest_pair
 
 DRAIN_ROUNDS = 4
 """Reads of every port per drain (each read at most the transport's READ_LIMIT)."""
+SETPOINT_ROWS_MIN = 8
+"""Runs of this many guided setpoints and more are handled in one compiled pass
+(``FleetMavlink.setpoint_rows``); shorter ones a command at a time, which costs less
+than the pass's set-up (about 8 us a command against some 30 us a run and 1 us a
+command, this machine, outside the loop)."""
 
 
 class LockstepTimeout(RuntimeError):
@@ -164,6 +169,7 @@ class Simulator:
                 self._send,
                 telemetry_hz=cfg.telemetry_hz,
                 direct=direct,
+                send_each=self._send_each,
             )
             if cfg.truth_path is not None:
                 self.truth = TruthLog(
@@ -224,6 +230,19 @@ class Simulator:
             stamp = self.clock.unix_time_us() if stamp_us is None else stamp_us
             for packet in packets:
                 self.tlog.write(stamp, packet)
+
+    def _send_each(self, idx: list[int], packets: list[bytes]) -> None:
+        """``_send`` of each vehicle's packet in turn; held and all on one port (a
+        read's ACKs to a fleet on one port), kept in one go: the same datagrams."""
+        port = self._port_of[idx[0]] if idx else None
+        port_of = self._port_of
+        if self._held is None or self.tlog is not None or any(port_of[i] is not port for i in idx):
+            for i, packet in zip(idx, packets, strict=True):
+                self._send(i, [packet])
+            return
+        assert port is not None
+        self._keep(port, packets)
+        self.packets_out += len(packets)
 
     def _send_run(self, port: Port, packets: list[bytes]) -> None:
         """Packets of several vehicles on ``port``, in order, as ``_send`` of each
@@ -361,9 +380,14 @@ class Simulator:
             )
 
     def _handle_rows(self, port: Port, rows: Rows) -> None:
-        """``_handle`` for each command of a run of COMMAND_LONGs, in order."""
+        """``_handle`` for each command of a run of COMMAND_LONGs, in order; a long run
+        of guided setpoints, each for one vehicle, at once (``setpoint_rows``)."""
         served = self._served_by[id(port)]
         mav = self.mav
+        n = len(rows.sysids)
+        if n >= SETPOINT_ROWS_MIN and self.tlog is None and mav.setpoint_rows(rows, served):
+            self.packets_in += n
+            return
         for fields, sysid, compid, seq in zip(
             mav.command_rows(rows), rows.sysids, rows.compids, rows.seqs, strict=True
         ):

@@ -1,9 +1,9 @@
 """The simulator's commands read as rows (a station's datagram of COMMAND_LONGs to a
-fleet on one port, ``Port.receive_items``, ``FleetMavlink.handle_command_row``) against
-the same datagrams read frame by frame (as with a telemetry log): the same ACKs, byte
-for byte and datagram for datagram, the same autopilot state, the same telemetry
-after; and its COMMAND_ACKs, packed without pymavlink's message, the bytes pymavlink
-packs."""
+fleet on one port, ``Port.receive_items``, ``FleetMavlink.handle_command_row``, and a
+long run of guided setpoints at once, ``FleetMavlink.setpoint_rows``) against the same
+datagrams read frame by frame (as with a telemetry log): the same ACKs, byte for byte
+and datagram for datagram, the same autopilot state, the same telemetry after; and its
+COMMAND_ACKs, packed without pymavlink's message, the bytes pymavlink packs."""
 
 from __future__ import annotations
 
@@ -18,17 +18,18 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from bridge.links import Link
 from mavcodec import FrameReader, Rows
-from sim.autopilot import Mode, VehicleInit
+from sim.autopilot import Failsafe, Mode, VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
+from sim.mavlink_vehicle import FleetMavlink
 from sim.network import Port, ReceivedRows
 from sim.server import SimConfig, Simulator
 from transport import LoopbackEnd, SteppedClock, loopback_pair
 
 COUNT = 40
 STATE = (
-    "mode", "target_speed", "speed_accel", "speed_locked", "hold_active", "hold_lat_accel",
-    "last_setpoint_s", "failsafe", "nav_east", "nav_north",
+    "mode", "target_speed", "speed_accel", "speed_locked", "hold_active", "hold_course",
+    "hold_lat_accel", "last_setpoint_s", "failsafe", "nav_east", "nav_north",
 )  # fmt: skip
 
 
@@ -47,18 +48,25 @@ def _sim(tlog: Path | None) -> tuple[Simulator, LoopbackEnd]:
     return sim, station_end
 
 
-def _command(rng: random.Random) -> Any:
-    """A command as a guidance step sends them, or one of the odd ones around them."""
-    target = rng.choice([*range(1, COUNT + 1)] * 4 + [0, 77, 255])
-    component = rng.choice([1] * 12 + [0, 2, 190])
-    u = rng.random()
+def _command(rng: random.Random, setpoints: bool = False) -> Any:
+    """A command as a guidance step sends them, or one of the odd ones around them;
+    ``setpoints``: a guided speed or heading setpoint for a vehicle, its parameters
+    still odd at times (a run of them is taken at once: ``setpoint_rows``)."""
+    target = rng.choice([*range(1, COUNT + 1)] * 4 + ([] if setpoints else [0, 77, 255]))
+    component = rng.choice([1] * 12 + [0] + ([] if setpoints else [2, 190]))
+    u = rng.random() * (0.86 if setpoints else 1.0)
     if u < 0.4:
         cmd, params = M.MAV_CMD_GUIDED_CHANGE_SPEED, [0.0, rng.uniform(5.0, 45.0), 0.0]
         if rng.random() < 0.2:
-            params = [rng.choice([0.0, 1.0, 2.0]), rng.uniform(-5.0, 60.0), rng.uniform(-1, 4)]
+            params = [
+                rng.choice([0.0, 1.0, 2.0, -1.0, 0.9, -0.9]),
+                rng.uniform(-5.0, 60.0),
+                rng.uniform(-1, 4),
+            ]
     elif u < 0.8:
         cmd = M.MAV_CMD_GUIDED_CHANGE_HEADING
-        params = [rng.choice([0.0] * 6 + [1.0, 2.0, 3.0]), rng.uniform(-30, 400), 3.5]
+        kind = rng.choice([0.0] * 6 + [1.0, 2.0, 3.0, -0.5, -1.0, 1.9, 2.5, 1e9])
+        params = [kind, rng.uniform(-30, 400), rng.choice([3.5, 3.5, -0.0, -1.0])]
     elif u < 0.86:
         cmd, params = M.MAV_CMD_GUIDED_CHANGE_SPEED, [0.0, rng.choice([math.nan, math.inf]), 0]
     elif u < 0.92:
@@ -87,10 +95,14 @@ def _other(rng: random.Random) -> Any:
     )  # fmt: skip
 
 
-def _datagram(rng: random.Random, links: list[Link]) -> list[bytes]:
-    """One datagram for each simulator: the same frames, from one of two senders."""
+def _datagram(rng: random.Random, links: list[Link], setpoints: bool = False) -> list[bytes]:
+    """One datagram for each simulator: the same frames, from one of two senders
+    (``setpoints``: guided setpoints only, ``_command``)."""
     sender = rng.choice([0, 1])
-    msgs = [_command(rng) if rng.random() < 0.9 else _other(rng) for _ in range(rng.randint(1, 40))]
+    msgs = [
+        _command(rng, setpoints) if setpoints or rng.random() < 0.9 else _other(rng)
+        for _ in range(rng.randint(1, 40))
+    ]
     out = []
     for link in links[2 * sender : 2 * sender + 2]:
         link.hold()
@@ -105,13 +117,23 @@ def _datagram(rng: random.Random, links: list[Link]) -> list[bytes]:
     return out
 
 
+@pytest.mark.parametrize("setpoints", [False, True], ids=["commands", "setpoints"])
 @pytest.mark.parametrize("seed", range(3))
 def test_commands_read_as_rows_do_what_commands_read_as_frames_do(
-    seed: int, tmp_path: Path
+    seed: int, setpoints: bool, tmp_path: Path
 ) -> None:
     rng = random.Random(seed)
     rows_sim, rows_end = _sim(None)
     frames_sim, frames_end = _sim(tmp_path / "sim.tlog")  # a telemetry log: frames
+    runs_at_once = 0
+    real_runs = FleetMavlink.setpoint_rows
+
+    def counting_runs(mav: FleetMavlink, rows: Rows, served: dict[int, list[int]]) -> bool:
+        nonlocal runs_at_once
+        taken = real_runs(mav, rows, served)
+        runs_at_once += taken
+        return taken
+
     # Two senders for each (the station, and a MAVProxy at 250/190): four links.
     links = [
         Link(rows_end), Link(frames_end),
@@ -128,14 +150,19 @@ def test_commands_read_as_rows_do_what_commands_read_as_frames_do(
         return got
 
     Port.receive_items = counting  # type: ignore[method-assign]
+    FleetMavlink.setpoint_rows = counting_runs  # type: ignore[method-assign]
     try:
         with rows_sim, frames_sim:
             for sim, end in ((rows_sim, rows_end), (frames_sim, frames_end)):
                 sim.begin()
                 end.receive()
+                sim.fleet.mode[3] = int(Mode.LOITER)  # setpoints fail outside GUIDED
             for frame in range(30):
+                if frame % 10 == 5:  # one vehicle holding after a setpoint timeout
+                    for sim in (rows_sim, frames_sim):
+                        sim.fleet.failsafe[7] = int(Failsafe.HOLDING)
                 for _ in range(rng.randint(1, 3)):
-                    a, b = _datagram(rng, links)
+                    a, b = _datagram(rng, links, setpoints)
                     rows_end.send(a)
                     frames_end.send(b)
                 for sim in (rows_sim, frames_sim):
@@ -156,8 +183,12 @@ def test_commands_read_as_rows_do_what_commands_read_as_frames_do(
                 assert getattr(rows_sim, attr) == getattr(frames_sim, attr), attr
     finally:
         Port.receive_items = real  # type: ignore[method-assign]
+        FleetMavlink.setpoint_rows = real_runs  # type: ignore[method-assign]
+    if setpoints:
+        assert runs_at_once > 10  # long runs of setpoints were taken at once
     assert rows_seen > 20  # the rows path was taken
-    assert short_seen > 5  # for a command alone too (a short datagram, or a short run)
+    if not setpoints:
+        assert short_seen > 5  # for a command alone too (a short datagram, or a short run)
     assert rows_sim.fleet.target_speed.std() > 0.5  # and the commands changed the fleet
 
 
