@@ -30,7 +30,7 @@ from bridge.station import SettledWatch, Station
 from sim.autopilot import VehicleInit
 from sim.clock import ClockMode
 from sim.geo import Origin
-from sim.server import SimConfig, Simulator
+from sim.server import SETPOINT_ROWS_MIN, SimConfig, Simulator
 from transport import SteppedClock
 
 
@@ -202,8 +202,13 @@ def fly_in_process(
                         stopped = (t, f"two vehicles closer than {stop_under_m:g} m")
                         break
                 commands, uplink.pending = uplink.pending, []
-                for sid, msg in commands:
-                    sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})
+                # A frame's many guided setpoints at once (a fleet's keep-alives), as
+                # one at a time: the same state and ACKs.
+                if len(commands) < SETPOINT_ROWS_MIN or not sim.mav.setpoint_messages(
+                    commands, served
+                ):
+                    for sid, msg in commands:
+                        sim.mav.handle(msg, {sid: served[sid]} if sid in served else {})
                 sim.advance_frame()
         except KeyboardInterrupt as exc:
             interrupted = "SIGINT (Ctrl-C)" if type(exc) is KeyboardInterrupt else "SIGTERM"

@@ -135,6 +135,7 @@ _HEARTBEAT_CRC_EXTRA = bytes([M.MAVLink_heartbeat_message.crc_extra])
 _COMMAND_LONG = M.MAVLink_command_long_message.unpacker
 _SETPOINT_COMMANDS = frozenset({M.MAV_CMD_GUIDED_CHANGE_SPEED, M.MAV_CMD_GUIDED_CHANGE_HEADING})
 COMMAND_LONG_ID = M.MAVLINK_MSG_ID_COMMAND_LONG
+_COMMAND_LONG_MSG = M.MAVLink_command_long_message
 _COMMAND_LONG_ROWS = payload_dtype(M.MAVLink_command_long_message)
 """COMMAND_LONG payloads at full length, as rows (``FleetMavlink.setpoint_rows``)."""
 
@@ -692,6 +693,46 @@ class FleetMavlink:
         take_seqs(self.seqs, vehicle, seqs)
         packets = self._ack_framer.frame(payload, self.sysids[vehicle], seqs)
         self.send_each(vehicle.tolist(), packets)
+        return True
+
+    def setpoint_messages(
+        self, commands: list[tuple[int, Any]], served: dict[int, list[int]]
+    ) -> bool:
+        """In process: ``handle`` of each of a frame's commands (system id the station
+        sent it to, the message) at once, when every one is a guided speed or heading
+        setpoint COMMAND_LONG for that one served vehicle: the setpoints in one
+        compiled pass (``Fleet.guided_setpoints``), then their ACKs to the station in
+        order. False, and nothing done, for any other frame."""
+        if self.direct is None:
+            return False
+        idx: list[int] = []
+        for sid, msg in commands:
+            got = served.get(sid)
+            if (
+                type(msg) is not _COMMAND_LONG_MSG
+                or msg.command not in _SETPOINT_COMMANDS
+                or msg.target_system != sid
+                or msg.target_component not in (0, COMPID)
+                or got is None
+                or len(got) != 1
+            ):
+                return False
+            idx.append(got[0])
+        msgs = [msg for _, msg in commands]
+        kinds = [msg.command for msg in msgs]
+        results = self.fleet.guided_setpoints(
+            self.clock.t_s,
+            np.array(idx, dtype=np.int64),
+            np.array([c == M.MAV_CMD_GUIDED_CHANGE_SPEED for c in kinds], dtype=np.bool_),
+            np.array([msg.param1 for msg in msgs], dtype=np.float64),
+            np.array([msg.param2 for msg in msgs], dtype=np.float64),
+            np.array([msg.param3 for msg in msgs], dtype=np.float64),
+        )
+        if results is None:
+            return False
+        ack = self.direct.ack
+        for i, command, result in zip(idx, kinds, results.tolist(), strict=True):
+            ack(i, command, result)
         return True
 
     def _vehicle_of(self, served: dict[int, list[int]]) -> np.ndarray:
