@@ -234,13 +234,14 @@ class Simulator:
     def _send_each(self, idx: list[int], packets: list[bytes]) -> None:
         """``_send`` of each vehicle's packet in turn; held and all on one port (a
         read's ACKs to a fleet on one port), kept in one go: the same datagrams."""
-        port = self._port_of[idx[0]] if idx else None
+        if not idx:
+            return
         port_of = self._port_of
+        port = port_of[idx[0]]
         if self._held is None or self.tlog is not None or any(port_of[i] is not port for i in idx):
             for i, packet in zip(idx, packets, strict=True):
                 self._send(i, [packet])
             return
-        assert port is not None
         self._keep(port, packets)
         self.packets_out += len(packets)
 
@@ -385,7 +386,7 @@ class Simulator:
         served = self._served_by[id(port)]
         mav = self.mav
         n = len(rows.sysids)
-        if n >= SETPOINT_ROWS_MIN and self.tlog is None and mav.setpoint_rows(rows, served):
+        if n >= SETPOINT_ROWS_MIN and mav.setpoint_rows(rows, served):
             self.packets_in += n
             return
         for fields, sysid, compid, seq in zip(

@@ -152,3 +152,65 @@ def test_failsafe_deadlines_follow_resumed_setpoints_to_the_tick() -> None:
         "GUIDED: no setpoint 2.0 s, holding course",
         "GUIDED: no setpoint 2.0 s, holding course",
     ]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_run_of_setpoints_at_once_is_each_one_in_turn(seed: int) -> None:
+    """``Fleet.guided_setpoints`` (a datagram's run of 43000/43002 in one compiled pass)
+    against ``guided_change_speed`` / ``guided_change_heading`` one at a time, after the
+    MAVLink face's number check: the same results and the same state to the bit, on
+    runs with repeated vehicles, odd speed and heading types (fractions, -1, 2.5, huge),
+    speeds and headings out of range, negative and -0.0 accelerations, NaN and
+    infinities, a vehicle outside GUIDED and a setpoint timeout that is off for one."""
+    rng = np.random.default_rng(seed)
+    inits = [VehicleInit(k + 1, 50.0 * k, 0.0, 100.0, 25.0, 90.0) for k in range(6)]
+    fleets = [Fleet(inits, params={"SIM_SP_TIMEOUT": 5.0}) for _ in range(2)]
+    for f in fleets:
+        f.set_mode(2, 0.0, Mode.LOITER)
+        f.set_param(4, "SIM_SP_TIMEOUT", 0.0)
+        f._failsafe_next_s = math.inf  # (set_param asks for a check at once)
+    kinds = [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, -1.0, -0.5, 0.9, 1.9, 2.5, 1e30]
+    odd = [math.nan, math.inf, -math.inf, -0.0, -1.0, 0.0]
+    for t_s in (1.0, 2.5, 4.0):
+        n = int(rng.integers(8, 40))
+        idx = rng.integers(0, 6, n)
+        is_speed = rng.random(n) < 0.5
+        p1 = np.array([kinds[k] for k in rng.integers(0, len(kinds), n)])
+        p2 = np.where(is_speed, rng.uniform(5.0, 45.0, n), rng.uniform(-30.0, 400.0, n))
+        p3 = rng.uniform(-2.0, 4.0, n)
+        for p in (p1, p2, p3):
+            hit = rng.random(n) < 0.08
+            p[hit] = [odd[k] for k in rng.integers(0, len(odd), int(hit.sum()))]
+        p1, p2, p3 = (np.float32(p).astype(np.float64) for p in (p1, p2, p3))  # the wire's
+        one_by_one, at_once = fleets
+        want = []
+        for k in range(n):
+            a, b, c = float(p1[k]), float(p2[k]), float(p3[k])
+            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+                want.append(int(Result.DENIED))
+            elif is_speed[k]:
+                want.append(int(one_by_one.guided_change_speed(int(idx[k]), t_s, a, b, c)))
+            else:
+                want.append(int(one_by_one.guided_change_heading(int(idx[k]), t_s, a, b, c)))
+        got = at_once.guided_setpoints(t_s, idx.astype(np.int64), is_speed, p1, p2, p3)
+        assert got is not None and got.tolist() == want
+        for name in (
+            "target_speed", "speed_accel", "speed_locked", "hold_active", "hold_course",
+            "hold_lat_accel", "nav_east", "nav_north", "last_setpoint_s", "failsafe",
+        ):  # fmt: skip
+            a, b = getattr(one_by_one, name), getattr(at_once, name)
+            assert a.tobytes() == b.tobytes(), name
+        assert one_by_one._failsafe_next_s == at_once._failsafe_next_s
+    assert {int(Result.ACCEPTED), int(Result.DENIED), int(Result.FAILED)} <= set(want)
+
+
+def test_a_run_of_setpoints_with_a_vehicle_holding_is_left_to_one_at_a_time() -> None:
+    """A vehicle holding after a setpoint timeout resumes with an event: a run with it
+    is not taken at once (None, nothing changed)."""
+    f, events = one()
+    f.failsafe[0] = int(Failsafe.HOLDING)
+    before = f.target_speed.copy()
+    ones = np.ones(8)
+    got = f.guided_setpoints(1.0, np.zeros(8, dtype=np.int64), np.ones(8, np.bool_), 0 * ones,
+                             30 * ones, ones)  # fmt: skip
+    assert got is None and f.target_speed.tobytes() == before.tobytes() and not events
