@@ -11,9 +11,35 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, cast
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from mavcodec import FrameReader, Rows
 from mavcodec.signing import Signer, Verifier
 from transport import Address, TcpServer, Transport, UdpServer, parse_address
+
+_TIMESYNC_ID = mavlink.MAVLINK_MSG_ID_TIMESYNC
+_TIMESYNC = mavlink.MAVLink_timesync_message.unpacker
+
+
+@dataclass(slots=True)
+class Timesync:
+    """A TIMESYNC as the simulator reads it (a lockstep station answers every frame with
+    one), unpacked with one ``struct`` call rather than made a pymavlink message: its
+    fields, and its sender as the message's accessors give it."""
+
+    tc1: int
+    ts1: int
+    src_system: int
+    src_component: int
+
+    def get_type(self) -> str:
+        return "TIMESYNC"
+
+    def get_srcSystem(self) -> int:
+        return self.src_system
+
+    def get_srcComponent(self) -> int:
+        return self.src_component
 
 
 @dataclass
@@ -105,7 +131,11 @@ class Port:
                 run = None
                 if verifier is not None and not verifier.check(item):
                     continue
-                m = reader.decode(item)
+                if item.msg_id == _TIMESYNC_ID:
+                    fields = _TIMESYNC.unpack(item.payload)  # tc1, ts1 (then any extensions)
+                    m: Any = Timesync(fields[0], fields[1], item.sysid, item.compid)
+                else:
+                    m = reader.decode(item)
                 if m is not None:
                     out.append(Received(m, item.raw, dg.source, k))
         return out

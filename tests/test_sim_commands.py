@@ -220,6 +220,33 @@ def test_a_command_ack_packed_here_is_what_pymavlink_packs() -> None:
             assert int(v.seqs[v.index]) == (seq + 1) % 256
 
 
+def test_a_timesync_read_here_is_what_pymavlink_decodes() -> None:
+    """The simulator reads a TIMESYNC (every lockstep frame's answer, a client's
+    request) with one ``struct`` call (``sim.network.Timesync``): the fields and the
+    sender pymavlink's decode gives, over the ends of both fields' range, MAVLink 1 and
+    2 and any sender."""
+    rng = random.Random(9)
+    station_end, vehicle_end = loopback_pair("loopback:timesync")
+    port = Port(vehicle_end, [0])
+    ends = [0, 1, -1, 2**63 - 1, -(2**63), 100_000_000]
+    for _ in range(300):
+        tc1 = rng.choice([*ends, rng.randrange(-(2**63), 2**63)])
+        ts1 = rng.choice([*ends, rng.randrange(-(2**63), 2**63)])
+        codec = M.MAVLink(None, rng.randrange(256), rng.randrange(256))
+        codec.seq = rng.randrange(256)
+        if rng.random() < 0.2:
+            codec.WIRE_PROTOCOL_VERSION = "1.0"
+        data = bytes(M.MAVLink_timesync_message(tc1, ts1).pack(codec))
+        station_end.send(data)
+        (rx,) = port.receive_items(M.MAVLINK_MSG_ID_COMMAND_LONG)
+        want = FrameReader().datagram(data)[0]
+        got = rx.msg  # type: ignore[union-attr]
+        assert got.get_type() == want.get_type() == "TIMESYNC"
+        assert (got.tc1, got.ts1) == (want.tc1, want.ts1) == (tc1, ts1)
+        assert got.get_srcSystem() == want.get_srcSystem()
+        assert got.get_srcComponent() == want.get_srcComponent()
+
+
 def test_a_timesync_packed_here_is_what_pymavlink_packs() -> None:
     """The lockstep marker and the answer to a TIMESYNC request are framed here
     (``FleetMavlink.timesync``): pymavlink's bytes, at the vehicle's next sequence
