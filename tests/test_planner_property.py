@@ -33,30 +33,37 @@ def main_lane(draw: st.DrawFn) -> tuple[float, ...]:
 
 
 def _replay(decision: Decision, traffic: Traffic, dt: float = 0.02) -> float:
-    """Step every vehicle with Euler at ``dt`` and return the closest approach."""
+    """Step every vehicle with Euler at ``dt`` and return the closest approach. The
+    leaver's path is its profile's, worked out for every step at once (it depends on
+    nothing the main lane does); the main lane is stepped."""
     assert decision.t_out_s is not None and decision.profile is not None
     v_m = CORRIDOR.design.params.main_lane_speed_m_s
     ids = np.asarray(traffic.main_ids, dtype=np.int64)
     d = np.asarray(traffic.main_upstream_m, dtype=np.float64).copy()
     v = np.full(d.shape, v_m)
-    route = CORRIDOR.outgoing_route()
     flown = with_merge_transition(decision.profile, v_m, CFG.accel_m_s2)
-    t, worst = 0.0, math.inf
-    cmd = np.full(d.shape, v_m)
+    times = []
+    t = 0.0
     while t <= decision.t_out_s + CFG.margin_s:
-        main_xy = np.stack([CORRIDOR.Q[0] - d, np.full(d.shape, CORRIDOR.main_lane_y_m)], axis=1)
-        ox, oy = route.point(float(flown.distance_at(np.asarray(t))))
+        times.append(t)
+        t += dt
+    leaver = CORRIDOR.outgoing_route().points(flown.distance_at(np.asarray(times)))
+    q_x, lane_y = CORRIDOR.Q[0], CORRIDOR.main_lane_y_m
+    step = CFG.accel_m_s2 * dt
+    worst = math.inf
+    cmd = np.full(d.shape, v_m)
+    for k, t in enumerate(times):
+        ox, oy = leaver[k]
         if d.size:
-            worst = min(worst, float(np.min(np.hypot(main_xy[:, 0] - ox, main_xy[:, 1] - oy))))
+            worst = min(worst, float(np.hypot(q_x - d - ox, lane_y - oy).min()))
         if d.size > 1:
-            worst = min(worst, float(np.min(np.diff(np.sort(d)))))
+            worst = min(worst, float(np.diff(np.sort(d)).min()))
         if decision.room is not None and t < decision.t_out_s:
             cmd = making_room_speeds(decision.room, traffic.t_s + t, ids, d, v, cmd)
         else:
             cmd = np.full(d.shape, v_m)
-        v = v + np.clip(cmd - v, -CFG.accel_m_s2 * dt, CFG.accel_m_s2 * dt)
+        v = v + np.minimum(np.maximum(cmd - v, -step), step)
         d = d - v * dt
-        t += dt
     return worst
 
 
