@@ -282,10 +282,14 @@ class Decoder:
         if mid == ACK_MSG_ID:
             command, result = _ACK.unpack_from(frame.payload)
             return Ack(command, result)
+        if mid not in _DECODED_IDS:
+            return None  # a message the station does not read: no pymavlink object for it
         msg = reader.decode(frame)
         return None if msg is None else self.decode(msg)
 
     def decode(self, msg: Any) -> Inbound | None:
+        """A pymavlink message -> a typed value; None for any message the station does
+        not read (``decode_frame`` reads only ``_DECODED_IDS`` through pymavlink)."""
         kind = msg.get_type()
         if kind == "GLOBAL_POSITION_INT":
             return self.fix(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.vx, msg.vy)
@@ -304,6 +308,13 @@ class Decoder:
         if kind == "TIMESYNC" and msg.tc1 == 0:
             return FrameMarker(int(msg.ts1))
         return None
+
+
+_DECODED_IDS = frozenset({M.MAVLINK_MSG_ID_PARAM_VALUE, M.MAVLINK_MSG_ID_STATUSTEXT})
+"""What ``decode_frame`` reads through pymavlink (``decode``): the messages ``decode``
+makes a value of that are not unpacked with ``struct`` first. A vehicle's other
+telemetry (ArduPlane streams dozens of messages the station does not read) is not
+decoded at all."""
 
 
 # -- outbound -----------------------------------------------------------------------

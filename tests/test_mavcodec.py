@@ -141,10 +141,26 @@ def test_the_edge_decodes_frames_as_it_decodes_pymavlink_messages() -> None:
         M.MAVLink_timesync_message(0, 5_000_000_000),
         M.MAVLink_timesync_message(1, 5_000_000_000),
         M.MAVLink_statustext_message(4, b"hello", 0, 0),
+        M.MAVLink_param_value_message(b"AIRSPEED_MIN", 15.0, 9, 30, 1),
         M.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0),
+        M.MAVLink_vfr_hud_message(25.0, 25.0, 90, 50, 100.0, 0.0),
     ]:
         (frame,) = reader.frames(_packed(msg))
         assert dec.decode_frame(frame, reader) == dec.decode(reader.decode(frame))
+    # Every message a vehicle or a station sends, with the ends of every field's range:
+    # what decode_frame gives (struct first, pymavlink only for what it reads) is what
+    # decoding every frame with pymavlink would give.
+    import random
+
+    from tests import fuzzframes
+
+    chooser = fuzzframes.RandomChooser(random.Random(3))
+    classes = fuzzframes.FROM_VEHICLE + fuzzframes.TO_VEHICLE
+    for _ in range(2000):
+        data = fuzzframes.pack(fuzzframes.message(chooser, classes), 7)
+        for frame in reader.frames(data):
+            msg = reader.decode(frame)
+            assert dec.decode_frame(frame, reader) == (None if msg is None else dec.decode(msg))
     # A run of fixes converted at once (the station's poll): each as decode_frame gives
     # it, a fix off the globe refused in its place.
     fixes = [
