@@ -78,11 +78,10 @@ class SimClock:
         return np.arange(first, first + count) * self.tick_s
 
     def boot_ms_at_ticks(self, first: int, count: int) -> np.ndarray:
-        """``boot_ms_at`` of the same ticks, wrapped to 32 bits as MAVLink carries it:
-        the same integers, ``round`` of the same floats (worked out in Python: a
-        frame's few ticks, where array operations cost more)."""
-        tick_s = self.tick_s
-        ms = [round(t * tick_s * 1000.0) & 0xFFFFFFFF for t in range(first, first + count)]
+        """``boot_ms_at`` of the same ticks, wrapped to 32 bits as MAVLink carries it
+        (in Python: a frame's few ticks, where array operations cost more)."""
+        boot_ms_at = self.boot_ms_at
+        ms = [boot_ms_at(t) & 0xFFFFFFFF for t in range(first, first + count)]
         return np.array(ms, dtype=np.int64)
 
     def ticks_for(self, period_s: float) -> int:
