@@ -233,7 +233,8 @@ class Simulator:
 
     def _send_each(self, idx: list[int], packets: list[bytes]) -> None:
         """``_send`` of each vehicle's packet in turn; held and all on one port (a
-        read's ACKs to a fleet on one port), kept in one go: the same datagrams."""
+        read's ACKs to a fleet on one port), as one run (``_send_run``): the same
+        datagrams."""
         if not idx:
             return
         port_of = self._port_of
@@ -242,8 +243,7 @@ class Simulator:
             for i, packet in zip(idx, packets, strict=True):
                 self._send(i, [packet])
             return
-        self._keep(port, packets)
-        self.packets_out += len(packets)
+        self._send_run(port, packets)  # (within the read's hold: released with it)
 
     def _send_run(self, port: Port, packets: list[bytes]) -> None:
         """Packets of several vehicles on ``port``, in order, as ``_send`` of each
